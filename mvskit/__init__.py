@@ -1,0 +1,46 @@
+"""mvskit: a modular plugin framework for learning-based cascade multi-view stereo.
+
+The public API: records (:class:`MVSBatch`, :class:`StageContext`, :class:`StageOutput`,
+:class:`MVSOutput`), the component interfaces (:mod:`mvskit.interfaces`), configs
+(:func:`load_config`), assembly (:func:`build_network`) and checkpoints
+(:func:`load_network`).
+"""
+
+from mvskit.checkpoint import CheckpointError, convert_checkpoint, load_network, save_network
+from mvskit.config import Config, ConfigError, ModelConfig, load_config
+from mvskit.network import AssemblyError, CascadeMVSNet, build_network
+from mvskit.records import (
+    CostSpec,
+    FeatureInfo,
+    MVSBatch,
+    MVSOutput,
+    StageContext,
+    StageOutput,
+    StageSpec,
+)
+from mvskit.registry import get_registry
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "AssemblyError",
+    "CascadeMVSNet",
+    "CheckpointError",
+    "Config",
+    "ConfigError",
+    "CostSpec",
+    "FeatureInfo",
+    "MVSBatch",
+    "MVSOutput",
+    "ModelConfig",
+    "StageContext",
+    "StageOutput",
+    "StageSpec",
+    "__version__",
+    "build_network",
+    "convert_checkpoint",
+    "get_registry",
+    "load_config",
+    "load_network",
+    "save_network",
+]

@@ -1,0 +1,21 @@
+"""Core's own plugin: registered through the ``mvskit`` entry point like any other."""
+
+from __future__ import annotations
+
+from importlib import resources
+
+from mvskit import components
+from mvskit.registry import Register, hookimpl
+
+
+@hookimpl
+def mvskit_register(register: Register) -> None:
+    for cls in (
+        components.FPN,
+        components.GroupCorrelation,
+        components.InverseDepthSampler,
+        components.LinearDepthSampler,
+        components.Reg2d,
+    ):
+        register.component(cls)
+    register.presets(resources.files("mvskit") / "presets")

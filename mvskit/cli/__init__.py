@@ -1,0 +1,44 @@
+"""The ``mvskit`` command line.
+
+Every module ``mvskit/cli/cmd_<name>.py`` defines ``register(subparsers)``, which adds its
+sub-command; :func:`main` discovers them, so a new command is one new file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+from collections.abc import Sequence
+
+from mvskit.cli.common import CLIError, run_command
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from mvskit import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="mvskit", description="Modular cascade multi-view stereo: build, train, run, "
+        "fuse and evaluate networks assembled from plugin components.")
+    parser.add_argument("--version", action="version", version=f"mvskit {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    package = importlib.import_module(__name__)
+    for info in sorted(pkgutil.iter_modules(package.__path__), key=lambda m: m.name):
+        if info.name.startswith("cmd_"):
+            module = importlib.import_module(f"{__name__}.{info.name}")
+            module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    return run_command(args)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
+
+__all__ = ["CLIError", "build_parser", "main"]

@@ -1,0 +1,5 @@
+import sys
+
+from mvskit.cli import main
+
+sys.exit(main())

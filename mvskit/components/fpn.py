@@ -1,0 +1,40 @@
+"""``mvskit.fpn``: the plain four-level feature pyramid (MVSTER's feature network)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Literal
+
+from pydantic import Field
+from torch import Tensor, nn
+
+from mvskit.config.component import ComponentConfig
+from mvskit.interfaces.feature_extractor import FeatureExtractor
+from mvskit.nn.fpn import FPN4
+from mvskit.records import FeatureInfo
+
+
+class FPN(FeatureExtractor):
+    """Four-level FPN: 8b, 4b, 2b, b channels at strides 8, 4, 2, 1 (see mvskit.nn.fpn)."""
+
+    class Config(ComponentConfig):
+        type: Literal["mvskit.fpn"] = "mvskit.fpn"
+        base_channels: int = Field(8, ge=1, description="width b of the finest level")
+
+    def __init__(self, config: Config, num_stages: int) -> None:
+        super().__init__(config, num_stages)
+        if num_stages != 4:
+            raise ValueError(f"{config.type} produces 4 stages, the network has {num_stages}")
+        self.fpn = FPN4(config.base_channels, self.lateral_factory(config))
+
+    def lateral_factory(self, config: ComponentConfig) -> Callable[[int], nn.Module] | None:
+        """Builds the block applied to each lateral branch from its channel count
+        (``None``: identity). Subclasses override this to add lateral attention."""
+        return None
+
+    @property
+    def feature_info(self) -> list[FeatureInfo]:
+        return [FeatureInfo(c, s) for c, s in zip(self.fpn.channels, self.fpn.strides)]
+
+    def forward(self, images: Tensor) -> list[Tensor]:
+        return self.fpn(images)

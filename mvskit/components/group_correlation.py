@@ -1,0 +1,50 @@
+"""``mvskit.group_correlation``: group-wise correlation with softmax view weighting."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field
+from torch import Tensor
+
+from mvskit.config.component import ComponentConfig
+from mvskit.interfaces.cost_aggregator import AggregatedCost, CostAggregator
+from mvskit.nn.correlation import group_correlation, softmax_view_weights, weighted_view_mean
+from mvskit.records import CostSpec, StageContext, StageSpec
+
+
+class GroupCorrelation(CostAggregator):
+    """MVSTER's epipolar attention: group correlation, softmax view weights, weighted mean."""
+
+    class Config(ComponentConfig):
+        type: Literal["mvskit.group_correlation"] = "mvskit.group_correlation"
+        groups: int = Field(8, ge=1, description="correlation groups G (must divide C)")
+        temperature: float = Field(2.0, gt=0, description="view-weight softmax temperature")
+
+    def __init__(self, config: Config, spec: StageSpec) -> None:
+        super().__init__(config, spec)
+        if spec.feature_channels % config.groups:
+            raise ValueError(
+                f"groups={config.groups} does not divide the "
+                f"{spec.feature_channels} feature channels of this stage"
+            )
+        self.groups = config.groups
+        self.temperature = config.temperature
+
+    @property
+    def out_channels(self) -> int:
+        return self.groups
+
+    @property
+    def cost_spec(self) -> CostSpec:
+        return CostSpec(self.groups, self.spec.num_hypotheses)
+
+    def correlate(self, ref: Tensor, warped: Tensor) -> Tensor:
+        """The view-aggregated correlation :math:`(B, G, D, h, w)`."""
+        cor = group_correlation(ref, warped, self.groups)
+        weights = softmax_view_weights(cor, self.temperature, ref.shape[1])
+        return weighted_view_mean(cor, weights)
+
+    def forward(self, ref: Tensor, warped: Tensor, ctx: StageContext) -> AggregatedCost:
+        fused = self.correlate(ref, warped)
+        return AggregatedCost(volume=fused, shared=fused)

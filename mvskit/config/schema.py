@@ -1,0 +1,97 @@
+"""The top-level config schema: a network and, optionally, its training objective.
+
+Component slots hold :class:`~mvskit.config.choice.ComponentChoice` values; they are
+validated against the registry in effect (pass ``context={"registry": r}`` to
+``model_validate`` to use another one).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, ValidationInfo, model_validator
+
+from mvskit.config.choice import ComponentChoice
+from mvskit.interfaces.component import ComponentKind
+from mvskit.registry import Registry, get_registry
+
+Choice = Annotated[ComponentChoice, PlainSerializer(ComponentChoice.to_dict, return_type=dict)]
+
+
+def _registry(info: ValidationInfo) -> Registry:
+    context = info.context or {}
+    registry = context.get("registry")
+    return registry if isinstance(registry, Registry) else get_registry()
+
+
+class ModelConfig(BaseModel):
+    """A cascade network.
+
+    Attributes:
+        num_stages: number of cascade stages (coarse to fine).
+        feature: the feature extractor (one for all stages).
+        sampler, aggregator, regularizer: per-stage components; any scalar setting may be a
+            list with one value per stage.
+        head: ``wta`` (winner-take-all, first index on ties) or ``soft_argmax``.
+        pad_to_multiple: pad inputs (bottom/right, replicate) to the size multiple the
+            components need and crop the outputs back; if false, such inputs are an error.
+        train_feature_batches: in training mode, run the feature extractor on ``per_view``
+            batches (each view its own BatchNorm statistics, as the official ICG-MVSNet and
+            MVSTER training) or on all views ``joint``ly. Eval mode always runs all views in
+            one batch, which is exact there.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
+
+    num_stages: int = Field(4, ge=1)
+    feature: Choice
+    sampler: Choice
+    aggregator: Choice
+    regularizer: Choice
+    head: Literal["wta", "soft_argmax"] = "wta"
+    pad_to_multiple: bool = True
+    train_feature_batches: Literal["per_view", "joint"] = "per_view"
+
+    @model_validator(mode="before")
+    @classmethod
+    def _resolve_components(cls, data: Any, info: ValidationInfo) -> Any:
+        if not isinstance(data, dict):
+            return data
+        registry = _registry(info)
+        data = dict(data)
+        stages = data.get("num_stages", cls.model_fields["num_stages"].default)
+        if not isinstance(stages, int) or stages < 1:
+            return data  # let field validation report it
+        slots = {
+            "feature": (ComponentKind.FEATURE_EXTRACTOR, None),
+            "sampler": (ComponentKind.DEPTH_SAMPLER, stages),
+            "aggregator": (ComponentKind.COST_AGGREGATOR, stages),
+            "regularizer": (ComponentKind.REGULARIZER, stages),
+        }
+        for key, (kind, num) in slots.items():
+            if key in data:
+                data[key] = ComponentChoice.parse(
+                    data[key], kind, where=f"model.{key}", registry=registry, num_stages=num
+                )
+        return data
+
+
+class Config(BaseModel):
+    """A complete mvskit config (what presets, run folders and checkpoints store)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
+
+    name: str | None = None
+    description: str | None = None
+    model: ModelConfig
+    loss: Choice | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _resolve_loss(cls, data: Any, info: ValidationInfo) -> Any:
+        if isinstance(data, dict) and data.get("loss") is not None:
+            data = dict(data)
+            data["loss"] = ComponentChoice.parse(
+                data["loss"], ComponentKind.LOSS, where="loss", registry=_registry(info)
+            )
+        return data

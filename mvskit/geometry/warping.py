@@ -1,0 +1,124 @@
+"""Plane-sweep warping: the one place where source features are resampled.
+
+For a reference pixel ``(x, y)`` (integer = pixel centre) and a hypothesis depth ``z``, the
+source pixel is ``p = R (x, y, 1)^T z + t`` divided by its third component, with
+``[R | t]`` the top of ``proj_src_from_ref`` (see
+:attr:`mvskit.records.StageContext.proj_src_from_ref`). Exact zeros of the third component
+are replaced by ``1e-9``; points behind the source are not masked (the official cascade
+implementations behave the same way). Coordinates are normalised with the
+``align_corners=True`` convention, ``u_n = u / ((W - 1) / 2) - 1``, and ``grid_sample`` is
+called with ``align_corners=True``, bilinear, zero padding: samples outside the source are 0.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from mvskit.geometry.camera import pixel_grid
+from mvskit.shapes import ShapeChecker
+
+
+def source_pixels(proj_src_from_ref: Tensor, hypotheses: Tensor) -> Tensor:
+    """Source pixel coordinates of every reference pixel at every hypothesis.
+
+    Args:
+        proj_src_from_ref: :math:`(B, S, 4, 4)`.
+        hypotheses: :math:`(B, D, H, W)` depths in the reference camera.
+
+    Returns:
+        :math:`(B, S, D, H W, 2)` pixel coordinates ``(u, v)`` in the source.
+    """
+    chk = ShapeChecker()
+    chk.check(proj_src_from_ref, "proj_src_from_ref", ("B", "S", 4, 4))
+    chk.check(hypotheses, "hypotheses", ("B", "D", "H", "W"))
+    B, D, H, W = hypotheses.shape
+    S = chk["S"]
+    rot = proj_src_from_ref[..., :3, :3]
+    trans = proj_src_from_ref[..., :3, 3:4]
+    xyz = pixel_grid(H, W, dtype=hypotheses.dtype, device=hypotheses.device)
+    rot_xyz = torch.matmul(rot, xyz)  # (B, S, 3, HW)
+    rot_depth_xyz = rot_xyz.unsqueeze(3) * hypotheses.reshape(B, 1, 1, D, H * W)
+    proj_xyz = rot_depth_xyz + trans.reshape(B, S, 3, 1, 1)  # (B, S, 3, D, HW)
+    z = proj_xyz[:, :, 2:3]
+    z = torch.where(z == 0, torch.full_like(z, 1e-9), z)
+    proj_xy = proj_xyz[:, :, :2] / z  # (B, S, 2, D, HW)
+    return proj_xy.permute(0, 1, 3, 4, 2)
+
+
+def normalise_pixels(pixels: Tensor, height: int, width: int) -> Tensor:
+    """``align_corners=True`` normalisation of pixel coordinates :math:`(..., 2)`."""
+    u = pixels[..., 0] / ((width - 1) / 2) - 1
+    v = pixels[..., 1] / ((height - 1) / 2) - 1
+    return torch.stack((u, v), dim=-1)
+
+
+def sampling_grid(
+    proj_src_from_ref: Tensor, hypotheses: Tensor, src_size: tuple[int, int]
+) -> Tensor:
+    """Normalised ``grid_sample`` grid :math:`(B, S, D, H, W, 2)` for a source of size
+    ``src_size = (H_src, W_src)``."""
+    B, D, H, W = hypotheses.shape
+    pix = source_pixels(proj_src_from_ref, hypotheses)
+    grid = normalise_pixels(pix, src_size[0], src_size[1])
+    return grid.reshape(B, -1, D, H, W, 2)
+
+
+def plane_sweep(src_features: Tensor, proj_src_from_ref: Tensor, hypotheses: Tensor) -> Tensor:
+    """Warps every source feature map onto every hypothesis plane of the reference.
+
+    All sources are resampled in one ``grid_sample`` call. The geometry carries no gradient;
+    gradients reach ``src_features`` only.
+
+    Args:
+        src_features: :math:`(B, S, C, H_{src}, W_{src})`.
+        proj_src_from_ref: :math:`(B, S, 4, 4)`.
+        hypotheses: :math:`(B, D, H, W)` reference depths.
+
+    Returns:
+        :math:`(B, S, C, D, H, W)` warped source features.
+    """
+    chk = ShapeChecker()
+    chk.check(src_features, "src_features", ("B", "S", "C", "Hs", "Ws"))
+    chk.check(proj_src_from_ref, "proj_src_from_ref", ("B", "S", 4, 4))
+    chk.check(hypotheses, "hypotheses", ("B", "D", "H", "W"))
+    B, S, C, Hs, Ws = src_features.shape
+    _, D, H, W = hypotheses.shape
+    with torch.no_grad():
+        grid = sampling_grid(
+            proj_src_from_ref.to(src_features.dtype), hypotheses.to(src_features.dtype), (Hs, Ws)
+        )
+    warped = F.grid_sample(
+        src_features.reshape(B * S, C, Hs, Ws),
+        grid.reshape(B * S, D * H, W, 2),
+        mode="bilinear",
+        padding_mode="zeros",
+        align_corners=True,
+    )
+    return warped.reshape(B, S, C, D, H, W)
+
+
+def homography(
+    K_ref: Tensor, K_src: Tensor, src_from_ref: Tensor, normal: Tensor, distance: Tensor
+) -> Tensor:
+    """Plane-induced homography ``K_src (R - t n^T / d) K_ref^{-1}``.
+
+    The plane is ``n^T X + d = 0`` in reference camera coordinates (Hartley and Zisserman's
+    convention), so the fronto-parallel plane at depth ``z`` has ``n = (0, 0, 1)``,
+    ``d = -z``.
+
+    Args:
+        K_ref, K_src: :math:`(..., 3, 3)`.
+        src_from_ref: :math:`(..., 4, 4)`.
+        normal: :math:`(..., 3)`.
+        distance: :math:`(...)`.
+
+    Returns:
+        :math:`(..., 3, 3)` mapping homogeneous reference pixels to source pixels.
+    """
+    R = src_from_ref[..., :3, :3]
+    t = src_from_ref[..., :3, 3]
+    # On the plane -n^T X / d = 1, so X_src = R X + t = (R - t n^T / d) X.
+    H = R - t.unsqueeze(-1) * normal.unsqueeze(-2) / distance[..., None, None]
+    return K_src @ H @ torch.inverse(K_ref)

@@ -1,0 +1,40 @@
+"""What every registrable component has in common."""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from typing import ClassVar
+
+from mvskit.config.component import ComponentConfig
+
+
+class ComponentKind(StrEnum):
+    """The kinds of components the registry knows."""
+
+    FEATURE_EXTRACTOR = "feature_extractor"
+    DEPTH_SAMPLER = "depth_sampler"
+    COST_AGGREGATOR = "cost_aggregator"
+    REGULARIZER = "regularizer"
+    FUSER = "fuser"
+    LOSS = "loss"
+
+
+class Component:
+    """Mixin of registrable components.
+
+    A component class sets ``Config`` to its :class:`ComponentConfig` subclass; the
+    component's registry name is ``Config``'s ``type`` literal, and its kind comes from the
+    interface it implements.
+    """
+
+    kind: ClassVar[ComponentKind]
+    Config: ClassVar[type[ComponentConfig]]
+
+    #: Items of :class:`~mvskit.records.StageContext` the component reads, beyond the
+    #: always-present ones. Values: ``"previous.cost"``, ``"previous.prob"``,
+    #: ``"previous.extras.<key>"``. Assembly checks them before any forward pass.
+    requires: frozenset[str] = frozenset()
+
+    @classmethod
+    def component_name(cls) -> str:
+        return cls.Config.component_name()

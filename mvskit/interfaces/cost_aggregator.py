@@ -1,0 +1,63 @@
+"""CostAggregator: warped source features and the reference feature to a cost volume."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import ClassVar
+
+from torch import Tensor, nn
+
+from mvskit.config.component import ComponentConfig
+from mvskit.interfaces.component import Component, ComponentKind
+from mvskit.records import CostSpec, StageContext, StageSpec
+
+
+@dataclass
+class AggregatedCost:
+    """What an aggregator returns.
+
+    Attributes:
+        volume: :math:`(B, G_{out}, D, h, w)`, the regularizer's input.
+        shared: :math:`(B, G, D, h, w)` or ``None``: the matching cost this stage offers to
+            later stages (stored as :attr:`StageOutput.cost`, detached), matching
+            :attr:`CostAggregator.cost_spec`.
+    """
+
+    volume: Tensor
+    shared: Tensor | None = None
+
+
+class CostAggregator(nn.Module, Component, ABC):
+    """Aggregates the views of one stage into a cost volume.
+
+    Construction: ``Aggregator(config, spec)``; ``spec.feature_channels``,
+    ``spec.num_hypotheses`` and ``spec.previous_cost`` (what the previous stage's aggregator
+    shares, or ``None``) are set.
+
+    Contract of :meth:`forward`:
+        ``ref`` :math:`(B, C, h, w)`, ``warped`` :math:`(B, S, C, D, h, w)` (source ``i`` is
+        view ``i + 1``), ``ctx`` -> :class:`AggregatedCost` with ``volume`` of
+        :attr:`out_channels` channels. The result must not depend on the order of the
+        sources (up to float rounding).
+    """
+
+    kind: ClassVar[ComponentKind] = ComponentKind.COST_AGGREGATOR
+
+    def __init__(self, config: ComponentConfig, spec: StageSpec) -> None:
+        super().__init__()
+        self.config = config
+        self.spec = spec
+
+    @property
+    @abstractmethod
+    def out_channels(self) -> int:
+        """Channels of :attr:`AggregatedCost.volume` (the regularizer's input)."""
+
+    @property
+    def cost_spec(self) -> CostSpec | None:
+        """Shape of :attr:`AggregatedCost.shared`; ``None`` when nothing is shared."""
+        return None
+
+    @abstractmethod
+    def forward(self, ref: Tensor, warped: Tensor, ctx: StageContext) -> AggregatedCost: ...

@@ -1,0 +1,47 @@
+"""FeatureExtractor: images to one feature map per cascade stage."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import ClassVar
+
+from torch import Tensor, nn
+
+from mvskit.config.component import ComponentConfig
+from mvskit.interfaces.component import Component, ComponentKind
+from mvskit.records import FeatureInfo
+
+
+class FeatureExtractor(nn.Module, Component, ABC):
+    """Extracts per-stage features from a batch of images.
+
+    Construction: ``Extractor(config, num_stages)``. After construction
+    :attr:`feature_info` lists, coarse to fine, the channels and stride of each stage's
+    output; assembly sizes every later component from it.
+
+    Contract of :meth:`forward`:
+        images :math:`(N, 3, H, W)` with ``H`` and ``W`` multiples of :attr:`size_multiple`
+        -> list of ``num_stages`` tensors :math:`(N, C_s, H / stride_s, W / stride_s)`,
+        coarse to fine. ``N`` is any number of images (the network passes views flattened
+        into the batch); each image's features depend on that image alone in eval mode.
+    """
+
+    kind: ClassVar[ComponentKind] = ComponentKind.FEATURE_EXTRACTOR
+
+    def __init__(self, config: ComponentConfig, num_stages: int) -> None:
+        super().__init__()
+        self.config = config
+        self.num_stages = num_stages
+
+    @property
+    @abstractmethod
+    def feature_info(self) -> list[FeatureInfo]:
+        """One entry per stage, coarse to fine."""
+
+    @property
+    def size_multiple(self) -> int:
+        """Input sizes must be multiples of this (default: the coarsest stride)."""
+        return max(info.stride for info in self.feature_info)
+
+    @abstractmethod
+    def forward(self, images: Tensor) -> list[Tensor]: ...

@@ -1,0 +1,40 @@
+"""Regularizer: a cost volume to per-hypothesis logits."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import ClassVar
+
+from torch import Tensor, nn
+
+from mvskit.config.component import ComponentConfig
+from mvskit.interfaces.component import Component, ComponentKind
+from mvskit.records import StageContext, StageSpec
+
+
+class Regularizer(nn.Module, Component, ABC):
+    """Regularizes one stage's cost volume.
+
+    Construction: ``Regularizer(config, spec)``; ``spec.cost_channels`` is the aggregator's
+    declared :attr:`~mvskit.interfaces.CostAggregator.out_channels`.
+
+    Contract of :meth:`forward`:
+        ``cost`` :math:`(B, G, D, h, w)` with ``G = spec.cost_channels``, ``ctx`` ->
+        logits :math:`(B, D, h, w)` (the network applies the softmax over D). ``h`` and
+        ``w`` must be multiples of :attr:`size_multiple`.
+    """
+
+    kind: ClassVar[ComponentKind] = ComponentKind.REGULARIZER
+
+    def __init__(self, config: ComponentConfig, spec: StageSpec) -> None:
+        super().__init__()
+        self.config = config
+        self.spec = spec
+
+    @property
+    def size_multiple(self) -> int:
+        """Stage maps must be multiples of this."""
+        return 1
+
+    @abstractmethod
+    def forward(self, cost: Tensor, ctx: StageContext) -> Tensor: ...

@@ -1,0 +1,309 @@
+"""Cascade network assembled from a config.
+
+Assembly builds the feature extractor, reads its declared per-stage channels and strides,
+and then, stage by stage, the sampler (which declares D), the aggregator (given the
+feature channels, D and what the previous aggregator shares) and the regularizer (given
+the aggregator's declared output channels). Context requirements (``requires``) are checked
+against what the previous stage provides before any forward pass, so incompatible
+combinations fail at assembly with both components named.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from mvskit.config import Config, ModelConfig, load_config
+from mvskit.config.choice import ComponentChoice
+from mvskit.geometry.camera import scale_intrinsics
+from mvskit.geometry.heads import HEADS, upsample_confidence
+from mvskit.geometry.warping import plane_sweep
+from mvskit.interfaces import CostAggregator, DepthSampler, FeatureExtractor, Regularizer
+from mvskit.interfaces.component import ComponentKind
+from mvskit.records import MVSBatch, MVSOutput, StageContext, StageOutput, StageSpec
+from mvskit.registry import Registry, get_registry
+
+ALWAYS_PROVIDED = frozenset(
+    {
+        "previous.depth",
+        "previous.prob",
+        "previous.hypotheses",
+        "previous.confidence",
+        "previous.logits",
+    }
+)
+
+
+class AssemblyError(ValueError):
+    """Components of a config do not fit together."""
+
+
+class CascadeMVSNet(nn.Module):
+    """A cascade MVS network: one feature extractor, per-stage sampler, aggregator and
+    regularizer, and a depth head.
+
+    ``forward(batch)`` returns :class:`~mvskit.records.MVSOutput`. :meth:`forward_stage`
+    runs a single stage, optionally on given hypotheses.
+
+    Attributes:
+        config: the resolved :class:`~mvskit.config.Config` the network was built from.
+        size_multiple: input sizes the components accept without padding.
+    """
+
+    def __init__(self, config: Config | ModelConfig, *, registry: Registry | None = None):
+        super().__init__()
+        registry = registry or get_registry()
+        if isinstance(config, ModelConfig):
+            config = Config(model=config)
+        self.config = config
+        model = config.model
+        S = model.num_stages
+        self.num_stages = S
+        self.head_name = model.head
+        self.head = HEADS[model.head]
+
+        self.feature: FeatureExtractor = _build(
+            registry, model.feature, "feature", None, lambda cls, cfg: cls(cfg, S)
+        )
+        infos = self.feature.feature_info
+        if len(infos) != S:
+            raise AssemblyError(
+                f"model.feature ({model.feature.name}) produces {len(infos)} "
+                f"stages but model.num_stages is {S}"
+            )
+        samplers, aggregators, regularizers = [], [], []
+        previous: StageSpec | None = None
+        provides: frozenset[str] = frozenset()
+        owners: dict[str, str] = {}
+        for s in range(S):
+            spec = StageSpec(
+                index=s,
+                num_stages=S,
+                stride=infos[s].stride,
+                feature_channels=infos[s].channels,
+                previous=previous,
+                previous_cost=aggregators[-1].cost_spec if aggregators else None,
+            )
+            sampler: DepthSampler = _build(
+                registry, model.sampler, "sampler", s, lambda cls, cfg, sp=spec: cls(cfg, sp)
+            )
+            spec = replace(spec, num_hypotheses=sampler.num_hypotheses)
+            aggregator: CostAggregator = _build(
+                registry, model.aggregator, "aggregator", s, lambda cls, cfg, sp=spec: cls(cfg, sp)
+            )
+            spec = replace(spec, cost_channels=aggregator.out_channels)
+            regularizer: Regularizer = _build(
+                registry,
+                model.regularizer,
+                "regularizer",
+                s,
+                lambda cls, cfg, sp=spec: cls(cfg, sp),
+            )
+            for slot, comp in (
+                ("sampler", sampler),
+                ("aggregator", aggregator),
+                ("regularizer", regularizer),
+            ):
+                _check_requires(s, slot, comp, provides, owners, previous is None)
+            samplers.append(sampler)
+            aggregators.append(aggregator)
+            regularizers.append(regularizer)
+            provides = ALWAYS_PROVIDED | {
+                f"previous.extras.{k}" for k in _provided(sampler, aggregator, regularizer)
+            }
+            owners = {"previous.cost": f"{model.aggregator.name} (stage {s + 1} aggregator)"}
+            if aggregator.cost_spec is not None:
+                provides = provides | {"previous.cost"}
+            previous = spec
+        self.samplers = nn.ModuleList(samplers)
+        self.aggregators = nn.ModuleList(aggregators)
+        self.regularizers = nn.ModuleList(regularizers)
+        multiple = self.feature.size_multiple
+        for s, reg in enumerate(regularizers):
+            multiple = math.lcm(multiple, infos[s].stride * reg.size_multiple)
+        self.size_multiple = multiple
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_config(
+        cls,
+        source: Any,
+        overrides: list[str] | tuple[str, ...] = (),
+        *,
+        registry: Registry | None = None,
+    ) -> CascadeMVSNet:
+        """Builds from a :class:`Config`, :class:`ModelConfig`, preset name, file path or
+        raw mapping."""
+        if isinstance(source, Config | ModelConfig) and not overrides:
+            return cls(source, registry=registry)
+        return cls(load_config(source, overrides, registry=registry), registry=registry)
+
+    @property
+    def strides(self) -> list[int]:
+        return [info.stride for info in self.feature.feature_info]
+
+    # ------------------------------------------------------------------ forward
+    def extract_features(self, images: Tensor) -> list[Tensor]:
+        """Per-stage features :math:`(B, V, C_s, h_s, w_s)` of :math:`(B, V, 3, H, W)`.
+
+        In eval mode, or with ``train_feature_batches: joint``, all views go through the
+        extractor in one batch; otherwise one call per view in view order, so each view has
+        its own BatchNorm statistics (as the official ICG-MVSNet and MVSTER training).
+        """
+        B, V = images.shape[:2]
+        if not self.training or self.config.model.train_feature_batches == "joint":
+            feats = self.feature(images.reshape(B * V, *images.shape[2:]))
+            return [f.view(B, V, *f.shape[1:]) for f in feats]
+        per_view = [self.feature(images[:, v]) for v in range(V)]
+        return [torch.stack([pv[s] for pv in per_view], dim=1) for s in range(self.num_stages)]
+
+    def stage_context(
+        self, stage: int, batch: MVSBatch, previous: StageOutput | None
+    ) -> StageContext:
+        stride = self.strides[stage]
+        H, W = batch.image_size
+        return StageContext(
+            index=stage,
+            stride=stride,
+            intrinsics=scale_intrinsics(batch.intrinsics, 1.0 / stride),
+            cam_from_world=batch.cam_from_world,
+            depth_range=batch.depth_range,
+            images=batch.images,
+            size=(-(-H // stride), -(-W // stride)),
+            previous=previous,
+        )
+
+    def forward_stage(
+        self, stage: int, features: Tensor, ctx: StageContext, hypotheses: Tensor | None = None
+    ) -> StageOutput:
+        """Runs one stage on its features :math:`(B, V, C, h, w)`.
+
+        Args:
+            hypotheses: optional :math:`(B, D, h, w)` to evaluate instead of the sampler's.
+        """
+        if hypotheses is None:
+            hypotheses = self.samplers[stage](ctx)
+        warped = plane_sweep(features[:, 1:], ctx.proj_src_from_ref, hypotheses)
+        agg = self.aggregators[stage](features[:, 0], warped, ctx)
+        del warped
+        logits = self.regularizers[stage](agg.volume, ctx)
+        prob = torch.softmax(logits, dim=1)
+        depth, confidence = self.head(prob, hypotheses)
+        shared = agg.shared.detach() if agg.shared is not None else None
+        return StageOutput(
+            depth=depth,
+            confidence=confidence,
+            prob=prob,
+            hypotheses=hypotheses,
+            cost=shared,
+            logits=logits,
+        )
+
+    def forward(self, batch: MVSBatch) -> MVSOutput:
+        H, W = batch.image_size
+        padded = self.pad_batch(batch)
+        features = self.extract_features(padded.images)
+        stages: list[StageOutput] = []
+        previous: StageOutput | None = None
+        for s in range(self.num_stages):
+            ctx = self.stage_context(s, padded, previous)
+            out = self.forward_stage(s, features[s], ctx)
+            features[s] = None  # type: ignore[call-overload]  # free as we go
+            stages.append(out)
+            previous = out.detached()
+        confidence = upsample_confidence(stages[-1].confidence, padded.image_size)
+        if padded is not batch:
+            stages = [_crop_stage(o, H, W, stride) for o, stride in zip(stages, self.strides)]
+            confidence = confidence[..., :H, :W]
+        return MVSOutput(stages=stages, depth=stages[-1].depth[..., :H, :W], confidence=confidence)
+
+    def pad_batch(self, batch: MVSBatch) -> MVSBatch:
+        """Pads images at the bottom and right (replicating the border) to
+        :attr:`size_multiple`; intrinsics are unchanged."""
+        H, W = batch.image_size
+        m = self.size_multiple
+        ph, pw = (-H) % m, (-W) % m
+        if not ph and not pw:
+            return batch
+        if not self.config.model.pad_to_multiple:
+            raise ValueError(
+                f"image size {H}x{W} is not a multiple of {m}, which this "
+                f"network needs (set model.pad_to_multiple: true to pad)"
+            )
+        B, V = batch.images.shape[:2]
+        images = F.pad(batch.images.reshape(B * V, 3, H, W), (0, pw, 0, ph), mode="replicate")
+        return replace(batch, images=images.reshape(B, V, 3, H + ph, W + pw), depth=None, mask=None)
+
+
+def _crop_stage(out: StageOutput, H: int, W: int, stride: int) -> StageOutput:
+    h, w = -(-H // stride), -(-W // stride)
+    cost = out.cost[..., :h, :w] if out.cost is not None else None
+    logits = out.logits[..., :h, :w] if out.logits is not None else None
+    return StageOutput(
+        depth=out.depth[..., :h, :w],
+        confidence=out.confidence[..., :h, :w],
+        prob=out.prob[..., :h, :w],
+        hypotheses=out.hypotheses[..., :h, :w],
+        cost=cost,
+        logits=logits,
+        extras={k: v[..., :h, :w] for k, v in out.extras.items()},
+    )
+
+
+def _build(
+    registry: Registry, choice: ComponentChoice, slot: str, stage: int | None, make: Any
+) -> Any:
+    kind = {
+        "feature": ComponentKind.FEATURE_EXTRACTOR,
+        "sampler": ComponentKind.DEPTH_SAMPLER,
+        "aggregator": ComponentKind.COST_AGGREGATOR,
+        "regularizer": ComponentKind.REGULARIZER,
+    }[slot]
+    entry = registry.get(kind, choice.name)
+    where = f"model.{slot} ({choice.name}" + (f", stage {stage + 1})" if stage is not None else ")")
+    try:
+        return make(entry.cls, choice.config(stage or 0))
+    except AssemblyError:
+        raise
+    except (ValueError, TypeError) as exc:
+        raise AssemblyError(f"{where}: {exc}") from exc
+
+
+def _provided(*components: Any) -> set[str]:
+    keys: set[str] = set()
+    for comp in components:
+        keys |= set(getattr(comp, "provides", ()))
+    return keys
+
+
+def _check_requires(
+    stage: int, slot: str, comp: Any, provides: frozenset[str], owners: dict[str, str], first: bool
+) -> None:
+    missing = sorted(set(comp.requires) - provides)
+    if not missing:
+        return
+    name = comp.component_name()
+    if first:
+        raise AssemblyError(
+            f"model.{slot} ({name}, stage {stage + 1}) needs "
+            f"{', '.join(missing)}, but stage 1 has no previous stage; "
+            f"configure it without that input at stage 1"
+        )
+    whom = "; ".join(
+        f"{m} is not provided" + (f" by {owners[m]}" if m in owners else "") for m in missing
+    )
+    raise AssemblyError(
+        f"model.{slot} ({name}, stage {stage + 1}) needs {', '.join(missing)}: {whom}"
+    )
+
+
+def build_network(
+    source: Any, overrides: list[str] | tuple[str, ...] = (), *, registry: Registry | None = None
+) -> CascadeMVSNet:
+    """Builds a network from a config object, preset name, YAML path or mapping."""
+    return CascadeMVSNet.from_config(source, overrides, registry=registry)

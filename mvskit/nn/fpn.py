@@ -1,0 +1,83 @@
+"""The four-level feature pyramid of the MVSNet cascade lineage (MVSTER, ICG-MVSNet).
+
+Bottom-up, with ``b`` the base width (CBR = conv-BN-ReLU, convs without bias):
+
+- ``conv0``: CBR 3->b k3, CBR b->b k3 (stride 1)
+- ``conv1``: CBR b->2b k5 s2 p2, 2 x CBR 2b->2b k3 (stride 2)
+- ``conv2``: CBR 2b->4b k5 s2 p2, 2 x CBR k3 (stride 4)
+- ``conv3``: CBR 4b->8b k5 s2 p2, 2 x CBR k3 (stride 8)
+
+Top-down at 8b channels: ``t = out1``-input ``c3``; then three times
+``t = up2(t) + lateral_k(inner_k(c))`` for ``c = c2, c1, c0``, where ``up2`` is bilinear x2
+with ``align_corners=True`` and ``inner_k`` a 1x1 conv with bias. ``lateral_k`` is the
+identity in the plain pyramid (ICG-MVSNet puts its Intra-View Fusion there). Outputs
+(convs without bias, no BN): ``out1`` 1x1 8b->8b at stride 8, ``out2..4`` 3x3 to 4b, 2b, b
+at strides 4, 2, 1.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from mvskit.nn.layers import ConvBnReLU2d
+
+
+class FPN4(nn.Module):
+    """Feature pyramid: images :math:`(N, 3, H, W)` -> four maps, coarse to fine, with
+    ``8b, 4b, 2b, b`` channels at strides 8, 4, 2, 1 (H, W multiples of 8)."""
+
+    def __init__(
+        self, base_channels: int = 8, lateral: Callable[[int], nn.Module] | None = None
+    ) -> None:
+        super().__init__()
+        b = base_channels
+        self.conv0 = nn.Sequential(ConvBnReLU2d(3, b, 3), ConvBnReLU2d(b, b, 3))
+        self.conv1 = nn.Sequential(
+            ConvBnReLU2d(b, 2 * b, 5, 2, 2),
+            ConvBnReLU2d(2 * b, 2 * b, 3),
+            ConvBnReLU2d(2 * b, 2 * b, 3),
+        )
+        self.conv2 = nn.Sequential(
+            ConvBnReLU2d(2 * b, 4 * b, 5, 2, 2),
+            ConvBnReLU2d(4 * b, 4 * b, 3),
+            ConvBnReLU2d(4 * b, 4 * b, 3),
+        )
+        self.conv3 = nn.Sequential(
+            ConvBnReLU2d(4 * b, 8 * b, 5, 2, 2),
+            ConvBnReLU2d(8 * b, 8 * b, 3),
+            ConvBnReLU2d(8 * b, 8 * b, 3),
+        )
+        top = 8 * b
+        self.inner1 = nn.Conv2d(4 * b, top, 1, bias=True)
+        self.inner2 = nn.Conv2d(2 * b, top, 1, bias=True)
+        self.inner3 = nn.Conv2d(b, top, 1, bias=True)
+        self.out1 = nn.Conv2d(top, 8 * b, 1, bias=False)
+        self.out2 = nn.Conv2d(top, 4 * b, 3, padding=1, bias=False)
+        self.out3 = nn.Conv2d(top, 2 * b, 3, padding=1, bias=False)
+        self.out4 = nn.Conv2d(top, b, 3, padding=1, bias=False)
+        self.lateral = nn.ModuleList(
+            [lateral(top) if lateral is not None else nn.Identity() for _ in range(3)]
+        )
+        self.channels = [8 * b, 4 * b, 2 * b, b]
+        self.strides = [8, 4, 2, 1]
+
+    def forward(self, images: Tensor) -> list[Tensor]:
+        c0 = self.conv0(images)
+        c1 = self.conv1(c0)
+        c2 = self.conv2(c1)
+        c3 = self.conv3(c2)
+        outs = [self.out1(c3)]
+        top = c3
+        for inner, lateral, out, skip in zip(
+            (self.inner1, self.inner2, self.inner3),
+            self.lateral,
+            (self.out2, self.out3, self.out4),
+            (c2, c1, c0),
+        ):
+            top = F.interpolate(top, scale_factor=2.0, mode="bilinear", align_corners=True)
+            top = top + lateral(inner(skip))
+            outs.append(out(top))
+        return outs

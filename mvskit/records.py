@@ -1,0 +1,257 @@
+"""Typed records passed between the pieces of a cascade network.
+
+Conventions (stated once for the whole project, see ``docs/conventions.md``):
+
+- View 0 is the reference; ``S = V - 1`` sources follow in the order the dataset gave.
+- ``intrinsics`` are 3x3 pinhole matrices in pixels of the array they belong to; integer
+  pixel coordinates are pixel centres.
+- ``cam_from_world`` is the 4x4 world-to-camera transform with OpenCV axes (x right, y down,
+  z forward). Relative transforms are named ``<to>_from_<from>``.
+- Depth is metric z-depth in the dataset unit (DTU: mm).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+from functools import cached_property
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from mvskit.shapes import ShapeChecker
+
+
+def _map_tensors(obj: Any, fn: Any) -> Any:
+    if isinstance(obj, Tensor):
+        return fn(obj)
+    if isinstance(obj, dict):
+        return {k: _map_tensors(v, fn) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return type(obj)(_map_tensors(v, fn) for v in obj)
+    return obj
+
+
+@dataclass
+class MVSBatch:
+    """A batch of multi-view samples.
+
+    Attributes:
+        images: :math:`(B, V, 3, H, W)` RGB in [0, 1]; view 0 is the reference.
+        intrinsics: :math:`(B, V, 3, 3)` pixel intrinsics at the image resolution (H, W).
+        cam_from_world: :math:`(B, V, 4, 4)` world-to-camera transforms.
+        depth_range: :math:`(B, 2)` ``[near, far]`` depth of the reference view.
+        depth: optional :math:`(B, H, W)` ground-truth z-depth of the reference view.
+        mask: optional :math:`(B, H, W)` boolean validity of ``depth``.
+        meta: free-form per-batch information (scan names, view ids, ...).
+    """
+
+    images: Tensor
+    intrinsics: Tensor
+    cam_from_world: Tensor
+    depth_range: Tensor
+    depth: Tensor | None = None
+    mask: Tensor | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        chk = ShapeChecker()
+        chk.check(self.images, "MVSBatch.images", ("B", "V", 3, "H", "W"))
+        chk.check(self.intrinsics, "MVSBatch.intrinsics", ("B", "V", 3, 3))
+        chk.check(self.cam_from_world, "MVSBatch.cam_from_world", ("B", "V", 4, 4))
+        chk.check(self.depth_range, "MVSBatch.depth_range", ("B", 2))
+        if self.depth is not None:
+            chk.check(self.depth, "MVSBatch.depth", ("B", "H", "W"))
+        if self.mask is not None:
+            chk.check(self.mask, "MVSBatch.mask", ("B", "H", "W"))
+        if chk["V"] < 2:
+            raise ValueError(
+                f"MVSBatch needs a reference and at least one source view, got V={chk['V']}"
+            )
+
+    @property
+    def batch_size(self) -> int:
+        return int(self.images.shape[0])
+
+    @property
+    def num_views(self) -> int:
+        return int(self.images.shape[1])
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """``(H, W)`` of the images."""
+        return int(self.images.shape[-2]), int(self.images.shape[-1])
+
+    def to(
+        self, device: torch.device | str | None = None, dtype: torch.dtype | None = None
+    ) -> MVSBatch:
+        """Moves every tensor; ``dtype`` applies to floating-point tensors only."""
+
+        def move(t: Tensor) -> Tensor:
+            if dtype is not None and t.is_floating_point():
+                return t.to(device=device, dtype=dtype)
+            return t.to(device=device)
+
+        values = {f.name: _map_tensors(getattr(self, f.name), move) for f in fields(self)}
+        return MVSBatch(**values)
+
+    def select_views(self, order: list[int]) -> MVSBatch:
+        """Returns the batch with its views reordered or subset (``order[0]`` becomes the
+        reference)."""
+        idx = torch.as_tensor(order, device=self.images.device)
+        return replace(
+            self,
+            images=self.images.index_select(1, idx),
+            intrinsics=self.intrinsics.index_select(1, idx),
+            cam_from_world=self.cam_from_world.index_select(1, idx),
+        )
+
+
+@dataclass(frozen=True)
+class FeatureInfo:
+    """What a feature extractor produces at one stage: channels and stride w.r.t. the image."""
+
+    channels: int
+    stride: int
+
+
+@dataclass(frozen=True)
+class CostSpec:
+    """Shape of a cost volume a stage shares with later stages: :math:`(B, G, D, h, w)`."""
+
+    channels: int
+    num_hypotheses: int
+
+
+@dataclass(frozen=True)
+class StageSpec:
+    """Static description of one stage, handed to every stage component at construction.
+
+    Assembly fills it progressively: the sampler sees ``num_hypotheses`` from its own
+    config; the aggregator additionally sees ``previous_cost``; the regularizer also sees
+    ``cost_channels`` (the aggregator's declared output channels). ``index`` is for messages
+    and naming only: components must not branch on it.
+    """
+
+    index: int
+    num_stages: int
+    stride: int
+    feature_channels: int
+    num_hypotheses: int = 0
+    previous: StageSpec | None = None
+    previous_cost: CostSpec | None = None
+    cost_channels: int = 0
+
+    @property
+    def is_first(self) -> bool:
+        return self.previous is None
+
+
+@dataclass
+class StageOutput:
+    """What one cascade stage returns.
+
+    Attributes:
+        depth: :math:`(B, h, w)` depth chosen by the depth head.
+        confidence: :math:`(B, h, w)` probability of the chosen hypothesis (max over D).
+        prob: :math:`(B, D, h, w)` softmax probabilities over hypotheses.
+        hypotheses: :math:`(B, D, h, w)` depth hypotheses the stage evaluated.
+        cost: :math:`(B, G, D, h, w)` the matching-cost volume the aggregator shares with the
+            next stage (detached), or ``None`` when it shares nothing.
+        logits: :math:`(B, D, h, w)` regularizer output before the softmax.
+        extras: component-specific tensors, e.g. a filtered depth.
+    """
+
+    depth: Tensor
+    confidence: Tensor
+    prob: Tensor
+    hypotheses: Tensor
+    cost: Tensor | None = None
+    logits: Tensor | None = None
+    extras: dict[str, Tensor] = field(default_factory=dict)
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return int(self.depth.shape[-2]), int(self.depth.shape[-1])
+
+    def detached(self) -> StageOutput:
+        """A copy whose tensors carry no gradient (what later stages see)."""
+        return StageOutput(
+            **{f.name: _map_tensors(getattr(self, f.name), Tensor.detach) for f in fields(self)}
+        )
+
+
+@dataclass
+class MVSOutput:
+    """What a cascade network returns: every stage, plus the final depth at image size.
+
+    Attributes:
+        stages: the stage outputs, coarse to fine.
+        depth: :math:`(B, H, W)` final depth (the last stage, cropped to the input size).
+        confidence: :math:`(B, H, W)` final confidence, upsampled to the input size.
+    """
+
+    stages: list[StageOutput]
+    depth: Tensor
+    confidence: Tensor
+
+
+@dataclass
+class StageContext:
+    """Everything a stage component may read about the current stage.
+
+    Attributes:
+        index: position of the stage in the cascade (for messages only; never branch on it).
+        stride: stage resolution relative to the image.
+        intrinsics: :math:`(B, V, 3, 3)` intrinsics scaled to the stage resolution.
+        cam_from_world: :math:`(B, V, 4, 4)`.
+        depth_range: :math:`(B, 2)` ``[near, far]``.
+        images: :math:`(B, V, 3, H, W)` full-resolution images.
+        size: ``(h, w)`` of the stage's maps.
+        previous: the previous stage's output (detached), ``None`` at the first stage.
+    """
+
+    index: int
+    stride: int
+    intrinsics: Tensor
+    cam_from_world: Tensor
+    depth_range: Tensor
+    images: Tensor
+    size: tuple[int, int]
+    previous: StageOutput | None = None
+
+    @cached_property
+    def proj_src_from_ref(self) -> Tensor:
+        """:math:`(B, S, 4, 4)` maps ``(x z, y z, z, 1)`` of a reference pixel at depth z to
+        the same for the source: ``P_src @ inverse(P_ref)`` with ``P = [K E_3x4; 0 0 0 1]``."""
+        from mvskit.geometry.camera import projection_matrix, relative_projection
+
+        proj = projection_matrix(self.intrinsics, self.cam_from_world)
+        return relative_projection(proj[:, :1], proj[:, 1:])
+
+    @cached_property
+    def src_from_ref(self) -> Tensor:
+        """:math:`(B, S, 4, 4)` metric transforms from the reference camera to each source."""
+        from mvskit.geometry.camera import relative_pose
+
+        return relative_pose(self.cam_from_world[:, :1], self.cam_from_world[:, 1:])
+
+    @cached_property
+    def ref_image(self) -> Tensor:
+        """:math:`(B, 3, h, w)` reference image at the stage resolution (bilinear,
+        ``align_corners=False``, no antialiasing; identity at stride 1)."""
+        ref = self.images[:, 0]
+        if self.stride == 1:
+            return ref
+        return F.interpolate(
+            ref, scale_factor=1.0 / self.stride, mode="bilinear", align_corners=False
+        )
+
+    @property
+    def batch_size(self) -> int:
+        return int(self.images.shape[0])
+
+    @property
+    def num_sources(self) -> int:
+        return int(self.images.shape[1]) - 1

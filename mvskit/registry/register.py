@@ -1,0 +1,127 @@
+"""The object a plugin's ``mvskit_register`` hook receives."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib.abc import Traversable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from mvskit.interfaces.component import Component, ComponentKind
+from mvskit.registry.errors import DuplicateComponentError, InvalidComponentError
+
+if TYPE_CHECKING:
+    from mvskit.registry.manager import Registry
+
+NAME_PATTERN = re.compile(r"^[a-z][a-z0-9_]*\.[a-z][a-z0-9_]*$")
+
+
+@dataclass
+class PluginInfo:
+    """A loaded (or failed) plugin: its entry point and distribution."""
+
+    name: str
+    value: str
+    distribution: str
+    version: str
+    error: str | None = None
+    cause: BaseException | None = field(default=None, repr=False)
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+    def describe(self) -> str:
+        return f"{self.name} ({self.distribution} {self.version})"
+
+
+@dataclass
+class ComponentEntry:
+    """A registered component."""
+
+    name: str
+    kind: ComponentKind
+    cls: type[Component]
+    plugin: PluginInfo
+
+    @property
+    def config_class(self) -> Any:
+        return self.cls.Config
+
+    def schema(self) -> dict[str, Any]:
+        return dict(self.cls.Config.model_json_schema())
+
+    @property
+    def summary(self) -> str:
+        doc = (self.cls.__doc__ or "").strip().splitlines()
+        return doc[0] if doc else ""
+
+
+@dataclass
+class ConverterEntry:
+    """A checkpoint converter: ``fn(checkpoint_dict) -> (config_dict, state_dict)``."""
+
+    name: str
+    fn: Callable[[dict[str, Any]], tuple[dict[str, Any], dict[str, Any]]]
+    description: str
+    plugin: PluginInfo
+
+
+class Register:
+    """Collects what one plugin registers; bound to that plugin for attribution."""
+
+    def __init__(self, registry: Registry, plugin: PluginInfo) -> None:
+        self._registry = registry
+        self.plugin = plugin
+
+    def component(self, cls: type[Component]) -> type[Component]:
+        """Registers a component class (usable as a decorator)."""
+        kind = getattr(cls, "kind", None)
+        if not isinstance(kind, ComponentKind):
+            raise InvalidComponentError(
+                f"{cls.__qualname__} does not implement one of the mvskit interfaces "
+                f"(FeatureExtractor, DepthSampler, CostAggregator, Regularizer, Fuser, Loss)"
+            )
+        if getattr(cls, "__abstractmethods__", None):
+            missing = ", ".join(sorted(cls.__abstractmethods__))
+            raise InvalidComponentError(
+                f"{cls.__qualname__} leaves abstract methods unimplemented: {missing}"
+            )
+        try:
+            name = cls.component_name()
+        except (AttributeError, TypeError) as exc:
+            raise InvalidComponentError(f"{cls.__qualname__}: {exc}") from exc
+        if not NAME_PATTERN.match(name):
+            raise InvalidComponentError(
+                f"component name {name!r} of {cls.__qualname__} must be namespaced as "
+                f"'<namespace>.<name>' in lower case, e.g. 'icg.cva'"
+            )
+        existing = self._registry._components.get(name)
+        if existing is not None:
+            raise DuplicateComponentError(
+                f"component {name!r} is registered twice: by {existing.plugin.distribution} "
+                f"{existing.plugin.version} (plugin {existing.plugin.name!r}, "
+                f"{existing.cls.__module__}.{existing.cls.__qualname__}) and by "
+                f"{self.plugin.distribution} {self.plugin.version} (plugin "
+                f"{self.plugin.name!r}, {cls.__module__}.{cls.__qualname__})"
+            )
+        self._registry._components[name] = ComponentEntry(name, kind, cls, self.plugin)
+        return cls
+
+    def presets(self, directory: Traversable | Path) -> None:
+        """Registers a directory of ``<name>.yaml`` preset configs."""
+        self._registry._preset_dirs.append((directory, self.plugin))
+
+    def converter(
+        self, name: str, fn: Callable[[dict[str, Any]], tuple[dict, dict]], description: str = ""
+    ) -> None:
+        """Registers a checkpoint converter selected by ``mvskit convert --from NAME``."""
+        existing = self._registry._converters.get(name)
+        if existing is not None:
+            raise DuplicateComponentError(
+                f"converter {name!r} is registered twice: by {existing.plugin.distribution} "
+                f"and by {self.plugin.distribution}"
+            )
+        self._registry._converters[name] = ConverterEntry(name, fn, description, self.plugin)

@@ -1,0 +1,1 @@
+"""Baseline components for mvskit."""

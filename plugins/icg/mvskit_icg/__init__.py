@@ -1,0 +1,1 @@
+"""ICG-MVSNet components for mvskit."""

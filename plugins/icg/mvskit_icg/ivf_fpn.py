@@ -1,0 +1,59 @@
+"""``icg.ivf_fpn``: the FPN with Intra-View Fusion on its lateral branches.
+
+Intra-View Fusion is coordinate attention (Hou et al., 2021): for a lateral map ``x`` of
+``C`` channels, the row means and column means are concatenated, reduced by a 1x1 conv
+with bias to ``m`` channels, batch-normalised and passed through h-swish, split back, and
+turned by two 1x1 convs with bias and a sigmoid into per-row and per-column gates;
+``out = x * a_w * a_h`` with no residual. It is applied to the three lateral branches of
+the pyramid (strides 4, 2, 1), not to the coarsest level. ``timm``'s ``CoordAttn`` with
+``rd_channels=m``, ``bias=True`` and ``act_layer=nn.Hardswish`` is exactly this block.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Literal
+
+from pydantic import Field
+from timm.layers.coord_attn import CoordAttn
+from torch import nn
+
+from mvskit.components import FPN
+from mvskit.config import ComponentConfig
+
+
+def intra_view_fusion(channels: int, reduced: int) -> nn.Module:
+    """The Intra-View Fusion block on ``channels`` channels with bottleneck ``reduced``."""
+    return CoordAttn(
+        channels,
+        rd_channels=reduced,
+        bias=True,
+        act_layer=nn.Hardswish,
+        norm_layer=nn.BatchNorm2d,
+        gate_layer="sigmoid",
+        has_skip=False,
+    )
+
+
+class IntraViewFusionFPN(FPN):
+    """FPN whose lateral branches pass through Intra-View Fusion (coordinate attention)."""
+
+    class Config(ComponentConfig):
+        type: Literal["icg.ivf_fpn"] = "icg.ivf_fpn"
+        base_channels: int = Field(8, ge=1, description="width b of the finest level")
+        reduction: int = Field(
+            32,
+            ge=1,
+            description="attention bottleneck is "
+            "max(min_reduced_channels, 8b / reduction) channels",
+        )
+        min_reduced_channels: int = Field(8, ge=1)
+
+    def lateral_factory(self, config: ComponentConfig) -> Callable[[int], nn.Module]:
+        assert isinstance(config, IntraViewFusionFPN.Config)
+
+        def make(channels: int) -> nn.Module:
+            reduced = max(config.min_reduced_channels, channels // config.reduction)
+            return intra_view_fusion(channels, reduced)
+
+        return make

@@ -1,0 +1,22 @@
+"""Registration of the ICG-MVSNet components (entry point ``icg``)."""
+
+from __future__ import annotations
+
+from importlib import resources
+
+from mvskit.registry import Register, hookimpl
+from mvskit_icg.convert import convert_official
+from mvskit_icg.cva import CrossViewAggregation
+from mvskit_icg.ivf_fpn import IntraViewFusionFPN
+
+
+@hookimpl
+def mvskit_register(register: Register) -> None:
+    register.component(IntraViewFusionFPN)
+    register.component(CrossViewAggregation)
+    register.presets(resources.files("mvskit_icg") / "presets")
+    register.converter(
+        "icg-official",
+        convert_official,
+        "official ICG-MVSNet checkpoint (YuhsiHu/ICG-MVSNet, train_dtu.py)",
+    )

@@ -1,0 +1,34 @@
+"""Parity tests compare against fixtures made by the official implementations.
+
+The fixture root is ``$MVSKIT_REFERENCE_DIR`` (default ``../shared/reference`` relative to
+the repository root). Every size is read from the fixture files, so any fixture folder of
+the same layout can be dropped in.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def reference_root() -> Path:
+    root = Path(os.environ.get("MVSKIT_REFERENCE_DIR", "../shared/reference"))
+    return root if root.is_absolute() else (REPO_ROOT / root).resolve()
+
+
+def fixture_dir(name: str) -> Path:
+    """The fixture folder ``name`` under the reference root; skips when it is absent."""
+    path = reference_root() / name
+    if not path.is_dir():
+        pytest.skip(f"reference fixture {path} not present (set MVSKIT_REFERENCE_DIR)")
+    return path
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        if "tests/parity" in str(item.fspath):
+            item.add_marker(pytest.mark.parity)
