@@ -25,7 +25,14 @@ from mvskit.geometry.heads import HEADS, upsample_confidence
 from mvskit.geometry.warping import plane_sweep
 from mvskit.interfaces import CostAggregator, DepthSampler, FeatureExtractor, Regularizer
 from mvskit.interfaces.component import ComponentKind
-from mvskit.records import MVSBatch, MVSOutput, StageContext, StageOutput, StageSpec
+from mvskit.records import (
+    MVSBatch,
+    MVSOutput,
+    SharedModules,
+    StageContext,
+    StageOutput,
+    StageSpec,
+)
 from mvskit.registry import Registry, get_registry
 
 ALWAYS_PROVIDED = frozenset(
@@ -76,6 +83,7 @@ class CascadeMVSNet(nn.Module):
                 f"model.feature ({model.feature.name}) produces {len(infos)} "
                 f"stages but model.num_stages is {S}"
             )
+        self.shared = SharedModules()
         samplers, aggregators, regularizers = [], [], []
         previous: StageSpec | None = None
         provides: frozenset[str] = frozenset()
@@ -88,6 +96,7 @@ class CascadeMVSNet(nn.Module):
                 feature_channels=infos[s].channels,
                 previous=previous,
                 previous_cost=aggregators[-1].cost_spec if aggregators else None,
+                shared=self.shared,
             )
             sampler: DepthSampler = _build(
                 registry, model.sampler, "sampler", s, lambda cls, cfg, sp=spec: cls(cfg, sp)

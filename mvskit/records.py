@@ -12,13 +12,14 @@ Conventions (stated once for the whole project, see ``docs/conventions.md``):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 from typing import Any
 
 import torch
 import torch.nn.functional as F
-from torch import Tensor
+from torch import Tensor, nn
 
 from mvskit.shapes import ShapeChecker
 
@@ -142,10 +143,54 @@ class StageSpec:
     previous: StageSpec | None = None
     previous_cost: CostSpec | None = None
     cost_channels: int = 0
+    shared: SharedModules | None = field(default=None, compare=False, repr=False)
 
     @property
     def is_first(self) -> bool:
         return self.previous is None
+
+    def shared_module(self, key: str, factory: Callable[[], nn.Module]) -> nn.Module:
+        """A module shared by every component instance asking for the same ``key``.
+
+        The first call builds it with ``factory``; the network owns it (state-dict prefix
+        ``shared.<key>.``), so instances must keep it without registering it as their own
+        submodule (see :class:`SharedModules`).
+        """
+        if self.shared is None:
+            raise RuntimeError(
+                "this StageSpec has no shared-module store (build components through CascadeMVSNet)"
+            )
+        return self.shared.get(key, factory)
+
+
+class SharedModules(nn.ModuleDict):
+    """Modules shared across stages, owned by the network under ``shared.<key>``.
+
+    A component stores what :meth:`get` returns through :func:`hold_shared`, which keeps a
+    reference without registering a second copy in the state dict.
+    """
+
+    def get(self, key: str, factory: Callable[[], nn.Module]) -> nn.Module:  # type: ignore[override]
+        if key not in self:
+            self[key] = factory()
+        return self[key]
+
+
+class _Held:
+    """Holds a module reference invisibly to ``nn.Module`` registration."""
+
+    def __init__(self, module: nn.Module) -> None:
+        self.module = module
+
+
+def hold_shared(owner: nn.Module, name: str, module: nn.Module) -> None:
+    """Makes ``owner.<name>`` return ``module`` without adding it to ``owner``'s state."""
+    object.__setattr__(owner, f"_held_{name}", _Held(module))
+
+
+def held(owner: nn.Module, name: str) -> nn.Module:
+    """The module stored with :func:`hold_shared`."""
+    return object.__getattribute__(owner, f"_held_{name}").module
 
 
 @dataclass

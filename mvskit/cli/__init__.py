@@ -19,8 +19,10 @@ def build_parser() -> argparse.ArgumentParser:
     from mvskit import __version__
 
     parser = argparse.ArgumentParser(
-        prog="mvskit", description="Modular cascade multi-view stereo: build, train, run, "
-        "fuse and evaluate networks assembled from plugin components.")
+        prog="mvskit",
+        description="Modular cascade multi-view stereo: build, train, run, "
+        "fuse and evaluate networks assembled from plugin components.",
+    )
     parser.add_argument("--version", action="version", version=f"mvskit {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True

@@ -16,8 +16,10 @@ def show(args: argparse.Namespace) -> int:
 
 
 def presets(args: argparse.Namespace) -> int:
-    rows = [(name, plugin.distribution, str(path)) for name, (path, plugin)
-            in sorted(get_registry().presets().items())]
+    rows = [
+        (name, plugin.distribution, str(path))
+        for name, (path, plugin) in sorted(get_registry().presets().items())
+    ]
     print_table(rows, ("preset", "distribution", "file"))
     return 0
 
@@ -26,8 +28,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser("config", help="show resolved configs and list presets")
     actions = parser.add_subparsers(dest="action", metavar="ACTION")
     actions.required = True
-    s = add_command(actions, "show", show, "print the resolved config (base chain, overrides "
-                    "and defaults applied)")
+    s = add_command(
+        actions,
+        "show",
+        show,
+        "print the resolved config (base chain, overrides and defaults applied)",
+    )
     s.add_argument("config", help="config file or preset name")
     add_overrides(s)
     add_command(actions, "presets", presets, "list presets shipped by installed plugins")

@@ -13,18 +13,37 @@ from mvskit.registry import get_registry
 def plugins(args: argparse.Namespace) -> int:
     reg = get_registry()
     if args.json:
-        print_json([{"name": p.name, "entry_point": p.value, "distribution": p.distribution,
-                     "version": p.version, "status": "loaded" if p.ok else "failed",
-                     "error": p.error} for p in reg.plugins + reg.disabled])
+        print_json(
+            [
+                {
+                    "name": p.name,
+                    "entry_point": p.value,
+                    "distribution": p.distribution,
+                    "version": p.version,
+                    "status": "loaded" if p.ok else "failed",
+                    "error": p.error,
+                }
+                for p in reg.plugins + reg.disabled
+            ]
+        )
         return 0
     rows = []
     for p in reg.plugins:
         count = sum(1 for e in reg.components() if e.plugin is p)
-        rows.append((p.name, p.distribution, p.version, "loaded" if p.ok else "FAILED",
-                     count, p.value if p.ok else p.error))
+        rows.append(
+            (
+                p.name,
+                p.distribution,
+                p.version,
+                "loaded" if p.ok else "FAILED",
+                count,
+                p.value if p.ok else p.error,
+            )
+        )
     rows += [(p.name, p.distribution, p.version, "disabled", 0, p.value) for p in reg.disabled]
-    print_table(rows, ("plugin", "distribution", "version", "status", "components",
-                       "entry point / error"))
+    print_table(
+        rows, ("plugin", "distribution", "version", "status", "components", "entry point / error")
+    )
     return 1 if reg.failed_plugins else 0
 
 
@@ -32,18 +51,34 @@ def components(args: argparse.Namespace) -> int:
     reg = get_registry()
     entries = reg.components(args.kind)
     if args.json or args.schema:
-        print_json([{"name": e.name, "kind": e.kind.value, "distribution": e.plugin.distribution,
-                     "version": e.plugin.version, "summary": e.summary, "schema": e.schema()}
-                    for e in entries])
+        print_json(
+            [
+                {
+                    "name": e.name,
+                    "kind": e.kind.value,
+                    "distribution": e.plugin.distribution,
+                    "version": e.plugin.version,
+                    "summary": e.summary,
+                    "schema": e.schema(),
+                }
+                for e in entries
+            ]
+        )
         return 0
-    print_table([(e.name, e.kind.value, e.plugin.distribution, e.plugin.version, e.summary)
-                 for e in entries], ("name", "kind", "distribution", "version", "summary"))
+    print_table(
+        [
+            (e.name, e.kind.value, e.plugin.distribution, e.plugin.version, e.summary)
+            for e in entries
+        ],
+        ("name", "kind", "distribution", "version", "summary"),
+    )
     if entries:
         print()
         for e in entries:
             props = e.schema().get("properties", {})
-            settings = ", ".join(f"{k}={json.dumps(v.get('default'))}"
-                                 for k, v in props.items() if k != "type")
+            settings = ", ".join(
+                f"{k}={json.dumps(v.get('default'))}" for k, v in props.items() if k != "type"
+            )
             print(f"{e.name}: {settings or '(no settings)'}")
     return 0
 
@@ -51,8 +86,12 @@ def components(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction) -> None:
     p = add_command(sub, "plugins", plugins, "list installed plugins with versions and status")
     p.add_argument("--json", action="store_true", help="machine-readable output")
-    c = add_command(sub, "components", components,
-                    "list registered components with their distribution and config schema")
+    c = add_command(
+        sub,
+        "components",
+        components,
+        "list registered components with their distribution and config schema",
+    )
     c.add_argument("--kind", choices=[k.value for k in ComponentKind], help="only this kind")
     c.add_argument("--json", action="store_true", help="machine-readable output")
     c.add_argument("--schema", action="store_true", help="include full JSON schemas (JSON)")

@@ -19,8 +19,14 @@ class CLIError(Exception):
 
 #: Exceptions whose message is the whole story for a user.
 USER_ERRORS: tuple[type[BaseException], ...] = (
-    CLIError, ConfigError, CheckpointError, RegistryError, FileNotFoundError,
-    NotADirectoryError, ValueError)
+    CLIError,
+    ConfigError,
+    CheckpointError,
+    RegistryError,
+    FileNotFoundError,
+    NotADirectoryError,
+    ValueError,
+)
 
 
 def run_command(args: argparse.Namespace) -> int:
@@ -32,17 +38,27 @@ def run_command(args: argparse.Namespace) -> int:
         return 2
 
 
-def add_command(sub: Any, name: str, handler: Callable[[argparse.Namespace], int | None],
-                help: str, description: str | None = None) -> argparse.ArgumentParser:
+def add_command(
+    sub: Any,
+    name: str,
+    handler: Callable[[argparse.Namespace], int | None],
+    help: str,
+    description: str | None = None,
+) -> argparse.ArgumentParser:
     parser = sub.add_parser(name, help=help, description=description or help)
     parser.set_defaults(handler=handler)
     return parser
 
 
 def add_overrides(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--set", dest="overrides", action="append", default=[],
-                        metavar="KEY=VALUE",
-                        help="override a config value (dotted key, YAML value); repeatable")
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config value (dotted key, YAML value); repeatable",
+    )
 
 
 def print_table(rows: Sequence[Sequence[Any]], header: Sequence[str]) -> None:

@@ -85,13 +85,17 @@ class Config(BaseModel):
     description: str | None = None
     model: ModelConfig
     loss: Choice | None = None
+    fusion: Choice | None = None
 
     @model_validator(mode="before")
     @classmethod
-    def _resolve_loss(cls, data: Any, info: ValidationInfo) -> Any:
-        if isinstance(data, dict) and data.get("loss") is not None:
-            data = dict(data)
-            data["loss"] = ComponentChoice.parse(
-                data["loss"], ComponentKind.LOSS, where="loss", registry=_registry(info)
-            )
+    def _resolve_components(cls, data: Any, info: ValidationInfo) -> Any:
+        if not isinstance(data, dict):
+            return data
+        data = dict(data)
+        for key, kind in (("loss", ComponentKind.LOSS), ("fusion", ComponentKind.FUSER)):
+            if data.get(key) is not None:
+                data[key] = ComponentChoice.parse(
+                    data[key], kind, where=key, registry=_registry(info)
+                )
         return data

@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 from enum import StrEnum
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 from mvskit.config.component import ComponentConfig
+
+if TYPE_CHECKING:
+    from torch import Tensor
+
+    from mvskit.records import StageContext, StageOutput
 
 
 class ComponentKind(StrEnum):
@@ -34,6 +39,18 @@ class Component:
     #: always-present ones. Values: ``"previous.cost"``, ``"previous.prob"``,
     #: ``"previous.extras.<key>"``. Assembly checks them before any forward pass.
     requires: frozenset[str] = frozenset()
+
+    #: Keys this component adds to :attr:`StageOutput.extras` through :meth:`stage_extras`;
+    #: later stages may require them as ``"previous.extras.<key>"``.
+    provides: frozenset[str] = frozenset()
+
+    def stage_extras(self, output: StageOutput, ctx: StageContext) -> dict[str, Tensor]:
+        """Extra per-stage tensors computed after the depth head (default: none).
+
+        Called for the stage's sampler, aggregator and regularizer, in that order; the
+        result is merged into ``output.extras``. Must return exactly :attr:`provides`.
+        """
+        return {}
 
     @classmethod
     def component_name(cls) -> str:
