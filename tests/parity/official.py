@@ -7,7 +7,6 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-import torch
 from torch import Tensor
 
 from mvskit import MVSBatch
@@ -24,9 +23,12 @@ def batch_from_official(inputs: dict) -> MVSBatch:
     Only the first and last depth values matter to the official models."""
     keys = stage_keys(inputs["proj_matrices"])
     finest = inputs["proj_matrices"][keys[-1]]
-    return MVSBatch(images=inputs["imgs"], intrinsics=finest[:, :, 1, :3, :3].clone(),
-                    cam_from_world=finest[:, :, 0].clone(),
-                    depth_range=inputs["depth_values"][:, [0, -1]].clone())
+    return MVSBatch(
+        images=inputs["imgs"],
+        intrinsics=finest[:, :, 1, :3, :3].clone(),
+        cam_from_world=finest[:, :, 0].clone(),
+        depth_range=inputs["depth_values"][:, [0, -1]].clone(),
+    )
 
 
 @dataclass(frozen=True)
@@ -40,9 +42,12 @@ class Tolerance:
 
 #: The comparison table of ``icg_mvsnet/README.md``, used where a README has no table.
 DEFAULT_TOLERANCES = {
-    "depth": Tolerance(1e-3, 1e-5), "hypo_depth": Tolerance(1e-3, 1e-5),
-    "inverse_min_depth": Tolerance(1e-9, 1e-5), "inverse_max_depth": Tolerance(1e-9, 1e-5),
-    "attn_weight": Tolerance(1e-6, 1e-5), "photometric_confidence": Tolerance(1e-6, 1e-5),
+    "depth": Tolerance(1e-3, 1e-5),
+    "hypo_depth": Tolerance(1e-3, 1e-5),
+    "inverse_min_depth": Tolerance(1e-9, 1e-5),
+    "inverse_max_depth": Tolerance(1e-9, 1e-5),
+    "attn_weight": Tolerance(1e-6, 1e-5),
+    "photometric_confidence": Tolerance(1e-6, 1e-5),
     "coarse_cost": Tolerance(1e-7, 1e-4),
 }
 

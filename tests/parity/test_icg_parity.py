@@ -40,13 +40,16 @@ class Fixture:
         load = lambda name: torch.load(folder / name, map_location="cpu", weights_only=True)  # noqa: E731
         self.inputs = load("inputs.pt")
         self.outputs = load("outputs.pt")
-        self.intermediates = load("intermediates.pt") if (folder / "intermediates.pt").is_file() else None
+        self.intermediates = (
+            load("intermediates.pt") if (folder / "intermediates.pt").is_file() else None
+        )
         self.state = load("checkpoint.pth")["model"]
         self.keys = stage_keys(self.inputs["proj_matrices"])
         self.tol = readme_tolerances(folder)
         self.batch = batch_from_official(self.inputs)
-        out, _ = convert_checkpoint("icg-official", folder / "checkpoint.pth", tmp / "icg.ckpt",
-                                    overrides=self.overrides())
+        out, _ = convert_checkpoint(
+            "icg-official", folder / "checkpoint.pth", tmp / "icg.ckpt", overrides=self.overrides()
+        )
         self.network = mvskit.load_network(out)
         first = self.outputs[self.keys[0]]["attn_weight"]
         self.near_uniform = first.max(1).values.mean().item() < 1.5 / first.shape[1]
@@ -60,9 +63,13 @@ class Fixture:
         G.append(reg_in[-1] - 2)
         base = [self.state[f"reg.{s}.conv0.conv.weight"].shape[0] for s in range(S)]
         fpn = self.state["feature.conv0.0.conv.weight"].shape[0]
-        return [f"model.num_stages={S}", f"model.sampler.num_hypotheses={D}",
-                f"model.aggregator.groups={G}", f"model.regularizer.base_channels={base}",
-                f"model.feature.base_channels={fpn}"]
+        return [
+            f"model.num_stages={S}",
+            f"model.sampler.num_hypotheses={D}",
+            f"model.aggregator.groups={G}",
+            f"model.regularizer.base_channels={base}",
+            f"model.feature.base_channels={fpn}",
+        ]
 
 
 @pytest.fixture(scope="module", params=FIXTURES)
@@ -79,9 +86,11 @@ def _check(name: str, mine: torch.Tensor, ref: torch.Tensor, tol, allowed: float
     bad = tol.failing(mine, ref)
     frac = bad.float().mean().item()
     worst = (mine.double() - ref.double()).abs().max().item()
-    assert frac <= allowed, (f"{name}: {bad.sum().item()} of {bad.numel()} elements "
-                             f"({frac:.3%}) outside atol {tol.atol} rtol {tol.rtol} "
-                             f"(allowed {allowed:.1%}); max abs error {worst:.3e}")
+    assert frac <= allowed, (
+        f"{name}: {bad.sum().item()} of {bad.numel()} elements "
+        f"({frac:.3%}) outside atol {tol.atol} rtol {tol.rtol} "
+        f"(allowed {allowed:.1%}); max abs error {worst:.3e}"
+    )
 
 
 def test_end_to_end(fx: Fixture) -> None:
@@ -93,25 +102,45 @@ def test_end_to_end(fx: Fixture) -> None:
     for s, key in enumerate(fx.keys):
         ref, mine = fx.outputs[key], out.stages[s]
         _check(f"{key}.depth", mine.depth, ref["depth"], fx.tol["depth"], allowed)
-        _check(f"{key}.hypo_depth", mine.hypotheses, ref["hypo_depth"], fx.tol["hypo_depth"],
-               allowed)
-        _check(f"{key}.attn_weight", mine.prob, ref["attn_weight"], fx.tol["attn_weight"],
-               allowed)
-        _check(f"{key}.photometric_confidence", upsample_confidence(mine.confidence, (H, W)),
-               ref["photometric_confidence"], fx.tol["photometric_confidence"], allowed)
+        _check(
+            f"{key}.hypo_depth", mine.hypotheses, ref["hypo_depth"], fx.tol["hypo_depth"], allowed
+        )
+        _check(f"{key}.attn_weight", mine.prob, ref["attn_weight"], fx.tol["attn_weight"], allowed)
+        _check(
+            f"{key}.photometric_confidence",
+            upsample_confidence(mine.confidence, (H, W)),
+            ref["photometric_confidence"],
+            fx.tol["photometric_confidence"],
+            allowed,
+        )
         # the official stage dict hands on its own volume, except the last, which holds the
         # volume it received
         cost = out.stages[min(s, S - 2)].cost
         _check(f"{key}.coarse_cost", cost, ref["coarse_cost"], fx.tol["coarse_cost"], allowed)
         if s + 1 < S:
             inv_min, inv_max = fx.network.samplers[s + 1].bounds(mine)
-            _check(f"{key}.inverse_min_depth", inv_min, ref["inverse_min_depth"],
-                   fx.tol["inverse_min_depth"], allowed)
-            _check(f"{key}.inverse_max_depth", inv_max, ref["inverse_max_depth"],
-                   fx.tol["inverse_max_depth"], allowed)
+            _check(
+                f"{key}.inverse_min_depth",
+                inv_min,
+                ref["inverse_min_depth"],
+                fx.tol["inverse_min_depth"],
+                allowed,
+            )
+            _check(
+                f"{key}.inverse_max_depth",
+                inv_max,
+                ref["inverse_max_depth"],
+                fx.tol["inverse_max_depth"],
+                allowed,
+            )
     _check("depth", out.depth, fx.outputs["depth"], fx.tol["depth"], allowed)
-    _check("photometric_confidence", out.confidence, fx.outputs["photometric_confidence"],
-           fx.tol["photometric_confidence"], allowed)
+    _check(
+        "photometric_confidence",
+        out.confidence,
+        fx.outputs["photometric_confidence"],
+        fx.tol["photometric_confidence"],
+        allowed,
+    )
 
 
 def _teacher(fx: Fixture, s: int) -> StageOutput | None:
@@ -120,8 +149,13 @@ def _teacher(fx: Fixture, s: int) -> StageOutput | None:
         return None
     ref = fx.outputs[fx.keys[s - 1]]
     prob = ref["attn_weight"]
-    return StageOutput(depth=ref["depth"], confidence=prob.max(1).values, prob=prob,
-                       hypotheses=ref["hypo_depth"], cost=ref["coarse_cost"])
+    return StageOutput(
+        depth=ref["depth"],
+        confidence=prob.max(1).values,
+        prob=prob,
+        hypotheses=ref["hypo_depth"],
+        cost=ref["coarse_cost"],
+    )
 
 
 @pytest.mark.parametrize("stage", [0, 1, 2, 3])
@@ -138,8 +172,12 @@ def test_stage_with_official_hypotheses(fx: Fixture, stage: int) -> None:
         out = net.forward_stage(stage, feats[stage], ctx, hypotheses=ref["hypo_depth"])
     H, W = fx.batch.image_size
     _check(f"{key}.attn_weight", out.prob, ref["attn_weight"], fx.tol["attn_weight"])
-    _check(f"{key}.photometric_confidence", upsample_confidence(out.confidence, (H, W)),
-           ref["photometric_confidence"], fx.tol["photometric_confidence"])
+    _check(
+        f"{key}.photometric_confidence",
+        upsample_confidence(out.confidence, (H, W)),
+        ref["photometric_confidence"],
+        fx.tol["photometric_confidence"],
+    )
     if stage < S - 1:
         _check(f"{key}.coarse_cost", out.cost, ref["coarse_cost"], fx.tol["coarse_cost"])
     ties = near_tie(ref["attn_weight"], 1e-6)
@@ -157,16 +195,22 @@ def test_intermediates(fx: Fixture) -> None:
     B, V = fx.batch.batch_size, fx.batch.num_views
     for i, block in enumerate(net.feature.fpn.lateral):
         for part in ("conv_h", "conv_w"):
+
             def hook(_m, _inp, out, name=f"ivf{i + 1}.ref.{part}_logits"):
                 captured.setdefault(name, out.view(B, V, *out.shape[1:])[:, 0].clone())
+
             hooks.append(getattr(block, part).register_forward_hook(hook))
     for s, agg in enumerate(net.aggregators):
+
         def agg_hook(_m, _inp, out, name=f"cva_out.stage{s + 1}"):
             captured[name] = out.volume.clone()
+
         hooks.append(agg.register_forward_hook(agg_hook))
     for s, reg in enumerate(net.regularizers):
+
         def reg_hook(_m, _inp, out, name=f"reg_logits.stage{s + 1}"):
             captured[name] = out.clone()
+
         hooks.append(reg.register_forward_hook(reg_hook))
     try:
         with torch.inference_mode():
@@ -182,8 +226,10 @@ def test_intermediates(fx: Fixture) -> None:
                 _close(name, feats[s][:, view], mid[name])
     if fx.near_uniform:
         # reg/CVA intermediates depend on the hypotheses, which near-ties may move
-        same = all(torch.equal(o.hypotheses, fx.outputs[k]["hypo_depth"])
-                   for o, k in zip(out.stages, fx.keys))
+        same = all(
+            torch.equal(o.hypotheses, fx.outputs[k]["hypo_depth"])
+            for o, k in zip(out.stages, fx.keys)
+        )
         if not same:
             pytest.skip("hypotheses differ at near-ties; cost intermediates not comparable")
     for name, ref in mid.items():
@@ -199,6 +245,9 @@ def _close(name: str, mine: torch.Tensor, ref: torch.Tensor) -> None:
 
 
 def test_parameter_count(fx: Fixture) -> None:
-    official = sum(v.numel() for k, v in fx.state.items() if not k.endswith(
-        ("running_mean", "running_var", "num_batches_tracked")))
+    official = sum(
+        v.numel()
+        for k, v in fx.state.items()
+        if not k.endswith(("running_mean", "running_var", "num_batches_tracked"))
+    )
     assert sum(p.numel() for p in fx.network.parameters()) == official
