@@ -5,8 +5,15 @@ from __future__ import annotations
 from importlib import resources
 
 from mvskit.registry import Register, hookimpl
+from mvskit_baselines.mvster.convert import convert_official as convert_mvster
 
 
 @hookimpl
 def mvskit_register(register: Register) -> None:
     register.presets(resources.files("mvskit_baselines") / "presets")
+    register.converter(
+        "mvster-official",
+        convert_mvster,
+        "official MVSTER checkpoint (JeffWang987/MVSTER, train_mvs4.py), with or without "
+        "the monocular branch",
+    )
