@@ -1,0 +1,90 @@
+"""Property tests of view aggregation (group correlation with softmax view weights)."""
+
+from __future__ import annotations
+
+import torch
+from hypothesis import given
+from hypothesis import strategies as st
+
+from mvskit.nn import group_correlation, softmax_view_weights, weighted_view_mean
+
+dims = st.fixed_dictionaries(
+    {
+        "B": st.integers(1, 2),
+        "S": st.integers(1, 4),
+        "G": st.sampled_from([1, 2, 4]),
+        "per_group": st.integers(1, 3),
+        "D": st.integers(2, 5),
+        "H": st.integers(1, 4),
+        "W": st.integers(1, 4),
+        "seed": st.integers(0, 2**16),
+        "T": st.floats(0.5, 4.0),
+    }
+)
+
+
+def _inputs(d: dict) -> tuple[torch.Tensor, torch.Tensor]:
+    gen = torch.Generator().manual_seed(d["seed"])
+    C = d["G"] * d["per_group"]
+    ref = torch.randn(d["B"], C, d["H"], d["W"], generator=gen, dtype=torch.float64)
+    warped = torch.randn(
+        d["B"], d["S"], C, d["D"], d["H"], d["W"], generator=gen, dtype=torch.float64
+    )
+    return ref, warped
+
+
+def _aggregate(ref: torch.Tensor, warped: torch.Tensor, G: int, T: float) -> torch.Tensor:
+    cor = group_correlation(ref, warped, G)
+    return weighted_view_mean(cor, softmax_view_weights(cor, T, ref.shape[1]))
+
+
+@given(d=dims, data=st.data())
+def test_invariant_to_source_order(d: dict, data: st.DataObject) -> None:
+    ref, warped = _inputs(d)
+    order = data.draw(st.permutations(range(d["S"])))
+    torch.testing.assert_close(
+        _aggregate(ref, warped[:, list(order)], d["G"], d["T"]),
+        _aggregate(ref, warped, d["G"], d["T"]),
+        rtol=1e-12,
+        atol=1e-12,
+    )
+
+
+@given(d=dims)
+def test_identical_sources_give_that_sources_correlation(d: dict) -> None:
+    ref, warped = _inputs(d)
+    same = warped[:, :1].expand_as(warped).contiguous()
+    cor = group_correlation(ref, warped[:, :1], d["G"])
+    single = cor[:, 0]
+    fused = _aggregate(ref, same, d["G"], d["T"])
+    # exact but for the 1e-8 added to the weight sum: relative error <= 1e-8 / sum of weights
+    wsum = d["S"] * softmax_view_weights(cor, d["T"], ref.shape[1])[:, 0]
+    bound = (1e-8 / wsum).unsqueeze(1) * single.abs() + 1e-12
+    assert ((fused - single).abs() <= bound * 1.01).all()
+
+
+@given(d=dims)
+def test_normalised_view_weights_sum_to_one(d: dict) -> None:
+    ref, warped = _inputs(d)
+    cor = group_correlation(ref, warped, d["G"])
+    w = softmax_view_weights(cor, d["T"], ref.shape[1])
+    C = ref.shape[1]
+    # each source's weights are a softmax over D scaled by 1/sqrt(C)
+    torch.testing.assert_close(w.sum(2), torch.full_like(w.sum(2), C**-0.5))
+    # the effective weights a_i / (1e-8 + sum a) sum to one but for the 1e-8: fusing a
+    # correlation of ones gives that sum at every element
+    total = weighted_view_mean(torch.ones_like(cor), w)
+    slack = (1e-8 / w.sum(1)).unsqueeze(1) * 1.01 + 1e-15
+    assert ((total <= 1 + 1e-15) & (total >= 1 - slack)).all()
+
+
+@given(d=dims)
+def test_group_correlation_is_the_mean_over_contiguous_groups(d: dict) -> None:
+    ref, warped = _inputs(d)
+    cor = group_correlation(ref, warped, d["G"])
+    k = d["per_group"]
+    for g in range(d["G"]):
+        block = (warped[:, :, g * k : (g + 1) * k] * ref[:, None, g * k : (g + 1) * k, None]).mean(
+            2
+        )
+        torch.testing.assert_close(cor[:, :, g], block)

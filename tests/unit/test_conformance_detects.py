@@ -1,0 +1,83 @@
+"""The conformance checks fail for components that break their contracts."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import pytest
+import torch
+
+from mvskit.components import GroupCorrelation, InverseDepthSampler
+from mvskit.config import ComponentConfig
+from mvskit.interfaces import AggregatedCost
+from mvskit.registry import Registry, hookimpl
+from mvskit.testing import conformance
+
+
+class OrderDependent(GroupCorrelation):
+    """Weights sources by their position."""
+
+    class Config(ComponentConfig):
+        type: Literal["broken.order"] = "broken.order"
+        groups: int = 8
+        temperature: float = 2.0
+
+    def forward(self, ref, warped, ctx):
+        ramp = torch.arange(1, warped.shape[1] + 1, dtype=warped.dtype).view(1, -1, 1, 1, 1, 1)
+        fused = self.correlate(ref, warped * ramp)
+        return AggregatedCost(fused, fused)
+
+
+class WrongChannels(GroupCorrelation):
+    """Declares more channels than it produces."""
+
+    class Config(ComponentConfig):
+        type: Literal["broken.channels"] = "broken.channels"
+        groups: int = 8
+        temperature: float = 2.0
+
+    @property
+    def out_channels(self) -> int:
+        return self.groups + 1
+
+
+class Shuffled(InverseDepthSampler):
+    """Returns hypotheses in no particular order."""
+
+    class Config(ComponentConfig):
+        type: Literal["broken.shuffled"] = "broken.shuffled"
+        num_hypotheses: int = 4
+        interval_ratio: float = 0.5
+
+    def forward(self, ctx):
+        hyp = super().forward(ctx)
+        return hyp[:, [1, 0, *range(2, hyp.shape[1])]]
+
+
+@pytest.fixture
+def broken_registry() -> Registry:
+    reg = Registry.from_entry_points(strict=True, disable="")
+
+    class Plugin:
+        @hookimpl
+        def mvskit_register(self, register):
+            for cls in (OrderDependent, WrongChannels, Shuffled):
+                register.component(cls)
+
+    reg.add_plugin(Plugin(), "broken")
+    return reg
+
+
+def test_order_dependence_is_caught(broken_registry: Registry) -> None:
+    with pytest.raises(AssertionError, match="source order"):
+        conformance.check_source_permutation("broken.order", broken_registry)
+
+
+def test_wrong_declared_channels_are_caught(broken_registry: Registry) -> None:
+    with pytest.raises(Exception, match="channels"):
+        conformance.check_contract("broken.channels", broken_registry)
+
+
+def test_non_monotonic_hypotheses_are_caught(broken_registry: Registry) -> None:
+    with pytest.raises(AssertionError, match="monotonic"):
+        conformance.check_hypotheses("broken.shuffled", broken_registry)
