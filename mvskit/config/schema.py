@@ -14,6 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, ValidationIn
 from mvskit.config.choice import ComponentChoice
 from mvskit.interfaces.component import ComponentKind
 from mvskit.registry import Registry, get_registry
+from mvskit.training.config import TrainConfig
 
 Choice = Annotated[ComponentChoice, PlainSerializer(ComponentChoice.to_dict, return_type=dict)]
 
@@ -86,6 +87,7 @@ class Config(BaseModel):
     model: ModelConfig
     loss: Choice | None = None
     fusion: Choice | None = None
+    train: TrainConfig | None = None
 
     @model_validator(mode="before")
     @classmethod

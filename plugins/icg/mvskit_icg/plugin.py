@@ -8,12 +8,14 @@ from mvskit.registry import Register, hookimpl
 from mvskit_icg.convert import convert_official
 from mvskit_icg.cva import CrossViewAggregation
 from mvskit_icg.ivf_fpn import IntraViewFusionFPN
+from mvskit_icg.loss import HypothesisCrossEntropy
 
 
 @hookimpl
 def mvskit_register(register: Register) -> None:
     register.component(IntraViewFusionFPN)
     register.component(CrossViewAggregation)
+    register.component(HypothesisCrossEntropy)
     register.presets(resources.files("mvskit_icg") / "presets")
     register.converter(
         "icg-official",

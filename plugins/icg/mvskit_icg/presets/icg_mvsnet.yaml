@@ -23,3 +23,26 @@ model:
     type: mvskit.reg2d
     base_channels: [8, 10, 10, 10]
   head: wta
+# Training objective and the official DTU recipe (train_dtu.sh): pixel-wise cross entropy
+# with stage weights 1,1,1,1; Adam lr 0.002, batch 4, 15 epochs, warm-up over 500
+# iterations from lr/3, lr divided by 1.5 at epochs 1, 3, 5, 7, 9, 11, 13; seed 0.
+loss:
+  type: icg.cross_entropy
+  stage_weights: [1.0, 1.0, 1.0, 1.0]
+train:
+  epochs: 15
+  batch_size: 4
+  optimizer:
+    type: adam
+    lr: 0.002
+    betas: [0.9, 0.999]
+    eps: 1.0e-08
+    weight_decay: 0.0
+  schedule:
+    type: warmup_multistep
+    milestones: [1, 3, 5, 7, 9, 11, 13]
+    gamma: 0.6666666666666666
+    warmup_iters: 500
+    warmup_factor: 0.3333333333333333
+    warmup_method: linear
+  seed: 0
