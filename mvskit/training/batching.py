@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Any
 
+import torch
 from torch import Tensor
 
 from mvskit.records import MVSBatch
@@ -40,3 +41,44 @@ def split_batch(batch: MVSBatch, size: int) -> list[MVSBatch]:
     if size >= B:
         return [batch]
     return [slice_batch(batch, i, min(i + size, B)) for i in range(0, B, size)]
+
+
+def concat_batches(batches: list[MVSBatch]) -> MVSBatch:
+    """Concatenates batches along B (``meta``: per-sample lists are joined, tensors with a
+    leading batch dimension concatenated, other values taken from the first batch)."""
+    if not batches:
+        raise ValueError("cannot collate an empty list of samples")
+    first = batches[0]
+    if len(batches) == 1:
+        return first
+
+    def cat(name: str) -> Tensor | None:
+        values = [getattr(b, name) for b in batches]
+        if all(v is None for v in values):
+            return None
+        if any(v is None for v in values):
+            raise ValueError(f"cannot collate samples where only some have '{name}'")
+        return torch.cat(values, dim=0)
+
+    meta: dict[str, Any] = {}
+    for key, value in first.meta.items():
+        parts = [b.meta.get(key) for b in batches]
+        if isinstance(value, list) and all(isinstance(p, list) for p in parts):
+            meta[key] = [x for p in parts for x in p]
+        elif (
+            isinstance(value, Tensor)
+            and value.ndim > 0
+            and all(isinstance(p, Tensor) and p.shape[1:] == value.shape[1:] for p in parts)
+        ):
+            meta[key] = torch.cat(parts, dim=0)
+        else:
+            meta[key] = value
+    return MVSBatch(
+        images=cat("images"),  # type: ignore[arg-type]
+        intrinsics=cat("intrinsics"),  # type: ignore[arg-type]
+        cam_from_world=cat("cam_from_world"),  # type: ignore[arg-type]
+        depth_range=cat("depth_range"),  # type: ignore[arg-type]
+        depth=cat("depth"),
+        mask=cat("mask"),
+        meta=meta,
+    )

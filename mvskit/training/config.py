@@ -132,8 +132,12 @@ class TrainConfig(_Section):
             and at the end); ``keep_checkpoints`` step checkpoints are kept.
         log_every: steps between log rows (CSV, TensorBoard).
         validate_every: run validation every this many epochs, at the epoch's end, when a
-            validation set is given (0: never).
+            validation set is given (0: never); ``val_thresholds`` are the X of the
+            reported tde(X) (percentage of pixels with an error above X, dataset units).
+        val_batch_size: samples per validation forward pass in each process.
         num_workers: data-loading worker processes per training process.
+        find_unused_parameters: let data parallelism tolerate parameters that get no
+            gradient in a step (needed by networks with branches the loss ignores).
     """
 
     epochs: int = Field(15, ge=1)
@@ -153,7 +157,10 @@ class TrainConfig(_Section):
     keep_checkpoints: int = Field(3, ge=1)
     log_every: int = Field(10, ge=1)
     validate_every: int = Field(1, ge=0)
+    val_thresholds: list[float] = Field(default_factory=lambda: [1.0, 2.0, 4.0, 8.0, 16.0])
+    val_batch_size: int = Field(1, ge=1)
     num_workers: int = Field(1, ge=0)
+    find_unused_parameters: bool = False
 
     def per_process_batch(self, world_size: int) -> int:
         """Samples each of ``world_size`` processes takes per step."""

@@ -1,0 +1,64 @@
+"""Validation: depth-map errors (and the loss) of a network over a dataset.
+
+The network runs in eval mode under ``torch.inference_mode``; metrics are
+:mod:`mvskit.evaluation`'s per-image ade and tde(X), averaged over images. Under data
+parallelism each process evaluates its share and the per-image values are gathered, so
+the result is the same for any number of processes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+
+import torch
+import torch.distributed as dist
+from torch import Tensor
+
+from mvskit.evaluation import DEFAULT_THRESHOLDS, depth_metrics_per_image, summarize_depth_metrics
+from mvskit.interfaces import Loss
+from mvskit.network import CascadeMVSNet
+from mvskit.records import MVSBatch
+
+
+@torch.inference_mode()
+def validate(
+    network: CascadeMVSNet,
+    batches: Iterable[MVSBatch],
+    *,
+    loss: Loss | None = None,
+    thresholds: Sequence[float] = DEFAULT_THRESHOLDS,
+    device: torch.device | str = "cpu",
+) -> dict[str, float]:
+    """``{"ade", "tde_<X>"..., "images", "loss"}`` over ``batches`` (``loss``: the
+    sample mean of the loss component, when given)."""
+    was_training = network.training
+    network.eval()
+    parts: list[dict[str, Tensor]] = []
+    loss_sum, samples = 0.0, 0
+    try:
+        for batch in batches:
+            batch = batch.to(device)
+            if batch.depth is None:
+                raise ValueError("validation needs ground-truth depth; a batch has none")
+            mask = batch.mask if batch.mask is not None else batch.depth > 0
+            out = network(batch)
+            per_image = depth_metrics_per_image(out.depth, batch.depth, mask, thresholds)
+            parts.append({k: v.cpu() for k, v in per_image.items()})
+            if loss is not None:
+                loss_sum += float(loss(out, batch).total) * batch.batch_size
+            samples += batch.batch_size
+    finally:
+        network.train(was_training)
+    if dist.is_initialized():
+        gathered: list[object] = [None] * dist.get_world_size()
+        dist.all_gather_object(gathered, (parts, loss_sum, samples))
+        parts = [p for g in gathered for p in g[0]]  # type: ignore[index]
+        loss_sum = sum(g[1] for g in gathered)  # type: ignore[index,misc]
+        samples = sum(g[2] for g in gathered)  # type: ignore[index,misc]
+    if not parts:
+        raise ValueError("the validation set is empty")
+    merged = {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
+    result = summarize_depth_metrics(merged)
+    if loss is not None:
+        result["loss"] = loss_sum / max(samples, 1)
+    return result
