@@ -5,15 +5,26 @@ from __future__ import annotations
 from importlib import resources
 
 from mvskit.registry import Register, hookimpl
+from mvskit_baselines.geomvsnet.aggregator import GeometryAwareAggregation
+from mvskit_baselines.geomvsnet.convert import convert_official as convert_geomvsnet
+from mvskit_baselines.geomvsnet.dual_fpn import DualFPN
+from mvskit_baselines.geomvsnet.regularizer import GeoReg2d
 from mvskit_baselines.mvster.convert import convert_official as convert_mvster
 
 
 @hookimpl
 def mvskit_register(register: Register) -> None:
+    for component in (DualFPN, GeometryAwareAggregation, GeoReg2d):
+        register.component(component)
     register.presets(resources.files("mvskit_baselines") / "presets")
     register.converter(
         "mvster-official",
         convert_mvster,
         "official MVSTER checkpoint (JeffWang987/MVSTER, train_mvs4.py), with or without "
         "the monocular branch",
+    )
+    register.converter(
+        "geomvsnet-official",
+        convert_geomvsnet,
+        "official GeoMVSNet checkpoint (doubleZ0108/GeoMVSNet, train.py)",
     )

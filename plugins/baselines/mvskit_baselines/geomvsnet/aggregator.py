@@ -1,0 +1,106 @@
+"""``baselines.geo_aggregator``: GeoMVSNet's geometry-aware view aggregation.
+
+With ``fusion`` on, the reference feature is first replaced by the output of the
+geometry fusion network (:mod:`.fusion_net`) fed with the reference image at the stage
+size (:attr:`StageContext.ref_image`), the previous stage's filtered depth
+(``previous.extras.depth_filtered``, upsampled bilinearly with ``align_corners=False``),
+the depth range and the reference feature itself. Then the group correlation with softmax
+view weights of ``mvskit.group_correlation`` runs unchanged; with fusion off this
+component *is* that aggregator. Source features are never fused.
+
+The fusion network is one module shared by every stage instance (state-dict prefix
+``shared.geo_fusion.``); each instance uses the tail whose width equals its stage's feature
+channels (32, 16 or 8), so no stage index is involved.
+
+After the depth head the component hands on ``depth_filtered``, the stage's depth passed
+through :func:`~mvskit_baselines.geomvsnet.filter.frequency_filter` with this stage's
+``filter_rho``, which the next stage's fusion (and the GeoMVSNet loss) read.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, Literal
+
+import torch.nn.functional as F
+from pydantic import Field
+from torch import Tensor
+
+from mvskit.components import GroupCorrelation
+from mvskit.config import ComponentConfig
+from mvskit.interfaces import AggregatedCost
+from mvskit.records import StageContext, StageOutput, StageSpec, held, hold_shared
+from mvskit_baselines.geomvsnet.filter import frequency_filter
+from mvskit_baselines.geomvsnet.fusion_net import GeometryFusion
+
+SHARED_KEY = "geo_fusion"
+
+
+class GeometryAwareAggregation(GroupCorrelation):
+    """Reference-feature fusion with image and previous depth, then group correlation."""
+
+    class Config(ComponentConfig):
+        type: Literal["baselines.geo_aggregator"] = "baselines.geo_aggregator"
+        groups: int = Field(8, ge=1, description="correlation groups G (must divide C)")
+        temperature: float = Field(2.0, gt=0, description="view-weight softmax temperature")
+        fusion: bool | None = Field(
+            None,
+            description="fuse the reference feature with the image and the previous "
+            "filtered depth; null: wherever a previous stage exists",
+        )
+        filter_rho: float | None = Field(
+            1.0,
+            ge=1,
+            description="low-pass ratio of the depth_filtered this stage hands on "
+            "(1 keeps the whole spectrum); null: hand on none",
+        )
+
+    test_config: ClassVar[dict[str, Any]] = {
+        "fusion": [False, True, True, True],
+        "filter_rho": [9.0, 4.0, 2.0, 1.0],
+    }
+
+    def __init__(self, config: Config, spec: StageSpec) -> None:
+        super().__init__(config, spec)  # type: ignore[arg-type]
+        self.fuses = config.fusion if config.fusion is not None else not spec.is_first
+        self.rho = config.filter_rho
+        self.provides = frozenset({"depth_filtered"}) if self.rho is not None else frozenset()
+        if not self.fuses:
+            return
+        channels = spec.feature_channels
+        if channels not in GeometryFusion.tail_channels:
+            raise ValueError(
+                f"the geometry fusion's tails produce {GeometryFusion.tail_channels} "
+                f"channels, but the feature extractor gives {channels} channels at this "
+                f"stage (stride {spec.stride}); use one whose widths match (e.g. "
+                f"base_channels 8) or set fusion: false here"
+            )
+        self.tail = GeometryFusion.tail_channels.index(channels)
+        hold_shared(self, "fusion", spec.shared_module(SHARED_KEY, GeometryFusion))
+        self.requires = frozenset({"previous.extras.depth_filtered"})
+
+    def previous_depth(self, ctx: StageContext, size: tuple[int, int]) -> Tensor:
+        """The previous filtered depth upsampled to ``size``: :math:`(B, 1, h, w)`."""
+        if ctx.previous is None or "depth_filtered" not in ctx.previous.extras:
+            raise ValueError(
+                f"{self.component_name()} (stage {ctx.index + 1}) fuses with the previous "
+                f"stage's extras['depth_filtered'], which the previous stage output lacks"
+            )
+        previous = ctx.previous.extras["depth_filtered"].unsqueeze(1)
+        return F.interpolate(previous, size=size, mode="bilinear", align_corners=False)
+
+    def fuse(self, ref: Tensor, ctx: StageContext) -> Tensor:
+        """The fused reference feature :math:`(B, C, h, w)`."""
+        depth = self.previous_depth(ctx, ref.shape[-2:]).to(ref.dtype)
+        fusion = held(self, "fusion")
+        return fusion(ctx.ref_image.to(ref.dtype), depth, ctx.depth_range, ref, self.tail)
+
+    def forward(self, ref: Tensor, warped: Tensor, ctx: StageContext) -> AggregatedCost:
+        if self.fuses:
+            ref = self.fuse(ref, ctx)
+        fused = self.correlate(ref, warped)
+        return AggregatedCost(volume=fused, shared=fused)
+
+    def stage_extras(self, output: StageOutput, ctx: StageContext) -> dict[str, Tensor]:
+        if self.rho is None:
+            return {}
+        return {"depth_filtered": frequency_filter(output.depth.detach(), self.rho)}
