@@ -1,0 +1,83 @@
+"""BlendedMVS, low-resolution set (768x576)::
+
+    ROOT/<scan>/cams/pair.txt
+    ROOT/<scan>/cams/<view:08d>_cam.txt           depth line 'MIN INTERVAL NUM MAX'
+    ROOT/<scan>/blended_images/<view:08d>.jpg
+    ROOT/<scan>/rendered_depth_maps/<view:08d>.pfm
+
+The depth range is ``[min, max]`` of the reference's depth line and the mask is the depth
+inside that range, as in the official training loaders. Reference views with fewer listed
+sources than needed are skipped. ``normalize_scale=True`` rescales each scan so that its
+first reference view's ``depth_min`` is 100 (the official training loaders do this, with
+the first camera they happen to read; here it is always the first entry of pair.txt).
+List files such as ``training_list.txt`` are looked up in ROOT.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mvskit.data.base import MVSDataset, ViewFiles, check_map_size, natural_key
+from mvskit.io.cam import read_cam
+from mvskit.io.errors import MissingFileError
+from mvskit.io.pair import read_pair
+from mvskit.io.pfm import read_pfm
+
+
+class BlendedMVSDataset(MVSDataset):
+    """BlendedMVS low-res (see the module docstring). Extra option: ``normalize_scale``."""
+
+    kind = "blendedmvs"
+    default_depth_end = "file"
+    default_few_sources = "skip"
+
+    def __init__(self, root: Any, *, normalize_scale: bool = False, **options: Any) -> None:
+        self.normalize_scale = normalize_scale
+        self._scales: dict[str, float] = {}
+        super().__init__(root, **options)
+
+    def layout_hint(self) -> str:
+        return "expected ROOT/<scan>/cams/pair.txt and blended_images/"
+
+    def discover_scans(self) -> list[str]:
+        found = [p.name for p in self.root.iterdir() if (p / "cams" / "pair.txt").is_file()]
+        return sorted(found, key=natural_key)
+
+    def scan_dir(self, scan: str) -> Path:
+        return self.root / scan
+
+    def pair_file(self, scan: str) -> Path:
+        return self.root / scan / "cams" / "pair.txt"
+
+    def view_files(self, scan: str, view: int, light: int | None) -> ViewFiles:
+        folder = self.root / scan
+        return ViewFiles(
+            image=folder / "blended_images" / f"{view:08d}.jpg",
+            cam=folder / "cams" / f"{view:08d}_cam.txt",
+            depth=folder / "rendered_depth_maps" / f"{view:08d}.pfm",
+        )
+
+    def scene_scale(self, scan: str) -> float:
+        if not self.normalize_scale:
+            return 1.0
+        if scan not in self._scales:
+            first = read_pair(self.pair_file(scan))[0].ref
+            cam = read_cam(self.view_files(scan, first, None).cam)
+            assert cam.depth_min is not None
+            self._scales[scan] = 100.0 / cam.depth_min
+        return self._scales[scan]
+
+    def read_ground_truth(self, files, image_size, scale, depth_range):  # type: ignore[override]
+        if files.depth is None or not files.depth.is_file():
+            if self.ground_truth:
+                raise MissingFileError(files.depth or files.image, "ground-truth depth not found")
+            return None
+        depth = read_pfm(files.depth)
+        check_map_size(files.depth, depth.shape[:2], files.image, image_size)
+        if scale != 1.0:
+            depth = depth * np.float32(scale)
+        mask = (depth >= depth_range[0]) & (depth <= depth_range[1])
+        return depth, mask

@@ -1,0 +1,52 @@
+"""The generic MVSNet test layout (DTU test data, user data, ``mvskit synth`` and
+``mvskit colmap2mvs`` output)::
+
+    ROOT/<scan>/pair.txt
+    ROOT/<scan>/images/<view:08d>.jpg     (or .png ...; images_post/ wins when present)
+    ROOT/<scan>/cams/<view:08d>_cam.txt   (K belongs to the stored image)
+    ROOT/<scan>/depths/<view:08d>.pfm     (optional ground truth)
+    ROOT/<scan>/masks/<view:08d>.png      (optional validity of the ground truth)
+
+Defaults are those of the official test loader ``general_eval4``: the first
+``num_views - 1`` sources of each pair entry (the first one repeated when there are fewer),
+the float32 ``arange`` depth rule over 192 planes; the interval scale is 1 (the DTU scripts
+pass 1.06) and images keep their size (``resize="official:864x1152"`` is the DTU setting).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from mvskit.data.base import MVSDataset, ViewFiles, natural_key
+from mvskit.io.image import find_image
+
+
+class MVSNetDataset(MVSDataset):
+    """Scans in the MVSNet test layout (see the module docstring)."""
+
+    kind = "mvsnet"
+
+    def discover_scans(self) -> list[str]:
+        found = [p.name for p in self.root.iterdir() if (p / "pair.txt").is_file()]
+        return sorted(found, key=natural_key)
+
+    def layout_hint(self) -> str:
+        return "expected ROOT/<scan>/pair.txt, cams/ and images/"
+
+    def scan_dir(self, scan: str) -> Path:
+        return self.root / scan
+
+    def pair_file(self, scan: str) -> Path:
+        return self.root / scan / "pair.txt"
+
+    def view_files(self, scan: str, view: int, light: int | None) -> ViewFiles:
+        folder = self.root / scan
+        stem = f"{view:08d}"
+        post = folder / "images_post" / f"{stem}.jpg"
+        image = post if post.is_file() else find_image(folder / "images", stem)
+        return ViewFiles(
+            image=image,
+            cam=folder / "cams" / f"{stem}_cam.txt",
+            depth=folder / "depths" / f"{stem}.pfm",
+            mask=folder / "masks" / f"{stem}.png",
+        )
