@@ -14,7 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, ValidationIn
 from mvskit.config.choice import ComponentChoice
 from mvskit.interfaces.component import ComponentKind
 from mvskit.registry import Registry, get_registry
-from mvskit.training.config import TrainConfig
+from mvskit.training.config import DataConfig, TrainConfig
 
 Choice = Annotated[ComponentChoice, PlainSerializer(ComponentChoice.to_dict, return_type=dict)]
 
@@ -88,6 +88,7 @@ class Config(BaseModel):
     loss: Choice | None = None
     fusion: Choice | None = None
     train: TrainConfig | None = None
+    data: DataConfig | None = None
 
     @model_validator(mode="before")
     @classmethod

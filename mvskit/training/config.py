@@ -11,7 +11,7 @@ differs from the ``reference_batch_size`` the recipe was tuned for.
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -117,7 +117,8 @@ class TrainConfig(_Section):
         batch_size: global batch (samples per optimiser step over all processes).
         micro_batch_size: samples per forward pass in each process (``None``: the whole
             per-process share, ``batch_size / world_size``).
-        optimizer, schedule: see the classes above.
+        optimizer, schedule: see the classes above (without a ``type``: ``adam`` and
+            ``warmup_multistep``).
         lr_scaling: ``linear`` or ``sqrt`` scales the lr by ``batch_size /
             reference_batch_size`` (or its square root); ``none`` uses it as given.
         reference_batch_size: the global batch the lr was tuned for.
@@ -162,6 +163,17 @@ class TrainConfig(_Section):
     num_workers: int = Field(1, ge=0)
     find_unused_parameters: bool = False
 
+    @model_validator(mode="before")
+    @classmethod
+    def _default_types(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            data = dict(data)
+            for key, default in (("optimizer", "adam"), ("schedule", "warmup_multistep")):
+                value = data.get(key)
+                if isinstance(value, dict) and "type" not in value:
+                    data[key] = {"type": default, **value}
+        return data
+
     def per_process_batch(self, world_size: int) -> int:
         """Samples each of ``world_size`` processes takes per step."""
         if self.batch_size % world_size:
@@ -189,3 +201,50 @@ class TrainConfig(_Section):
             return lr
         ratio = self.batch_size / (self.reference_batch_size or self.batch_size)
         return lr * (ratio if self.lr_scaling == "linear" else math.sqrt(ratio))
+
+
+class DataConfig(_Section):
+    """Which datasets ``mvskit train`` reads from ``--data`` (see ``docs/data.md`` for the
+    layouts and their options).
+
+    Attributes:
+        kind: the layout (``mvsnet``, ``dtu_train``, ``dtu_test``, ``blendedmvs``,
+            ``tanks``) or ``auto`` to detect it.
+        options: dataset options for every split (``num_views``, ``interval_scale``,
+            ``resize``, ...).
+        train: options of the training set only (e.g. ``scans``, augmentation:
+            ``random_sources``, ``color_jitter``, ``scale_range``).
+        val: options of the validation set, read from the same folder (or from
+            ``--val-data``); ``None``: validate only when ``--val-data`` is given.
+    """
+
+    kind: str = "auto"
+    options: dict[str, Any] = Field(default_factory=dict)
+    train: dict[str, Any] = Field(default_factory=dict)
+    val: dict[str, Any] | None = None
+
+    @model_validator(mode="after")
+    def _known_options(self) -> DataConfig:
+        if self.kind == "auto":
+            return self
+        from mvskit.data import dataset_kinds, dataset_options
+
+        if self.kind not in dataset_kinds():
+            raise ValueError(
+                f"unknown dataset kind {self.kind!r} (known: {', '.join(dataset_kinds())}, auto)"
+            )
+        valid = set(dataset_options(self.kind))
+        for where, opts in (("options", self.options), ("train", self.train), ("val", self.val)):
+            unknown = sorted(set(opts or {}) - valid)
+            if unknown:
+                raise ValueError(
+                    f"data.{where}: unknown option(s) {', '.join(unknown)} for dataset "
+                    f"{self.kind!r}; valid: {', '.join(sorted(valid))}"
+                )
+        return self
+
+    def split_options(self, split: str) -> dict[str, Any]:
+        """The options of ``split`` (``train`` or ``val``): ``options`` updated by the
+        split's own."""
+        own = self.train if split == "train" else (self.val or {})
+        return {**self.options, **own}

@@ -1,0 +1,129 @@
+"""``mvskit infer CHECKPOINT --data DIR --out OUT``: depth and confidence of every view."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from mvskit.cli.common import CLIError, add_command
+
+
+def _options(args: argparse.Namespace) -> dict[str, Any]:
+    options: dict[str, Any] = {}
+    for item in args.option:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise CLIError(f"--option {item!r}: expected KEY=VALUE")
+        try:
+            options[key.strip()] = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise CLIError(f"--option {item!r}: value is not valid YAML: {exc}") from None
+    if args.num_views is not None:
+        options["num_views"] = args.num_views
+    if args.scans:
+        options["scans"] = args.scans.split(",") if "," in args.scans else args.scans
+    if args.resize:
+        options["resize"] = args.resize
+    return options
+
+
+def _pairs(dataset: Any) -> dict[str, list]:
+    from mvskit.io import read_pair
+
+    pairs = {}
+    for scan in getattr(dataset, "scans", []):
+        try:
+            pairs[scan] = read_pair(dataset.pair_file(scan))
+        except (AttributeError, NotImplementedError, OSError, ValueError):
+            continue
+    return pairs
+
+
+def infer(args: argparse.Namespace) -> int:
+    import torch
+    from torch.utils.data import DataLoader
+
+    from mvskit.checkpoint import load_network
+    from mvskit.data import build_dataset, collate
+    from mvskit.inference import run_inference
+    from mvskit.training.distributed import DistInfo, resolve_device
+
+    if not Path(args.data).is_dir():
+        raise CLIError(f"--data {args.data}: not a folder")
+    device = resolve_device(args.device, DistInfo())
+    network = load_network(args.checkpoint, map_location=device)
+    dataset = build_dataset(args.kind, args.data, **_options(args))
+    if len(dataset) == 0:
+        raise CLIError(f"{args.data}: the dataset has no samples ({dataset!r})")
+    print(f"dataset: {dataset!r}")
+    loader = DataLoader(
+        dataset,
+        batch_size=args.batch_size,
+        num_workers=args.num_workers,
+        collate_fn=collate,
+        pin_memory=device.type == "cuda",
+    )
+    report = run_inference(
+        network,
+        loader,
+        args.out,
+        device=device,
+        pairs=_pairs(dataset),
+        confidence=args.confidence,
+        previews=not args.no_previews,
+        progress=not args.no_progress,
+        total=len(dataset),
+    )
+    gib = 2**30
+    print(
+        f"wrote {report.views} views of {len(report.scans)} scan(s) to {report.out} in "
+        f"{report.seconds:.1f} s ({report.views / max(report.seconds, 1e-9):.2f} views/s, "
+        f"{torch.get_num_threads()} threads)"
+    )
+    memory = f"peak memory: {report.peak_rss_bytes / gib:.2f} GiB resident"
+    if report.peak_cuda_bytes is not None:
+        memory += f", {report.peak_cuda_bytes / gib:.2f} GiB allocated on {device}"
+    print(memory)
+    if report.metrics:
+        print("depth errors: " + ", ".join(f"{k} {v:.4g}" for k, v in report.metrics.items()))
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = add_command(
+        sub,
+        "infer",
+        infer,
+        "write depth and confidence maps of every view (MVSNet output layout, previews)",
+        description="Run a checkpoint (trained, or converted with `mvskit convert`) over a "
+        "dataset folder. Writes OUT/<scan>/{depth_est,confidence}/%%08d.pfm, "
+        "cams/%%08d_cam.txt, images/%%08d.jpg, pair.txt and previews/*.png.",
+    )
+    p.add_argument("checkpoint", metavar="CHECKPOINT", help="mvskit checkpoint")
+    p.add_argument("--data", required=True, metavar="DIR", help="dataset folder")
+    p.add_argument("--out", required=True, metavar="OUT", help="output folder")
+    p.add_argument("--kind", default="auto", help="dataset layout (default: detect)")
+    p.add_argument("--num-views", type=int, help="views per sample, reference included")
+    p.add_argument("--scans", help="comma-separated scan names, or a list file")
+    p.add_argument("--resize", help="resolution policy, e.g. official:864x1152 (docs/data.md)")
+    p.add_argument(
+        "--option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="any other dataset option (YAML value), e.g. interval_scale=1.06; repeatable",
+    )
+    p.add_argument(
+        "--confidence",
+        choices=("last", "product"),
+        default="last",
+        help="final-stage confidence, or the product of all stages' (Tanks and Temples)",
+    )
+    p.add_argument("--batch-size", type=int, default=1, help="samples per forward pass")
+    p.add_argument("--num-workers", type=int, default=1, help="data-loading processes")
+    p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda when available)")
+    p.add_argument("--no-previews", action="store_true", help="skip the PNG previews")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -1,0 +1,93 @@
+"""``mvskit train CONFIG --data DIR --out RUN [--set k=v ...] [--resume]``.
+
+Runs unchanged under ``torchrun --nproc_per_node N -m mvskit.cli train ...`` (data
+parallel; ``train.batch_size`` stays the global batch).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from mvskit.cli.common import CLIError, add_command, add_overrides
+
+
+def _datasets(config, args: argparse.Namespace):
+    from mvskit.data import build_dataset
+    from mvskit.training.config import DataConfig
+
+    data = config.data or DataConfig()
+    kind = args.kind or data.kind
+    train_set = build_dataset(kind, args.data, **data.split_options("train"))
+    val_set = None
+    if args.val_data is not None:
+        val_set = build_dataset(kind, args.val_data, **data.split_options("val"))
+    elif data.val is not None:
+        val_set = build_dataset(kind, args.data, **data.split_options("val"))
+    return train_set, val_set
+
+
+def train(args: argparse.Namespace) -> int:
+    from mvskit.config import load_config
+    from mvskit.data import collate
+    from mvskit.training.run import train as run_training
+
+    if not Path(args.data).is_dir():
+        raise CLIError(f"--data {args.data}: not a folder")
+    overrides = list(args.overrides)
+    if args.deterministic:
+        overrides.append("train.deterministic=true")
+    config = load_config(args.config, overrides)
+    if config.loss is None:
+        raise CLIError(
+            f"{args.config} has no 'loss:' section; training needs one "
+            f"(e.g. --set loss.type=icg.cross_entropy)"
+        )
+    train_set, val_set = _datasets(config, args)
+    print(f"training set: {train_set!r}")
+    if val_set is not None:
+        print(f"validation set: {val_set!r}")
+    result = run_training(
+        config,
+        train_set,
+        args.out,
+        val_set=val_set,
+        collate=collate,
+        resume=args.resume,
+        device=args.device,
+        progress=not args.no_progress,
+    )
+    if result.validation:
+        summary = ", ".join(f"{k} {v:.4g}" for k, v in result.validation.items())
+        print(f"final validation: {summary}")
+    print(f"done: {result.step} steps, checkpoint {result.checkpoint}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = add_command(
+        sub,
+        "train",
+        train,
+        "train a network (checkpoints, logs and the resolved config go to --out)",
+        description="Train the network a config describes on a dataset folder. Writes "
+        "RUN/config.yaml, RUN/checkpoints/step_*.ckpt, RUN/model.ckpt (final), "
+        "RUN/train_log.csv, RUN/val_log.csv and RUN/tensorboard/. Under torchrun "
+        "(torchrun --nproc_per_node N -m mvskit.cli train ...) it trains data-parallel.",
+    )
+    p.add_argument("config", metavar="CONFIG", help="preset name or YAML file")
+    p.add_argument("--data", required=True, metavar="DIR", help="training dataset folder")
+    p.add_argument("--out", required=True, metavar="RUN", help="run folder")
+    p.add_argument(
+        "--val-data", metavar="DIR", help="validation dataset folder (default: data.val)"
+    )
+    p.add_argument("--kind", help="dataset layout instead of data.kind (e.g. mvsnet, dtu_train)")
+    p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint")
+    p.add_argument(
+        "--deterministic",
+        action="store_true",
+        help="deterministic kernels (same as --set train.deterministic=true)",
+    )
+    p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda when available)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_overrides(p)

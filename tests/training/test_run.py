@@ -1,0 +1,76 @@
+"""A training run's folder: checkpoints, logs, resume rules."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+import torch
+
+import mvskit
+from mvskit.training.checkpoints import RunPaths
+from mvskit.training.run import TrainingError, train
+from tests.training.helpers import TINY, RandomScenes
+
+
+def _run(out: Path, *extra: str, resume: bool = False, n: int = 6):
+    return train(
+        "icg_mvsnet",
+        RandomScenes(n),
+        out,
+        val_set=RandomScenes(2),
+        overrides=[*TINY, *extra],
+        resume=resume,
+        progress=False,
+        log=lambda _m: None,
+    )
+
+
+def test_run_folder(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    result = _run(out)
+    paths = RunPaths(out)
+    assert result.step == 6 and result.epoch == 2 and result.checkpoint == paths.final
+    assert [s for s, _ in paths.step_checkpoints()] == [3]  # 6 is the final one
+    ckpt = torch.load(paths.final, weights_only=True)
+    for key in ("config", "model", "optimizer", "scheduler", "rng", "step", "epoch_step"):
+        assert key in ckpt, key
+    assert ckpt["step"] == 6 and ckpt["config"]["train"]["batch_size"] == 2
+    assert mvskit.load_config(ckpt["config"]) == mvskit.load_config(str(paths.config))
+    net = mvskit.load_network(paths.final)
+    assert not net.training
+    rows = list(csv.DictReader(paths.train_csv.open()))
+    assert [int(r["step"]) for r in rows] == list(range(1, 7))
+    assert {"loss", "lr", "ce/stage4", "samples_per_s"} <= set(rows[0])
+    val = list(csv.DictReader(paths.val_csv.open()))
+    assert [int(r["epoch"]) for r in val] == [1, 2] and float(val[-1]["ade"]) > 0
+    assert result.validation["ade"] == pytest.approx(float(val[-1]["ade"]))
+    assert any(paths.tensorboard.glob("events.out.tfevents.*"))
+    step_losses = [r.loss for r in result.history]
+    assert step_losses == pytest.approx([float(r["loss"]) for r in rows], rel=1e-6)
+
+
+def test_existing_run_needs_resume(tmp_path: Path) -> None:
+    _run(tmp_path, "train.epochs=1", n=2)
+    with pytest.raises(TrainingError, match="already holds a training run; pass --resume"):
+        _run(tmp_path, "train.epochs=1", n=2)
+
+
+def test_resume_refuses_a_changed_recipe(tmp_path: Path) -> None:
+    _run(tmp_path, "train.epochs=1", n=2)
+    with pytest.raises(TrainingError, match="differs from the run's in train.optimizer.lr"):
+        _run(tmp_path, "train.epochs=1", "train.optimizer.lr=0.1", n=2, resume=True)
+
+
+def test_resume_continues_exactly_and_may_extend(tmp_path: Path) -> None:
+    full = _run(tmp_path / "full", "train.epochs=3", n=4)
+    part = _run(tmp_path / "part", "train.epochs=1", n=4)
+    assert part.step == 2
+    rest = _run(tmp_path / "part", "train.epochs=3", n=4, resume=True)
+    assert rest.step == 6 and len(rest.history) == 4
+    a = torch.load(full.checkpoint, weights_only=True)["model"]
+    b = torch.load(rest.checkpoint, weights_only=True)["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    again = _run(tmp_path / "part", "train.epochs=3", n=4, resume=True)
+    assert again.step == 6 and again.history == []

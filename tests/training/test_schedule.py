@@ -1,0 +1,97 @@
+"""Learning-rate schedules: the official warm-up formula, milestones, state round trips."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import pytest
+import torch
+
+from mvskit.training.config import (
+    ConstantConfig,
+    CosineConfig,
+    OneCycleConfig,
+    WarmupMultiStepConfig,
+)
+from mvskit.training.schedule import WarmupMultiStepLR, build_scheduler
+
+
+def _opt(lr: float = 0.002) -> torch.optim.Optimizer:
+    return torch.optim.Adam([torch.nn.Parameter(torch.zeros(3))], lr=lr)
+
+
+def _lrs(sched, opt, n: int) -> list[float]:
+    out = []
+    for _ in range(n):
+        out.append(opt.param_groups[0]["lr"])
+        opt.step()
+        sched.step()
+    return out
+
+
+def test_linear_warmup_then_milestones() -> None:
+    opt = _opt()
+    sched = WarmupMultiStepLR(opt, [600, 800], gamma=0.5, warmup_factor=1 / 3, warmup_iters=500)
+    lrs = _lrs(sched, opt, 900)
+    for k in (0, 1, 250, 499):
+        assert lrs[k] == pytest.approx(0.002 * (1 / 3 + (2 / 3) * k / 500), rel=1e-12)
+    assert lrs[500] == lrs[599] == pytest.approx(0.002)
+    assert lrs[600] == lrs[799] == pytest.approx(0.001)
+    assert lrs[800] == pytest.approx(0.0005)
+
+
+def test_constant_warmup() -> None:
+    opt = _opt(1.0)
+    sched = WarmupMultiStepLR(opt, [], warmup_factor=0.1, warmup_iters=3, warmup_method="constant")
+    assert _lrs(sched, opt, 5) == pytest.approx([0.1, 0.1, 0.1, 1.0, 1.0])
+
+
+def test_milestones_in_epochs_become_iterations() -> None:
+    opt = _opt(1.0)
+    cfg = WarmupMultiStepConfig(milestones=[1, 2.5], gamma=0.5, warmup_iters=0)
+    sched = build_scheduler(cfg, opt, steps_per_epoch=4, total_steps=20)
+    assert sched.milestones == [4, 10]
+    lrs = _lrs(sched, opt, 12)
+    assert lrs[3] == 1.0 and lrs[4] == 0.5 and lrs[9] == 0.5 and lrs[10] == 0.25
+
+
+def test_unsorted_milestones_are_rejected() -> None:
+    with pytest.raises(ValueError, match="increasing"):
+        WarmupMultiStepConfig(milestones=[3, 1])
+
+
+def test_cosine_ends_at_min_factor() -> None:
+    opt = _opt(1.0)
+    cfg = CosineConfig(warmup_iters=2, warmup_factor=0.5, min_factor=0.1)
+    sched = build_scheduler(cfg, opt, steps_per_epoch=5, total_steps=10)
+    lrs = _lrs(sched, opt, 10)
+    assert lrs[0] == 0.5 and lrs[2] == pytest.approx(1.0)
+    assert lrs[-1] == pytest.approx(0.1)
+    assert all(a >= b for a, b in itertools.pairwise(lrs[2:]))
+
+
+@pytest.mark.parametrize(
+    "cfg",
+    [
+        WarmupMultiStepConfig(milestones=[1], gamma=0.3, warmup_iters=3),
+        CosineConfig(warmup_iters=2),
+        OneCycleConfig(),
+        ConstantConfig(),
+    ],
+    ids=lambda c: c.type,
+)
+def test_state_round_trip_continues_exactly(cfg) -> None:
+    opt_a = _opt()
+    a = build_scheduler(cfg, opt_a, steps_per_epoch=4, total_steps=12)
+    full = _lrs(a, opt_a, 12)
+    opt_b = _opt()
+    b = build_scheduler(cfg, opt_b, steps_per_epoch=4, total_steps=12)
+    first = _lrs(b, opt_b, 5)
+    state = b.state_dict()
+    opt_c = _opt()
+    c = build_scheduler(cfg, opt_c, steps_per_epoch=4, total_steps=12)
+    c.load_state_dict(state)
+    opt_c.param_groups[0]["lr"] = opt_b.param_groups[0]["lr"]
+    assert first + _lrs(c, opt_c, 7) == full
+    assert all(math.isfinite(x) and x >= 0 for x in full)
