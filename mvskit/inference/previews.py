@@ -129,8 +129,9 @@ def contact_sheet(
 
 
 def to_uint8_image(image: np.ndarray) -> np.ndarray:
-    """:math:`(3, H, W)` or :math:`(H, W, 3)` floats in [0, 1] -> ``uint8`` :math:`(H, W, 3)`."""
+    """:math:`(3, H, W)` floats in [0, 1] (a network input image) -> ``uint8``
+    :math:`(H, W, 3)`."""
     arr = np.asarray(image, dtype=np.float64)
-    if arr.ndim == 3 and arr.shape[0] == 3 and arr.shape[2] != 3:
-        arr = arr.transpose(1, 2, 0)
-    return (np.clip(arr, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+    if arr.ndim != 3 or arr.shape[0] != 3:
+        raise ValueError(f"to_uint8_image: expected a (3, H, W) image, got shape {arr.shape}")
+    return (np.clip(arr.transpose(1, 2, 0), 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
