@@ -1,0 +1,329 @@
+"""``mvskit.synth.generate``: synthetic datasets with exact ground truth.
+
+Output (``OUT``)::
+
+    synth.json                         parameters and per-view depth ranges
+    lists/all.txt, train.txt, val.txt  scan lists (the last ~20 % of scans are val)
+    mvs/scan<k>/images/<view:08d>.png  MVSNet test layout, one per scan
+    mvs/scan<k>/cams/<view:08d>_cam.txt
+    mvs/scan<k>/pair.txt
+    mvs/scan<k>/depths/<view:08d>.pfm  exact z-depth (mm) at pixel centres
+    mvs/scan<k>/masks/<view:08d>.png   255 where a surface was hit
+    dtu/Cameras/pair.txt               DTU training layout (shared rig, as in DTU)
+    dtu/Cameras/train/<view:08d>_cam.txt              K at 1/4 of the images
+    dtu/Rectified/scan<k>_train/rect_<view+1:03d>_<light>_r5000.png
+    dtu/Depths_raw/scan<k>/depth_map_<view:04d>.pfm   exact depth at 2x the images
+    dtu/Depths_raw/scan<k>/depth_visual_<view:04d>.png
+    dtu/Depths/scan<k>_train/depth_map_<view:04d>.pfm at 1/4 of the images
+    points/scan<k>.ply                 ground-truth cloud: every view's surface points
+
+Every scan shares one rig (as DTU's scans do); scenes differ. Scan ``k`` depends only on
+``seed`` and ``k``. The whole folder is written atomically.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from plyfile import PlyData, PlyElement
+from tqdm import tqdm
+
+from mvskit.colmap.views import select_sources, view_scores
+from mvskit.io.cam import write_cam
+from mvskit.io.folder import atomic_folder
+from mvskit.io.image import write_image, write_mask
+from mvskit.io.lists import write_list
+from mvskit.io.pair import ViewPair, write_pair
+from mvskit.io.pfm import write_pfm
+from mvskit.synth.render import cast, pixel_grid, render_images
+from mvskit.synth.rig import Rig, dtu_like_rig
+from mvskit.synth.scene import Scene, random_scene
+from mvskit.utils.atomic import atomic_path
+
+#: Test-layout images use this light index when the scene has that many (DTU's choice).
+TEST_LIGHT = 3
+NUM_DEPTH = 192
+MARGIN = 0.05
+
+
+@dataclass(frozen=True)
+class SynthDataset:
+    """Where :func:`generate` put things.
+
+    Attributes:
+        root: the output folder.
+        mvs: root of the MVSNet test layout (``build_dataset("mvsnet", mvs)``).
+        dtu: root of the DTU training layout (``build_dataset("dtu_train", dtu)``).
+        scans: scan names, e.g. ``["scan1", "scan2"]``.
+        rig: the cameras.
+    """
+
+    root: Path
+    mvs: Path
+    dtu: Path
+    scans: list[str]
+    rig: Rig
+
+    def list_file(self, split: str = "all") -> Path:
+        """``lists/<split>.txt`` (``all``, ``train`` or ``val``)."""
+        return self.root / "lists" / f"{split}.txt"
+
+    def cloud(self, scan: str) -> Path:
+        return self.root / "points" / f"{scan}.ply"
+
+
+@dataclass
+class _View:
+    images: list[np.ndarray]
+    depth: np.ndarray  # (H, W) float32
+    raw: np.ndarray  # (2H, 2W) float32
+    points: np.ndarray  # (H, W, 3) world points, nan where nothing was hit
+
+
+def _render_view(
+    scene: Scene, K: np.ndarray, E: np.ndarray, size: tuple[int, int], supersample: int
+) -> _View:
+    H, W = size
+    K2 = K.copy()
+    K2[:2] *= 2.0  # strided convention: raw pixel 2i is image pixel i
+    hits = cast(scene, K2, E, pixel_grid(2 * H, 2 * W))
+    raw = hits.depth.reshape(2 * H, 2 * W).astype(np.float32)
+    points = hits.points.reshape(2 * H, 2 * W, 3)[::2, ::2]
+    images = render_images(scene, K, E, size, supersample)
+    return _View(images, np.ascontiguousarray(raw[::2, ::2]), raw, np.ascontiguousarray(points))
+
+
+def _depth_line(lo: float, hi: float) -> tuple[float, float, int, float]:
+    dmin = float(np.floor(lo * (1 - MARGIN)))
+    dmax = float(np.ceil(hi * (1 + MARGIN)))
+    return dmin, (dmax - dmin) / (NUM_DEPTH - 1), NUM_DEPTH, dmax
+
+
+def _tracks(rig: Rig, views: list[_View], step: int) -> tuple[np.ndarray, np.ndarray]:
+    """Surface points sampled on a grid of every view, with the views that see them."""
+    pts, vis_rows = [], []
+    for v, view in enumerate(views):
+        sample = view.points[::step, ::step].reshape(-1, 3)
+        sample = sample[np.isfinite(sample).all(axis=1)]
+        seen = np.zeros((len(sample), rig.num_views), dtype=bool)
+        for j, other in enumerate(views):
+            E, K = rig.cam_from_world[j], rig.K[j]
+            cam = sample @ E[:3, :3].T + E[:3, 3]
+            uvw = cam @ K.T
+            u = np.round(uvw[:, 0] / uvw[:, 2]).astype(int)
+            w = np.round(uvw[:, 1] / uvw[:, 2]).astype(int)
+            H, W = other.depth.shape
+            inside = (cam[:, 2] > 0) & (u >= 0) & (u < W) & (w >= 0) & (w < H)
+            d = np.zeros(len(sample))
+            d[inside] = other.depth[w[inside], u[inside]]
+            seen[:, j] = inside & (np.abs(d - cam[:, 2]) < 0.01 * cam[:, 2])
+        seen[:, v] = True
+        pts.append(sample)
+        vis_rows.append(seen)
+    return np.concatenate(pts), np.concatenate(vis_rows)
+
+
+def _write_cloud(path: Path, views: list[_View], light: int, voxel: float) -> int:
+    pts = np.concatenate([v.points.reshape(-1, 3) for v in views])
+    rgb = np.concatenate([v.images[light].reshape(-1, 3) for v in views])
+    ok = np.isfinite(pts).all(axis=1)
+    pts, rgb = pts[ok], rgb[ok]
+    _, keep = np.unique(np.floor(pts / voxel).astype(np.int64), axis=0, return_index=True)
+    keep.sort()
+    pts, rgb = pts[keep], rgb[keep]
+    vertex = np.empty(
+        len(pts),
+        dtype=[
+            ("x", "<f4"),
+            ("y", "<f4"),
+            ("z", "<f4"),
+            ("red", "u1"),
+            ("green", "u1"),
+            ("blue", "u1"),
+        ],
+    )
+    vertex["x"], vertex["y"], vertex["z"] = pts.T.astype(np.float32)
+    vertex["red"], vertex["green"], vertex["blue"] = rgb.T
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        PlyData([PlyElement.describe(vertex, "vertex")], text=False, byte_order="<").write(str(tmp))
+    return len(pts)
+
+
+def generate(
+    out_dir: str | os.PathLike[str],
+    scenes: int = 2,
+    views: int = 5,
+    size: tuple[int, int] = (64, 80),
+    seed: int = 0,
+    *,
+    lights: int = 7,
+    image_format: str = "png",
+    supersample: int = 2,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> SynthDataset:
+    """Renders ``scenes`` random scenes seen by ``views`` cameras of ``size`` ``(H, W)``.
+
+    Args:
+        out_dir: output folder (see the module docstring for its layout); it must not
+            exist unless ``overwrite``.
+        lights: lighting variants per view in the DTU layout (DTU has 7); the test layout
+            uses variant 3 (or the last one when there are fewer).
+        image_format: ``"png"`` (lossless) or ``"jpg"`` (quality 95, the names the
+            official loaders look for).
+        supersample: rays per pixel side for the colours (depth is exact at the centres).
+        progress: show a progress bar on stderr.
+    """
+    H, W = (int(s) for s in size)
+    if scenes < 1 or views < 2 or H < 8 or W < 8:
+        raise ValueError(
+            f"need scenes >= 1, views >= 2 and a size of at least 8x8, got "
+            f"scenes={scenes}, views={views}, size={H}x{W}"
+        )
+    if lights < 1:
+        raise ValueError(f"lights must be at least 1, got {lights}")
+    if image_format not in ("png", "jpg"):
+        raise ValueError(f"image_format must be 'png' or 'jpg', got {image_format!r}")
+    out = Path(out_dir)
+    rig = dtu_like_rig(np.random.default_rng([seed, 2**31]), views, (H, W))
+    focal = float(rig.K[:, 0, 0].mean())
+    distance = float(np.linalg.norm(rig.target - rig.centers[0]))
+    footprint = distance / focal  # mm per pixel at the target
+    names = [f"scan{k + 1}" for k in range(scenes)]
+    test_light = min(TEST_LIGHT, lights - 1)
+    bar = tqdm(total=scenes * views, desc="synth", unit="view", disable=not progress)
+    with atomic_folder(out, overwrite=overwrite) as tmp:
+        rendered: dict[str, list[_View]] = {}
+        objects: dict[str, list[str]] = {}
+        ranges: dict[str, list[tuple[float, float]]] = {}
+        total_scores = np.zeros((views, views))
+        for k, name in enumerate(names):
+            rng = np.random.default_rng([seed, k])
+            scene = random_scene(
+                rng, rig, min_wavelength=max(2.0, 3.0 * footprint), num_lights=lights
+            )
+            frames = []
+            for v in range(views):
+                frames.append(
+                    _render_view(scene, rig.K[v], rig.cam_from_world[v], (H, W), supersample)
+                )
+                bar.update(1)
+            for v, f in enumerate(frames):
+                if not (f.depth > 0).any():
+                    raise RuntimeError(f"{name}: view {v} sees no surface (generator bug)")
+            pts, vis = _tracks(rig, frames, step=max(1, min(H, W) // 16))
+            total_scores += view_scores(rig.centers, pts, vis)
+            rendered[name] = frames
+            objects[name] = [o.kind for o in scene.objects]
+            ranges[name] = [
+                (float(f.depth[f.depth > 0].min()), float(f.depth.max())) for f in frames
+            ]
+        bar.close()
+        pairs = select_sources(total_scores, max_sources=min(10, views - 1))
+        if any(not p.sources for p in pairs):
+            raise RuntimeError("a view shares no surface with any other (generator bug)")
+        _write_mvs(tmp / "mvs", rig, names, rendered, ranges, pairs, test_light, image_format)
+        _write_dtu(tmp / "dtu", rig, names, rendered, ranges, pairs)
+        counts = {
+            n: _write_cloud(
+                tmp / "points" / f"{n}.ply", rendered[n], test_light, voxel=footprint / 2
+            )
+            for n in names
+        }
+        n_val = max(1, round(0.2 * scenes)) if scenes > 1 else 0
+        write_list(tmp / "lists" / "all.txt", names)
+        write_list(tmp / "lists" / "train.txt", names[: scenes - n_val] or names)
+        write_list(tmp / "lists" / "val.txt", names[scenes - n_val :] or names)
+        info = {
+            "generator": "mvskit.synth",
+            "version": 1,
+            "seed": seed,
+            "scenes": scenes,
+            "views": views,
+            "size": [H, W],
+            "lights": lights,
+            "test_light": test_light,
+            "units": "mm",
+            "image_format": image_format,
+            "supersample": supersample,
+            "target_world": rig.target.tolist(),
+            "pixel_footprint_mm": footprint,
+            "scans": {
+                n: {
+                    "objects": objects[n],
+                    "depth_range_per_view": ranges[n],
+                    "cloud_points": counts[n],
+                }
+                for n in names
+            },
+        }
+        (tmp / "synth.json").write_text(json.dumps(info, indent=1) + "\n")
+    return SynthDataset(out, out / "mvs", out / "dtu", names, rig)
+
+
+def _write_mvs(
+    root: Path,
+    rig: Rig,
+    names: list[str],
+    rendered: dict[str, list[_View]],
+    ranges: dict[str, list[tuple[float, float]]],
+    pairs: list[ViewPair],
+    light: int,
+    image_format: str,
+) -> None:
+    for name in names:
+        scan = root / name
+        for v, frame in enumerate(rendered[name]):
+            stem = f"{v:08d}"
+            write_image(scan / "images" / f"{stem}.{image_format}", frame.images[light])
+            write_cam(
+                scan / "cams" / f"{stem}_cam.txt",
+                rig.K[v],
+                rig.cam_from_world[v],
+                *_depth_line(*ranges[name][v]),
+            )
+            write_pfm(scan / "depths" / f"{stem}.pfm", frame.depth)
+            write_mask(scan / "masks" / f"{stem}.png", frame.depth > 0)
+        write_pair(scan / "pair.txt", pairs)
+
+
+def _write_dtu(
+    root: Path,
+    rig: Rig,
+    names: list[str],
+    rendered: dict[str, list[_View]],
+    ranges: dict[str, list[tuple[float, float]]],
+    pairs: list[ViewPair],
+) -> None:
+    write_pair(root / "Cameras" / "pair.txt", pairs)
+    for v in range(rig.num_views):
+        lo = min(ranges[n][v][0] for n in names)
+        hi = max(ranges[n][v][1] for n in names)
+        K4 = rig.K[v].copy()
+        K4[:2] /= 4.0  # the stored training cameras belong to a quarter of the image
+        write_cam(
+            root / "Cameras" / "train" / f"{v:08d}_cam.txt",
+            K4,
+            rig.cam_from_world[v],
+            *_depth_line(lo, hi),
+        )
+    H, W = rig.size
+    for name in names:
+        for v, frame in enumerate(rendered[name]):
+            for light, image in enumerate(frame.images):
+                write_image(
+                    root / "Rectified" / f"{name}_train" / f"rect_{v + 1:03d}_{light}_r5000.png",
+                    image,
+                )
+            raw = root / "Depths_raw" / name
+            write_pfm(raw / f"depth_map_{v:04d}.pfm", frame.raw)
+            write_mask(raw / f"depth_visual_{v:04d}.png", frame.raw > 0)
+            low = root / "Depths" / f"{name}_train"
+            quarter = frame.depth[::4, ::4][: H // 4, : W // 4]
+            write_pfm(low / f"depth_map_{v:04d}.pfm", quarter)
+            write_mask(low / f"depth_visual_{v:04d}.png", quarter > 0)
