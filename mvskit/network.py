@@ -160,16 +160,33 @@ class CascadeMVSNet(nn.Module):
     def extract_features(self, images: Tensor) -> list[Tensor]:
         """Per-stage features :math:`(B, V, C_s, h_s, w_s)` of :math:`(B, V, 3, H, W)`.
 
-        In eval mode, or with ``train_feature_batches: joint``, all views go through the
-        extractor in one batch; otherwise one call per view in view order, so each view has
-        its own BatchNorm statistics (as the official ICG-MVSNet and MVSTER training).
+        Eval mode: images in batches of at most ``model.eval_feature_batch_pixels`` pixels.
+        Training mode: one call per view in view order, so each view has its own BatchNorm
+        statistics (as the official ICG-MVSNet and MVSTER training), or one call for all
+        views with ``model.train_feature_batches: joint``.
         """
         B, V = images.shape[:2]
-        if not self.training or self.config.model.train_feature_batches == "joint":
-            feats = self.feature(images.reshape(B * V, *images.shape[2:]))
+        model = self.config.model
+        if self.training:
+            if model.train_feature_batches == "joint":
+                feats = self.feature(images.reshape(B * V, *images.shape[2:]))
+                return [f.view(B, V, *f.shape[1:]) for f in feats]
+            per_view = [self.feature(images[:, v]) for v in range(V)]
+            return [torch.stack([pv[s] for pv in per_view], dim=1) for s in range(self.num_stages)]
+        flat = images.reshape(B * V, *images.shape[2:])
+        step = max(1, model.eval_feature_batch_pixels // (flat.shape[-2] * flat.shape[-1]))
+        if step >= B * V:
+            feats = self.feature(flat)
             return [f.view(B, V, *f.shape[1:]) for f in feats]
-        per_view = [self.feature(images[:, v]) for v in range(V)]
-        return [torch.stack([pv[s] for pv in per_view], dim=1) for s in range(self.num_stages)]
+        levels: list[Tensor] = []
+        for i in range(0, B * V, step):
+            chunk = self.feature(flat[i : i + step])
+            if not levels:
+                levels = [f.new_empty(B * V, *f.shape[1:]) for f in chunk]
+            for level, f in zip(levels, chunk):
+                level[i : i + step] = f
+            del chunk
+        return [level.view(B, V, *level.shape[1:]) for level in levels]
 
     def stage_context(
         self, stage: int, batch: MVSBatch, previous: StageOutput | None

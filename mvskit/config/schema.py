@@ -38,8 +38,12 @@ class ModelConfig(BaseModel):
             components need and crop the outputs back; if false, such inputs are an error.
         train_feature_batches: in training mode, run the feature extractor on ``per_view``
             batches (each view its own BatchNorm statistics, as the official ICG-MVSNet and
-            MVSTER training) or on all views ``joint``ly. Eval mode always runs all views in
-            one batch, which is exact there.
+            MVSTER training) or on all views ``joint``ly.
+        eval_feature_batch_pixels: in eval mode (where BatchNorm is a fixed affine map, so
+            batching is exact) images go through the extractor in batches of at most this
+            many pixels (at least one image): small inputs run all views of all samples at
+            once; large ones run image by image, which on CPU is faster at those sizes and
+            keeps the full-resolution pyramid levels of only one image alive.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
@@ -52,6 +56,7 @@ class ModelConfig(BaseModel):
     head: Literal["wta", "soft_argmax"] = "wta"
     pad_to_multiple: bool = True
     train_feature_batches: Literal["per_view", "joint"] = "per_view"
+    eval_feature_batch_pixels: int = Field(2**18, ge=1)
 
     @model_validator(mode="before")
     @classmethod

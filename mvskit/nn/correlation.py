@@ -31,7 +31,18 @@ def group_correlation(ref: Tensor, warped: Tensor, groups: int) -> Tensor:
     chk.check(ref, "ref", ("B", "C", "H", "W"))
     chk.check(warped, "warped", ("B", "S", "C", "D", "H", "W"))
     B, C, H, W = ref.shape
-    return grouped_mean(warped * ref.view(B, 1, C, 1, H, W), 2, groups)
+    if C % groups:
+        raise ValueError(f"{C} channels cannot be split into {groups} equal groups")
+    if torch.is_grad_enabled() and (ref.requires_grad or warped.requires_grad):
+        return grouped_mean(warped * ref.view(B, 1, C, 1, H, W), 2, groups)
+    # without autograd, one group at a time: the temporary is 1/G of the warped volume
+    k = C // groups
+    out = warped.new_empty(B, warped.shape[1], groups, *warped.shape[3:])
+    for g in range(groups):
+        part = warped[:, :, g * k : (g + 1) * k] * ref[:, None, g * k : (g + 1) * k, None]
+        torch.mean(part, dim=2, out=out[:, :, g])
+        del part
+    return out
 
 
 def softmax_view_weights(correlation: Tensor, temperature: float, channels: int) -> Tensor:
@@ -48,7 +59,14 @@ def weighted_view_mean(correlation: Tensor, weights: Tensor, eps: float = 1e-8) 
     """
     weight_sum = eps + weights[:, 0]
     fused = weights[:, 0].unsqueeze(1) * correlation[:, 0]
+    inplace = not torch.is_grad_enabled()
     for i in range(1, correlation.shape[1]):
-        weight_sum = weight_sum + weights[:, i]
-        fused = fused + weights[:, i].unsqueeze(1) * correlation[:, i]
-    return fused / weight_sum.unsqueeze(1)
+        term = weights[:, i].unsqueeze(1) * correlation[:, i]
+        if inplace:  # same operations, without a new accumulator per source
+            weight_sum.add_(weights[:, i])
+            fused.add_(term)
+        else:
+            weight_sum = weight_sum + weights[:, i]
+            fused = fused + term
+        del term
+    return fused.div_(weight_sum.unsqueeze(1)) if inplace else fused / weight_sum.unsqueeze(1)

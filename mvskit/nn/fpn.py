@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
@@ -78,6 +79,8 @@ class FPN4(nn.Module):
             (c2, c1, c0),
         ):
             top = F.interpolate(top, scale_factor=2.0, mode="bilinear", align_corners=True)
-            top = top + lateral(inner(skip))
+            lat = lateral(inner(skip))
+            top = top + lat if torch.is_grad_enabled() else top.add_(lat)
+            del lat
             outs.append(out(top))
         return outs

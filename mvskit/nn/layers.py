@@ -12,6 +12,7 @@ BatchNorm over the plane-major layout is :class:`torch.nn.BatchNorm2d`, whose st
 
 from __future__ import annotations
 
+import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
@@ -103,25 +104,49 @@ class PlaneConv3d(nn.Conv3d):
             )
         super().__init__(in_channels, out_channels, kernel, strides, pads, bias=bias)
 
-    def forward(self, x: Tensor, depth: int) -> Tensor:  # type: ignore[override]
+    def forward(  # type: ignore[override]
+        self, x: Tensor, depth: int, weight: Tensor | None = None, bias: Tensor | None = None
+    ) -> Tensor:
+        """``x`` :math:`(B D, C, h, w)`; ``weight``/``bias`` replace the module's (e.g. with
+        BatchNorm folded in)."""
         stride = self.stride[1:]
         padding = self.padding[1:]
-        w = self.weight
+        w = self.weight if weight is None else weight
+        b = self.bias if weight is None else bias
         if w.shape[2] == 1:
-            return F.conv2d(x, w[:, :, 0], self.bias, stride, padding)
-        out_ch = w.shape[0]
-        taps = w.permute(2, 0, 1, 3, 4).reshape(3 * out_ch, w.shape[1], w.shape[3], w.shape[4])
-        y = F.conv2d(x, taps, None, stride, padding)
-        BD, _, H, W = y.shape
-        y = y.view(BD // depth, depth, 3, out_ch, H, W)
-        out = y[:, :, 1].clone()
-        if depth > 1:
-            out[:, 1:] += y[:, :-1, 0]
-            out[:, :-1] += y[:, 1:, 2]
-        out = out.view(BD, out_ch, H, W)
-        if self.bias is not None:
-            out = out + self.bias.view(1, -1, 1, 1)
+            return F.conv2d(x, w[:, :, 0], b, stride, padding)
+        # depth taps 0, 1, 2 read planes d - 1, d, d + 1 (zeros beyond the ends)
+        out = F.conv2d(x, w[:, :, 1], b, stride, padding)
+        if depth == 1:
+            return out
+        BD, C = x.shape[:2]
+        B = BD // depth
+        planes = x.view(B, depth, C, *x.shape[2:])
+        acc = out.view(B, depth, *out.shape[1:])
+        for tap, src, dst in (
+            (0, slice(None, -1), slice(1, None)),
+            (2, slice(1, None), slice(None, -1)),
+        ):
+            part = planes[:, src].reshape(B * (depth - 1), C, *x.shape[2:])
+            y = F.conv2d(part, w[:, :, tap], None, stride, padding)
+            acc[:, dst] += y.view(B, depth - 1, *y.shape[1:])
+            del part, y
         return out
+
+
+def fold_batchnorm(
+    weight: Tensor, bias: Tensor | None, bn: nn.BatchNorm2d, out_dim: int = 0
+) -> tuple[Tensor, Tensor]:
+    """``(weight, bias)`` of a convolution followed by an eval-mode BatchNorm, as one
+    convolution (``out_dim``: the weight's output-channel axis, 1 for transposed convs)."""
+    assert bn.running_var is not None and bn.running_mean is not None
+    scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+    shape = [1] * weight.dim()
+    shape[out_dim] = -1
+    folded_bias = bn.bias - bn.running_mean * scale
+    if bias is not None:
+        folded_bias = folded_bias + bias * scale
+    return weight * scale.view(shape), folded_bias
 
 
 class PlaneConvBnReLU3d(nn.Module):
@@ -140,7 +165,10 @@ class PlaneConvBnReLU3d(nn.Module):
         self.bn = nn.BatchNorm2d(out_channels)
 
     def forward(self, x: Tensor, depth: int) -> Tensor:
-        return F.relu(self.bn(self.conv(x, depth)), inplace=True)
+        if self.bn.training:
+            return F.relu(self.bn(self.conv(x, depth)), inplace=True)
+        weight, bias = fold_batchnorm(self.conv.weight, None, self.bn)
+        return F.relu(self.conv(x, depth, weight, bias), inplace=True)
 
 
 class PlaneDeconvBnReLU3d(nn.Module):
@@ -170,10 +198,12 @@ class PlaneDeconvBnReLU3d(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         c = self.conv
-        y = F.conv_transpose2d(
-            x, c.weight[:, :, 0], None, c.stride[1:], c.padding[1:], c.output_padding[1:]
-        )
-        return F.relu(self.bn(y), inplace=True)
+        args = (c.stride[1:], c.padding[1:], c.output_padding[1:])
+        if self.bn.training:
+            y = F.conv_transpose2d(x, c.weight[:, :, 0], None, *args)
+            return F.relu(self.bn(y), inplace=True)
+        weight, bias = fold_batchnorm(c.weight, None, self.bn, out_dim=1)
+        return F.relu(F.conv_transpose2d(x, weight[:, :, 0], bias, *args), inplace=True)
 
 
 def grouped_mean(x: Tensor, dim: int, groups: int) -> Tensor:
@@ -193,6 +223,7 @@ __all__ = [
     "PlaneConv3d",
     "PlaneConvBnReLU3d",
     "PlaneDeconvBnReLU3d",
+    "fold_batchnorm",
     "from_plane_major",
     "grouped_mean",
     "to_plane_major",

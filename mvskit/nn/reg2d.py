@@ -27,6 +27,7 @@ multiples of 8.
 
 from __future__ import annotations
 
+import torch
 from torch import Tensor, nn
 
 from mvskit.nn.layers import PlaneConv3d, PlaneConvBnReLU3d, PlaneDeconvBnReLU3d, to_plane_major
@@ -61,10 +62,9 @@ class Reg2d(nn.Module):
         x2 = self.conv2(self.conv1(x0, D), D)
         x4 = self.conv4(self.conv3(x2, D), D)
         y = self.conv6(self.conv5(x4, D), D)
-        y = x4 + self.conv7(y)
-        del x4
-        y = x2 + self.conv9(y)
-        del x2
-        y = x0 + self.conv11(y)
-        del x0
+        for up, skip in ((self.conv7, x4), (self.conv9, x2), (self.conv11, x0)):
+            z = up(y)
+            y = skip + z if torch.is_grad_enabled() else z.add_(skip)
+            del z
+        del x0, x2, x4
         return self.prob(y, D).view(B, D, H, W)

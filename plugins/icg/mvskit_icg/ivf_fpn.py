@@ -14,25 +14,49 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Literal
 
+import torch
 from pydantic import Field
 from timm.layers.coord_attn import CoordAttn
-from torch import nn
+from torch import Tensor, nn
 
 from mvskit.components import FPN
 from mvskit.config import ComponentConfig
 
 
+class IntraViewFusion(CoordAttn):
+    """timm's ``CoordAttn`` configured as Intra-View Fusion.
+
+    Without autograd (inference) the gates are applied to the input in place, which keeps
+    one full-size map alive instead of three at the finest pyramid level; with autograd it
+    is timm's forward unchanged.
+    """
+
+    def __init__(self, channels: int, reduced: int) -> None:
+        super().__init__(
+            channels,
+            rd_channels=reduced,
+            bias=True,
+            act_layer=nn.Hardswish,
+            norm_layer=nn.BatchNorm2d,
+            gate_layer="sigmoid",
+            has_skip=False,
+        )
+
+    def forward(self, x: Tensor) -> Tensor:
+        if torch.is_grad_enabled():
+            return super().forward(x)
+        _, _, H, W = x.shape
+        y = torch.cat([x.mean(3, keepdim=True), x.mean(2, keepdim=True).transpose(-1, -2)], 2)
+        y = self.act(self.bn1(self.conv1(y)))
+        y_h, y_w = torch.split(y, [H, W], dim=2)
+        a_h = self.gate(self.conv_h(y_h))
+        a_w = self.gate(self.conv_w(y_w.transpose(-1, -2)))
+        return x.mul_(a_w).mul_(a_h)
+
+
 def intra_view_fusion(channels: int, reduced: int) -> nn.Module:
     """The Intra-View Fusion block on ``channels`` channels with bottleneck ``reduced``."""
-    return CoordAttn(
-        channels,
-        rd_channels=reduced,
-        bias=True,
-        act_layer=nn.Hardswish,
-        norm_layer=nn.BatchNorm2d,
-        gate_layer="sigmoid",
-        has_skip=False,
-    )
+    return IntraViewFusion(channels, reduced)
 
 
 class IntraViewFusionFPN(FPN):
