@@ -1,0 +1,49 @@
+"""The catalogue of registered components, presets and checkpoint converters.
+
+The repository keeps a generated copy in ``registry/components.json``; a test checks it
+is current (refresh it with ``mvskit catalogue registry/components.json``).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from mvskit.registry import Registry, get_registry
+from mvskit.utils.atomic import atomic_write_text
+
+
+def build_catalogue(registry: Registry | None = None) -> dict[str, Any]:
+    """Every component (name, kind, distribution, summary, config JSON Schema), preset and
+    converter, in a stable order (no versions, so releases do not churn it)."""
+    registry = registry or get_registry()
+    return {
+        "components": [
+            {
+                "name": e.name,
+                "kind": e.kind.value,
+                "distribution": e.plugin.distribution,
+                "summary": e.summary,
+                "config_schema": e.schema(),
+            }
+            for e in registry.components()
+        ],
+        "presets": [
+            {"name": name, "distribution": plugin.distribution}
+            for name, (_path, plugin) in sorted(registry.presets().items())
+        ],
+        "converters": [
+            {"name": c.name, "distribution": c.plugin.distribution, "source": c.description}
+            for c in registry.converters()
+        ],
+    }
+
+
+def catalogue_text(registry: Registry | None = None) -> str:
+    return json.dumps(build_catalogue(registry), indent=2, sort_keys=False) + "\n"
+
+
+def write_catalogue(path: str | Path, registry: Registry | None = None) -> Path:
+    atomic_write_text(path, catalogue_text(registry))
+    return Path(path)

@@ -1,0 +1,38 @@
+"""``mvskit catalogue [PATH] [--check]``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from mvskit.catalogue import catalogue_text, write_catalogue
+from mvskit.cli.common import add_command
+
+
+def catalogue(args: argparse.Namespace) -> int:
+    if args.path is None:
+        sys.stdout.write(catalogue_text())
+        return 0
+    path = Path(args.path)
+    if args.check:
+        current = path.read_text(encoding="utf-8") if path.is_file() else ""
+        if current != catalogue_text():
+            print(f"{path} is out of date: run `mvskit catalogue {path}`", file=sys.stderr)
+            return 1
+        print(f"{path} is up to date")
+        return 0
+    write_catalogue(path)
+    print(f"wrote {path}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = add_command(
+        sub,
+        "catalogue",
+        catalogue,
+        "write (or check) the JSON catalogue of every registered component, preset and converter",
+    )
+    p.add_argument("path", nargs="?", help="file to write (default: print)")
+    p.add_argument("--check", action="store_true", help="only check PATH is current")
