@@ -1,0 +1,100 @@
+"""``mvskit colmap2mvs COLMAP_DIR OUT``: a COLMAP sparse model to an MVSNet scan folder."""
+
+from __future__ import annotations
+
+import argparse
+
+from mvskit.cli.common import CLIError, add_command, print_table
+
+
+def colmap2mvs(args: argparse.Namespace) -> int:
+    from mvskit.colmap.convert import colmap_to_mvs
+
+    try:
+        views = colmap_to_mvs(
+            args.colmap_dir,
+            args.out,
+            images=args.images,
+            undistort=args.undistort,
+            percentiles=(args.low, args.high),
+            margin=args.margin,
+            num_depth=args.num_depth,
+            max_sources=args.max_sources,
+            overwrite=args.overwrite,
+        )
+    except FileExistsError as exc:
+        raise CLIError(f"{exc} (pass --overwrite to replace it)") from None
+    print_table(
+        [
+            (
+                v.view,
+                v.name,
+                f"{v.depth_min:.4g}",
+                f"{v.depth_max:.4g}",
+                v.num_points,
+                " ".join(str(s) for s in v.sources[:4]) + (" ..." if len(v.sources) > 4 else ""),
+            )
+            for v in views
+        ],
+        ("view", "image", "depth_min", "depth_max", "points", "sources"),
+    )
+    lonely = [v.view for v in views if not v.sources]
+    if lonely:
+        print(f"warning: views {lonely} share no point with another view and have no sources")
+    print(
+        f"wrote {len(views)} views to {args.out} (depth ranges: percentiles "
+        f"{args.low:g}-{args.high:g} of the observed points, margin {args.margin:g})"
+    )
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = add_command(
+        sub,
+        "colmap2mvs",
+        colmap2mvs,
+        "convert a COLMAP sparse model (text or binary) to an MVSNet-format scan folder",
+    )
+    p.add_argument(
+        "colmap_dir",
+        metavar="COLMAP_DIR",
+        help="model folder, or a folder with sparse/ (or sparse/0/) and images/",
+    )
+    p.add_argument("out", metavar="OUT", help="output scan folder (must not exist)")
+    p.add_argument("--images", help="image folder (default: COLMAP_DIR/images)")
+    p.add_argument(
+        "--undistort",
+        action="store_true",
+        help="undistort distorted camera models with OpenCV instead of refusing",
+    )
+    p.add_argument(
+        "--low",
+        type=float,
+        default=1.0,
+        help="percentile of point depths for depth_min (default 1)",
+    )
+    p.add_argument(
+        "--high",
+        type=float,
+        default=99.0,
+        help="percentile of point depths for depth_max (default 99)",
+    )
+    p.add_argument(
+        "--margin",
+        type=float,
+        default=0.1,
+        help="widen the range by this fraction on each side (default 0.1)",
+    )
+    p.add_argument(
+        "--num-depth",
+        type=int,
+        default=192,
+        help="NUM_DEPTH written to the cam files (default 192)",
+    )
+    p.add_argument(
+        "--max-sources",
+        type=int,
+        default=10,
+        help="source views listed per view in pair.txt (default 10)",
+    )
+    p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
