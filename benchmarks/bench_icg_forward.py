@@ -1,0 +1,77 @@
+"""ICG-MVSNet forward: mvskit's network against the same weights run in the official op
+structure (see ``icg_reference.py``), side by side, each in a fresh process.
+
+    .venv/bin/python benchmarks/bench_icg_forward.py --size 512x640 --views 5 --threads 1 2
+
+Prints time (warm-up, then median of repeats; wall and process CPU), peak RSS, parameters
+and the ratios mvskit / reference-structure. ``--check`` first verifies on a small input
+that both produce the same depths.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from benchmarks.icg_reference import build_mvskit, build_reference  # noqa: E402
+from mvskit.bench import bench_batch, format_results, run_isolated  # noqa: E402
+
+
+def check(size: tuple[int, int], views: int) -> None:
+    batch = bench_batch(size, views)
+    ours, ref = build_mvskit(), build_reference()
+    ref.net.load_state_dict(ours.state_dict())
+    with torch.inference_mode():
+        a, b = ours(batch), ref(batch)
+    for s, (x, y) in enumerate(zip(a.stages, b)):
+        same = (x.depth == y.depth).float().mean().item()
+        err = (x.prob - y.prob).abs().max().item()
+        print(f"check stage {s + 1}: depth equal on {same:.2%} of pixels, max prob diff {err:.2e}")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--size", default="512x640")
+    parser.add_argument("--views", type=int, default=5)
+    parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--config", default="icg_mvsnet")
+    parser.add_argument("--check", action="store_true")
+    args = parser.parse_args()
+    h, w = (int(v) for v in args.size.split("x"))
+    if args.check:
+        check((128, 192), args.views)
+    for threads in args.threads:
+        results = []
+        for label, builder in (
+            ("reference-structure", "benchmarks.icg_reference:build_reference"),
+            ("mvskit", "benchmarks.icg_reference:build_mvskit"),
+        ):
+            results.append(
+                run_isolated(
+                    {
+                        "label": label,
+                        "threads": threads,
+                        "size": (h, w),
+                        "views": args.views,
+                        "batch": 1,
+                        "warmup": 1,
+                        "repeats": args.repeats,
+                        "builder": builder,
+                        "builder_args": {"config": args.config},
+                    }
+                )
+            )
+        print(f"\n{args.config} forward, {h}x{w}, V={args.views}, {threads} thread(s)")
+        print(format_results(results, baseline=0))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

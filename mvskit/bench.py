@@ -1,0 +1,195 @@
+"""Forward-pass benchmarks: time, peak memory and parameters of an assembled network.
+
+Every measurement runs in a fresh Python process, so its peak resident memory
+(``ru_maxrss``) belongs to that network alone. Timing: ``warmup`` forwards, then the median
+wall time (and process CPU time) of ``repeats`` forwards, eval mode, ``torch.inference_mode``,
+random images with a rig of cameras orbiting a point (the geometry does not change the
+work done). Results are meant to be compared within one run (same machine, same load).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import torch
+
+from mvskit.geometry.camera import invert_rigid
+from mvskit.records import MVSBatch
+
+
+@dataclass
+class BenchResult:
+    """One measured configuration."""
+
+    label: str
+    threads: int
+    size: tuple[int, int]
+    views: int
+    batch: int
+    parameters: int
+    times_s: list[float]
+    cpu_times_s: list[float]
+    rss_before_mib: float  # resident memory just before the first forward
+    peak_rss_mib: float  # peak resident memory of the process (imports, model, forwards)
+
+    @property
+    def median_s(self) -> float:
+        return statistics.median(self.times_s)
+
+    @property
+    def median_cpu_s(self) -> float:
+        return statistics.median(self.cpu_times_s)
+
+    @property
+    def forward_mib(self) -> float:
+        return self.peak_rss_mib - self.rss_before_mib
+
+
+def bench_batch(size: tuple[int, int], views: int, batch: int = 1, seed: int = 0) -> MVSBatch:
+    """Random images and a DTU-like rig: focal 1.1 x width, sources on a 600-unit arc."""
+    H, W = size
+    gen = torch.Generator().manual_seed(seed)
+    f = 1.1 * W
+    K = torch.tensor([[f, 0, (W - 1) / 2], [0, f, (H - 1) / 2], [0, 0, 1]])
+    poses = []
+    for v in range(views):
+        angle = torch.tensor(0.08 * ((v + 1) // 2) * (-1) ** v)
+        c, s = torch.cos(angle), torch.sin(angle)
+        ref_from_cam = torch.eye(4)
+        ref_from_cam[:3, :3] = torch.tensor([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+        target = torch.tensor([0.0, 0.0, 600.0])
+        ref_from_cam[:3, 3] = target - ref_from_cam[:3, :3] @ target
+        poses.append(invert_rigid(ref_from_cam))
+    return MVSBatch(
+        images=torch.rand(batch, views, 3, H, W, generator=gen),
+        intrinsics=K.expand(batch, views, 3, 3).clone(),
+        cam_from_world=torch.stack(poses).expand(batch, views, 4, 4).clone(),
+        depth_range=torch.tensor([[425.0, 935.0]]).expand(batch, 2).clone(),
+    )
+
+
+def _rss_mib() -> float:
+    """Peak resident memory of this process so far."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def _current_rss_mib() -> float:
+    try:
+        with open("/proc/self/statm", encoding="ascii") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except OSError:  # not Linux: fall back to the peak so far
+        return _rss_mib()
+
+
+def measure(
+    network: torch.nn.Module, batch: MVSBatch, *, label: str, warmup: int = 1, repeats: int = 3
+) -> BenchResult:
+    """Times ``network(batch)`` in this process (see :func:`run_isolated` for clean memory)."""
+    network.eval()
+    rss_before = _current_rss_mib()
+    times, cpu = [], []
+    with torch.inference_mode():
+        for i in range(warmup + repeats):
+            t0, c0 = time.perf_counter(), time.process_time()
+            network(batch)
+            if i >= warmup:
+                times.append(time.perf_counter() - t0)
+                cpu.append(time.process_time() - c0)
+    return BenchResult(
+        label=label,
+        threads=torch.get_num_threads(),
+        size=batch.image_size,
+        views=batch.num_views,
+        batch=batch.batch_size,
+        parameters=sum(p.numel() for p in network.parameters()),
+        times_s=times,
+        cpu_times_s=cpu,
+        rss_before_mib=rss_before,
+        peak_rss_mib=_rss_mib(),
+    )
+
+
+def run_isolated(spec: dict[str, Any]) -> BenchResult:
+    """Runs one measurement in a fresh interpreter (``python -m mvskit.bench``)."""
+    env = dict(os.environ)
+    env["OMP_NUM_THREADS"] = str(spec["threads"])
+    proc = subprocess.run(
+        [sys.executable, "-m", "mvskit.bench", json.dumps(spec)],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=False,
+    )
+    if proc.returncode != 0:
+        raise RuntimeError(f"benchmark of {spec.get('label')} failed:\n{proc.stderr[-4000:]}")
+    data = json.loads(proc.stdout.strip().splitlines()[-1])
+    data["size"] = tuple(data["size"])
+    return BenchResult(**data)
+
+
+def _worker(spec: dict[str, Any]) -> BenchResult:
+    torch.set_num_threads(int(spec["threads"]))
+    torch.backends.mkldnn.enabled = True
+    if spec.get("builder"):
+        module, _, func = spec["builder"].partition(":")
+        import importlib
+
+        sys.path.insert(0, os.getcwd())
+        network = getattr(importlib.import_module(module), func)(**spec.get("builder_args", {}))
+    elif spec.get("checkpoint"):
+        from mvskit.checkpoint import load_network
+
+        network = load_network(spec["checkpoint"])
+    else:
+        from mvskit.network import build_network
+
+        network = build_network(spec["config"], spec.get("overrides", []))
+    batch = bench_batch(tuple(spec["size"]), spec["views"], spec.get("batch", 1))
+    return measure(
+        network,
+        batch,
+        label=spec["label"],
+        warmup=spec.get("warmup", 1),
+        repeats=spec.get("repeats", 3),
+    )
+
+
+def format_results(results: list[BenchResult], baseline: int | None = None) -> str:
+    """A table; with ``baseline`` (an index), ratios of time and memory to that row."""
+    head = ["network", "threads", "params", "median s", "cpu s", "peak MiB", "forward MiB"]
+    if baseline is not None:
+        head += ["time ratio", "peak ratio"]
+    rows = []
+    for r in results:
+        row = [
+            r.label,
+            str(r.threads),
+            f"{r.parameters:,}",
+            f"{r.median_s:.3f}",
+            f"{r.median_cpu_s:.3f}",
+            f"{r.peak_rss_mib:.0f}",
+            f"{r.forward_mib:.0f}",
+        ]
+        if baseline is not None:
+            b = results[baseline]
+            row += [f"{r.median_s / b.median_s:.2f}", f"{r.peak_rss_mib / b.peak_rss_mib:.2f}"]
+        rows.append(row)
+    widths = [max(len(x) for x in col) for col in zip(head, *rows)]
+    lines = [
+        "  ".join(h.ljust(w) for h, w in zip(head, widths)),
+        "  ".join("-" * w for w in widths),
+    ]
+    lines += ["  ".join(c.ljust(w) for c, w in zip(row, widths)) for row in rows]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(json.dumps(asdict(_worker(json.loads(sys.argv[1])))))

@@ -1,0 +1,72 @@
+"""``mvskit bench CONFIG [CONFIG ...] --size HxW --views V``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import asdict
+
+from mvskit.bench import format_results, run_isolated
+from mvskit.cli.common import CLIError, add_command, add_overrides
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    try:
+        h, w = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise CLIError(f"--size {text!r}: expected HxW, e.g. 512x640") from None
+    if h <= 0 or w <= 0:
+        raise CLIError(f"--size {text!r}: sizes must be positive")
+    return h, w
+
+
+def bench(args: argparse.Namespace) -> int:
+    size = parse_size(args.size)
+    results = []
+    for config in args.configs:
+        for threads in args.threads:
+            spec = {
+                "label": config,
+                "threads": threads,
+                "size": size,
+                "views": args.views,
+                "batch": args.batch,
+                "warmup": args.warmup,
+                "repeats": args.repeats,
+                "overrides": args.overrides,
+            }
+            spec["checkpoint" if config.endswith((".ckpt", ".pth", ".pt")) else "config"] = config
+            results.append(run_isolated(spec))
+    print(
+        f"forward at {size[0]}x{size[1]}, V={args.views}, B={args.batch}, eval, "
+        f"inference_mode; {args.warmup} warm-up, median of {args.repeats}; one process each"
+    )
+    print(format_results(results, baseline=0 if len(results) > 1 else None))
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump([asdict(r) for r in results], fh, indent=2)
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = add_command(sub, "bench", bench, "measure forward time, peak memory and parameters")
+    p.add_argument(
+        "configs",
+        nargs="+",
+        metavar="CONFIG",
+        help="preset, config file or mvskit checkpoint; several are compared",
+    )
+    p.add_argument("--size", default="512x640", help="input size HxW (default 512x640)")
+    p.add_argument("--views", type=int, default=5)
+    p.add_argument("--batch", type=int, default=1)
+    p.add_argument(
+        "--threads",
+        type=int,
+        nargs="+",
+        default=[1],
+        help="torch thread counts to measure (each in its own process)",
+    )
+    p.add_argument("--warmup", type=int, default=1)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--json", help="also write the results to this JSON file")
+    add_overrides(p)
