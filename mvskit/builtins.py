@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from importlib import resources
 
-from mvskit import components
+from mvskit import components, fusion
 from mvskit.registry import Register, hookimpl
 
 
@@ -16,6 +16,7 @@ def mvskit_register(register: Register) -> None:
         components.InverseDepthSampler,
         components.LinearDepthSampler,
         components.Reg2d,
+        *fusion.FUSERS,
     ):
         register.component(cls)
     register.presets(resources.files("mvskit") / "presets")

@@ -1,0 +1,96 @@
+"""``mvskit fuse SCENE [SCENE ...] --out OUT``: depth maps of a scene to a coloured PLY."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+from mvskit.cli.common import CLIError, add_command, add_overrides, print_table
+
+DEFAULT_FUSER = "mvskit.dynamic_dtu"
+
+
+def _device(name: str | None):
+    import torch
+
+    if name in (None, "auto"):
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    device = torch.device(name)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise CLIError(f"--device {name}: CUDA is not available on this machine")
+    return device
+
+
+def fuse(args: argparse.Namespace) -> int:
+    import torch
+
+    from mvskit.fusion.build import build_fuser
+    from mvskit.fusion.run import fuse_to_ply
+    from mvskit.fusion.scene import MVSNetScene
+    from mvskit.utils.atomic import atomic_write_text
+
+    scenes = [Path(s) for s in args.scene]
+    for s in scenes:
+        if not s.is_dir():
+            raise CLIError(f"{s}: not a scene folder")
+    out = Path(args.out)
+    to_folder = len(scenes) > 1 or out.is_dir() or args.out.endswith(("/", os.sep))
+    if not to_folder and out.suffix.lower() != ".ply":
+        raise CLIError(f"--out {out}: expected a .ply file (or a folder for several scenes)")
+    if args.pair and len(scenes) > 1:
+        raise CLIError("--pair names one pair file; give one scene with it")
+    spec = args.config if args.config else (args.fuser or DEFAULT_FUSER)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    fuser = build_fuser(spec, args.overrides, device=_device(args.device))
+    reports = []
+    for scene_dir in scenes:
+        scene = MVSNetScene(scene_dir, pair_file=args.pair)
+        target = out / f"{scene.name}.ply" if to_folder else out
+        masks = scene_dir / "mask" if args.masks else None
+        report = fuse_to_ply(fuser, scene, target, progress=not args.no_progress, masks_dir=masks)
+        reports.append(report)
+        print(
+            f"{scene.name}: {report.points} points from {report.views} views in "
+            f"{report.seconds:.1f} s -> {report.ply}"
+        )
+    rows = [
+        (r.ply.stem, r.views, r.points, f"{r.seconds:.1f}", f"{r.seconds / max(r.views, 1):.2f}")
+        for r in reports
+    ]
+    print_table(rows, ("scene", "views", "points", "seconds", "s/view"))
+    print(f"fuser: {fuser.component_name()} on {fuser.device} ({torch.get_num_threads()} threads)")
+    if args.json:
+        data = {"scenes": [r.to_dict() for r in reports], "threads": torch.get_num_threads()}
+        atomic_write_text(args.json, json.dumps(data, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = add_command(
+        sub,
+        "fuse",
+        fuse,
+        "fuse a scene's depth maps (MVSNet output layout) into a coloured point cloud",
+        description="Read SCENE/{depth_est,confidence}/%%08d.pfm, cams/%%08d_cam.txt, "
+        "images/%%08d.jpg and pair.txt (what `mvskit infer` writes) and fuse every "
+        "reference view with a registered fuser into a binary PLY, written atomically. "
+        "Fusers: mvskit.dynamic_dtu (default), mvskit.dynamic_tnt (--set scene=Horse), "
+        "mvskit.pcd; see docs/fusion.md.",
+    )
+    p.add_argument("scene", nargs="+", metavar="SCENE", help="scene folder(s)")
+    p.add_argument("--out", required=True, help="output .ply (or a folder: <scene>.ply each)")
+    p.add_argument("--fuser", help=f"registered fuser name (default {DEFAULT_FUSER})")
+    p.add_argument("--config", help="YAML file with a fusion: section (or a fuser mapping)")
+    add_overrides(p)
+    p.add_argument("--pair", help="pair file (default SCENE/pair.txt)")
+    p.add_argument("--device", help="cpu, cuda, cuda:N or auto (default cpu)", default="cpu")
+    p.add_argument("--threads", type=int, help="CPU threads for torch (default: torch's)")
+    p.add_argument(
+        "--masks", action="store_true", help="also write SCENE/mask/*_{photo,geo,final}.png"
+    )
+    p.add_argument("--json", help="write a JSON report (per-view counts and mask fractions)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")

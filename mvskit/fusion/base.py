@@ -1,0 +1,150 @@
+"""The shared machinery of the geometric-consistency fusers (pcd and dynamic).
+
+Convention: see :mod:`mvskit.fusion.consistency`. A reference pixel becomes a point when
+its confidence passes the photometric threshold and its depth passes the geometric check;
+the point is the back-projection of its fused depth at the pixel itself (no 3D
+averaging), coloured by the reference image, in row-major pixel order, reference views in
+scene order.
+"""
+
+from __future__ import annotations
+
+from abc import abstractmethod
+from collections.abc import Sequence
+from typing import ClassVar, Literal
+
+import torch
+from pydantic import Field
+from torch import Tensor
+
+from mvskit.config.component import ComponentConfig
+from mvskit.fusion.consistency import ConsistencyLevels, PairCameras, check_consistency
+from mvskit.fusion.remap import PaddedImages
+from mvskit.fusion.voxel import VoxelGrid
+from mvskit.interfaces.fuser import Fuser, FusionView, PointCloud, ViewFusion
+
+
+class FuserSettings(ComponentConfig):
+    """Settings every consistency fuser has."""
+
+    type: str
+    precision: Literal["float64", "float32"] = Field(
+        "float64",
+        description="float64: the official numerics (masks reproduce the official to the "
+        "bit); float32: faster on accelerators without fast float64",
+    )
+    remap: Literal["opencv5", "opencv4"] = Field(
+        "opencv5", description="bilinear sampling numerics of OpenCV 5 (exact) or 4 (1/32 px)"
+    )
+    chunk_pixels: int = Field(
+        1 << 16, ge=1024, description="(pixel, source) pairs processed at once (memory bound)"
+    )
+    voxel_size: float | None = Field(
+        None, gt=0, description="if set, average the fused cloud in voxels of this size"
+    )
+
+
+class ConsistencyFuser(Fuser):
+    """Base of the fusers built on :func:`~mvskit.fusion.consistency.check_consistency`.
+
+    Subclasses define :meth:`levels`, :meth:`confidence` and the photometric threshold;
+    they may set ``zero_z`` and override :meth:`keep_reference_depth`.
+    """
+
+    config: FuserSettings
+    #: value for a reprojected homogeneous z of exactly 0 (None: leave the division by 0)
+    zero_z: ClassVar[float | None] = 1e-5
+
+    @abstractmethod
+    def levels(self, num_sources: int) -> ConsistencyLevels:
+        """The consistency levels for a reference view with ``num_sources`` sources."""
+
+    @abstractmethod
+    def confidence(self, view: FusionView, where: str) -> Tensor:
+        """The :math:`(H, W)` float32 confidence the photometric test thresholds."""
+
+    @abstractmethod
+    def confidence_threshold(self) -> float:
+        """Photometric pass: confidence strictly above this (compared in float32)."""
+
+    def keep_reference_depth(self, view: FusionView, confidence: Tensor) -> Tensor | None:
+        """:math:`(H, W)` bool where the raw reference depth replaces the fused one."""
+        return None
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return torch.float64 if self.config.precision == "float64" else torch.float32
+
+    def fuse_reference(self, views: Sequence[FusionView], ref: int) -> ViewFusion:
+        view = views[ref]
+        where = f"view {ref}" + (f" ({view.name})" if view.name else "")
+        view.check(where)
+        if not view.sources:
+            raise ValueError(f"{where}: has no source views to check against")
+        bad = [s for s in view.sources if not 0 <= s < len(views) or s == ref]
+        if bad:
+            raise ValueError(
+                f"{where}: invalid source indices {bad} (the scene has {len(views)} views)"
+            )
+        sources = [views[s] for s in view.sources]
+        for s, src in zip(view.sources, sources):
+            src.check(f"view {s}")
+        sizes = {tuple(src.depth.shape) for src in sources}
+        if len(sizes) != 1:
+            raise ValueError(f"{where}: its source depth maps differ in size: {sorted(sizes)}")
+        dev = self.device
+        cams = PairCameras.build(
+            view.K,
+            view.cam_from_world,
+            torch.stack([src.K for src in sources]),
+            torch.stack([src.cam_from_world for src in sources]),
+            dtype=self.dtype,
+            device=dev,
+        )
+        depth = view.depth.to(device=dev, dtype=torch.float32)
+        padded = PaddedImages(torch.stack([src.depth for src in sources]).to(dev))
+        result = check_consistency(
+            depth,
+            padded,
+            cams,
+            self.levels(len(sources)),
+            remap=self.config.remap,
+            zero_z=self.zero_z,
+            chunk_pixels=self.config.chunk_pixels,
+        )
+        conf = self.confidence(view, where).to(device=dev, dtype=torch.float32)
+        threshold = torch.tensor(self.confidence_threshold(), dtype=torch.float32, device=dev)
+        photo = conf > threshold
+        fused = result.fused_depth(depth)
+        keep = self.keep_reference_depth(view, conf)
+        if keep is not None:
+            fused = torch.where(keep.to(dev), depth.double(), fused)
+        final = photo & result.geo_mask
+        points = _points(fused, final, cams, view.image.to(dev), ref)
+        return ViewFusion(ref, points, photo, result.geo_mask, final, result.pass_level)
+
+    def fuse(
+        self,
+        views: Sequence[FusionView],
+        refs: Sequence[int] | None = None,
+        progress: bool = False,
+    ) -> PointCloud:
+        """Fuses every reference view into one cloud (voxel-averaged if ``voxel_size``)."""
+        if self.config.voxel_size is None:
+            return super().fuse(views, refs, progress)
+        grid = VoxelGrid(self.config.voxel_size)
+        for result in self.iter_fuse(views, refs, progress):
+            grid.add(result.points)
+        return grid.cloud()
+
+
+def _points(depth: Tensor, mask: Tensor, cams: PairCameras, image: Tensor, ref: int) -> PointCloud:
+    """Back-projects ``depth`` (float64) at the masked pixels, row-major."""
+    ys, xs = torch.nonzero(mask, as_tuple=True)
+    dtype = cams.ref_inv_K.dtype
+    d = depth[ys, xs].to(dtype)
+    x, y = xs.to(dtype), ys.to(dtype)
+    cam = cams.ref_inv_K @ torch.stack((x * d, y * d, d))
+    world = cams.world_from_ref[:, :3] @ cam + cams.world_from_ref[:, 3:]
+    view = torch.full((len(d),), ref, dtype=torch.int64, device=d.device)
+    return PointCloud(world.T.float().contiguous(), image[ys, xs].contiguous(), view)

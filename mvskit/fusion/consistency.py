@@ -1,0 +1,328 @@
+"""Geometric consistency of a reference depth map with its source views.
+
+Convention (the MVSNet fusion scripts'): ``K`` in pixels, ``cam_from_world`` world to
+camera, depth is z-depth, pixel ``(x, y)`` is column ``x``, row ``y`` at integer
+coordinates. For every reference pixel ``p`` with depth ``d`` and every source ``s``:
+
+1. ``X = d K_r^-1 [x, y, 1]`` is moved into the source and projected to ``p_s``;
+2. the source depth is sampled at ``p_s`` (bilinear, OpenCV ``remap`` semantics);
+3. that source point is moved back into the reference: its z is ``d_reproj`` and its
+   projection ``p'``;
+4. ``err_c = |p' - p|`` (pixels) and ``err_d = |d_reproj - d| / d``.
+
+A source is consistent at level ``j`` when ``err_c < pixel[j]`` and
+``err_d < relative[j]``; a pixel passes when, at some level, at least ``min_views[j]``
+sources are consistent. Its fused depth is the mean of ``d`` and the ``d_reproj`` of the
+sources consistent at the loosest (last) level.
+
+Numerics follow the official numpy scripts, which is what makes their masks reproducible
+to the bit: camera inverses and camera-to-camera products in float32 (numpy), their
+application to pixels in float64, ``p_s``, ``d_reproj`` and ``p'`` rounded to float32
+before use, ``err_c`` in float64 and ``err_d`` in float32, compared with float32
+thresholds, and the fused depth summed in float32 over the sources in order. Matrices
+that the official applies one after the other are composed here in float64, which
+changes results only by float64 rounding (a part in 1e16). ``dtype=torch.float32`` runs
+everything in float32 instead (faster, for accelerators without fast float64; masks then
+differ at a few pixels in 1e5).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from mvskit.fusion.remap import PaddedImages, RemapMode, remap_bilinear
+
+
+@dataclass(frozen=True)
+class ConsistencyLevels:
+    """The thresholds of each consistency level, from the tightest to the loosest.
+
+    Attributes:
+        pixel: reprojection-error bounds in pixels (strict ``<``), non-decreasing.
+        relative: relative depth-error bounds (strict ``<``, compared in float32),
+            non-decreasing.
+        min_views: how many consistent sources each level needs for a pixel to pass.
+    """
+
+    pixel: tuple[float, ...]
+    relative: tuple[float, ...]
+    min_views: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        n = len(self.pixel)
+        if n == 0 or len(self.relative) != n or len(self.min_views) != n:
+            raise ValueError(
+                f"consistency levels need equally many pixel, relative and min_views "
+                f"values (at least one), got {len(self.pixel)}, {len(self.relative)} "
+                f"and {len(self.min_views)}"
+            )
+        for name, values in (("pixel", self.pixel), ("relative", self.relative)):
+            if any(b < a for a, b in itertools.pairwise(values)):
+                raise ValueError(
+                    f"consistency levels: {name} thresholds must not decrease, got {list(values)}"
+                )
+
+    def __len__(self) -> int:
+        return len(self.pixel)
+
+
+@dataclass
+class PairCameras:
+    """A reference view's camera relations to its sources, composed in float64 from the
+    float32 products the official scripts form.
+
+    Attributes:
+        to_source: :math:`(S, 3, 4)` homogeneous reference camera point to source pixel
+            (``K_s [E_s E_r^-1]_{3x4}``).
+        back: :math:`(S, 3, 4)` ``[d x_s, d y_s, d, 1]`` of a source pixel with depth ``d``
+            to the homogeneous reference pixel (``K_r [E_r E_s^-1]_{3x4}`` after
+            ``K_s^-1``); its last row is the reference camera z.
+        ref_inv_K: :math:`(3, 3)`.
+        world_from_ref: :math:`(3, 4)`.
+    """
+
+    to_source: Tensor
+    back: Tensor
+    ref_inv_K: Tensor
+    world_from_ref: Tensor
+
+    @classmethod
+    def build(
+        cls,
+        ref_K: Tensor,
+        ref_cam_from_world: Tensor,
+        src_K: Tensor,
+        src_cam_from_world: Tensor,
+        *,
+        dtype: torch.dtype = torch.float64,
+        device: torch.device | str | None = None,
+    ) -> PairCameras:
+        """Args: ``ref_K`` :math:`(3, 3)`, ``ref_cam_from_world`` :math:`(4, 4)`,
+        ``src_K`` :math:`(S, 3, 3)`, ``src_cam_from_world`` :math:`(S, 4, 4)`."""
+        f32 = lambda t: np.asarray(t.detach().cpu().numpy(), dtype=np.float32)  # noqa: E731
+        Kr, Er, Ks, Es = f32(ref_K), f32(ref_cam_from_world), f32(src_K), f32(src_cam_from_world)
+        for name, value, shape in (("ref K", Kr, (3, 3)), ("ref cam_from_world", Er, (4, 4))):
+            if value.shape != shape:
+                raise ValueError(f"{name}: expected shape {shape}, got {value.shape}")
+        if Ks.ndim != 3 or Ks.shape[1:] != (3, 3) or Es.shape != (Ks.shape[0], 4, 4):
+            raise ValueError(
+                f"source cameras: expected K (S, 3, 3) and cam_from_world (S, 4, 4), got "
+                f"{Ks.shape} and {Es.shape}"
+            )
+        for name, K in (("ref K", Kr), *((f"source {i} K", k) for i, k in enumerate(Ks))):
+            if K[2].tolist() != [0.0, 0.0, 1.0]:
+                raise ValueError(f"{name}: expected a pinhole K with last row 0 0 1, got {K[2]}")
+        inv_Er = np.linalg.inv(Er)
+        src_from_ref = np.stack([E @ inv_Er for E in Es])  # float32, as the official
+        ref_from_src = np.stack([Er @ np.linalg.inv(E) for E in Es])
+        inv_Ks = np.stack([np.linalg.inv(K) for K in Ks])
+        f64 = lambda a: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float64))  # noqa: E731
+        to_source = f64(Ks) @ f64(src_from_ref)[:, :3, :]
+        back = torch.zeros(len(Ks), 3, 4, dtype=torch.float64)
+        back[:, :, :3] = f64(Kr) @ f64(ref_from_src)[:, :3, :3] @ f64(inv_Ks)
+        back[:, :, 3:] = f64(Kr) @ f64(ref_from_src)[:, :3, 3:]
+        put = lambda t: t.to(device=device, dtype=dtype).contiguous()  # noqa: E731
+        return cls(
+            to_source=put(to_source),
+            back=put(back),
+            ref_inv_K=put(f64(np.linalg.inv(Kr))),
+            world_from_ref=put(f64(inv_Er)[:3, :]),
+        )
+
+
+@dataclass
+class ConsistencyResult:
+    """What the consistency check of one reference view gives.
+
+    Attributes:
+        geo_mask: :math:`(H, W)` bool, the pixels that pass at some level.
+        depth_sum: :math:`(H, W)` float32, the sum of ``d_reproj`` over the sources
+            consistent at the last level (in source order, float32).
+        num_consistent: :math:`(H, W)` int64, how many sources are consistent at the last
+            level.
+        pass_level: :math:`(H, W)` uint8, the first level (0-based) at which the pixel
+            passes, ``len(levels)`` where it passes at none.
+    """
+
+    geo_mask: Tensor
+    depth_sum: Tensor
+    num_consistent: Tensor
+    pass_level: Tensor
+
+    def fused_depth(self, ref_depth: Tensor) -> Tensor:
+        """``(ref + sum) / (1 + n)`` in float64, the official averaging rule."""
+        total = self.depth_sum + ref_depth.float()
+        return total.double() / (self.num_consistent + 1).double()
+
+
+def _rows_per_chunk(height: int, width: int, sources: int, chunk_pixels: int) -> int:
+    return max(1, min(height, chunk_pixels // max(1, width * max(1, sources))))
+
+
+def check_consistency(
+    ref_depth: Tensor,
+    src_depths: Tensor | PaddedImages,
+    cams: PairCameras,
+    levels: ConsistencyLevels,
+    *,
+    remap: RemapMode = "opencv5",
+    zero_z: float | None = 1e-5,
+    chunk_pixels: int = 1 << 16,
+) -> ConsistencyResult:
+    """Checks every reference pixel against every source at once.
+
+    Args:
+        ref_depth: :math:`(H, W)` reference depth.
+        src_depths: :math:`(S, H_s, W_s)` source depths (or :class:`PaddedImages` of them).
+        cams: the view's :class:`PairCameras`; their dtype (float64 or float32) is the
+            compute precision.
+        levels: the consistency levels.
+        remap: OpenCV numerics of the bilinear sampling.
+        zero_z: a reprojected homogeneous z that is exactly 0 becomes this value (ICG adds
+            1e-5 there; ``None`` leaves the division by zero, as MVSTER / GeoMVSNet do).
+        chunk_pixels: about how many (pixel, source) pairs are processed at once; bounds
+            the working memory (roughly 200 bytes per pair in float64).
+
+    Returns:
+        A :class:`ConsistencyResult`.
+    """
+    if ref_depth.dim() != 2:
+        raise ValueError(f"ref_depth: expected shape (H, W), got {tuple(ref_depth.shape)}")
+    padded = src_depths if isinstance(src_depths, PaddedImages) else PaddedImages(src_depths)
+    S = padded.shape[0]
+    if cams.to_source.shape[0] != S:
+        raise ValueError(f"{S} source depth maps but {cams.to_source.shape[0]} source cameras")
+    H, W = ref_depth.shape
+    device, dtype = cams.to_source.device, cams.to_source.dtype
+    ref32 = ref_depth.to(device=device, dtype=torch.float32)
+    counter = _LevelCounter(levels, S, dtype, device)
+    L = len(levels)
+    geo = torch.zeros(H * W, dtype=torch.bool, device=device)
+    dsum = torch.zeros(H * W, dtype=torch.float32, device=device)
+    count = torch.zeros(H * W, dtype=torch.int64, device=device)
+    passed = torch.full((H * W,), L, dtype=torch.uint8, device=device)
+    rows = _rows_per_chunk(H, W, S, chunk_pixels)
+    xs_row = torch.arange(W, dtype=dtype, device=device)
+    for r0 in range(0, H, rows):
+        r1 = min(H, r0 + rows)
+        sl = slice(r0 * W, r1 * W)
+        d32 = ref32[r0:r1].reshape(-1)
+        x = xs_row.repeat(r1 - r0)
+        y = torch.arange(r0, r1, dtype=dtype, device=device).repeat_interleave(W)
+        err_c, err_d, d_reproj = _errors(d32, x, y, padded, cams, remap, zero_z)
+        first = counter.first_level(err_c, err_d)
+        level, n_last = counter.pass_level(first)
+        passed[sl] = level
+        geo[sl] = level < L
+        count[sl] = n_last
+        masked = torch.nan_to_num(d_reproj) * (first < L)
+        acc = masked[0].clone()
+        for k in range(1, S):  # float32, in source order, as the official sum()
+            acc += masked[k]
+        dsum[sl] = acc
+    shape = (H, W)
+    return ConsistencyResult(
+        geo.view(shape), dsum.view(shape), count.view(shape), passed.view(shape)
+    )
+
+
+def _errors(
+    d32: Tensor,
+    x: Tensor,
+    y: Tensor,
+    padded: PaddedImages,
+    cams: PairCameras,
+    remap: RemapMode,
+    zero_z: float | None,
+) -> tuple[Tensor, Tensor, Tensor]:
+    """``err_c`` :math:`(S, P)` (compute dtype), ``err_d`` and ``d_reproj`` (float32)."""
+    dtype = cams.to_source.dtype
+    S, P = cams.to_source.shape[0], d32.shape[0]
+    d = d32.to(dtype)
+    ref_pts = cams.ref_inv_K @ torch.stack((x * d, y * d, d))
+    ref_h = torch.cat((ref_pts, torch.ones_like(d).unsqueeze(0)))  # (4, P)
+    q = (cams.to_source.reshape(S * 3, 4) @ ref_h).view(S, 3, P)
+    xs, ys = q[:, 0] / q[:, 2], q[:, 1] / q[:, 2]
+    exact = dtype == torch.float64
+    sampled = remap_bilinear(padded, xs.float(), ys.float(), remap, exact_fma=exact).to(dtype)
+    src_h = torch.empty(S, 4, P, dtype=dtype, device=d.device)
+    torch.mul(xs, sampled, out=src_h[:, 0])
+    torch.mul(ys, sampled, out=src_h[:, 1])
+    src_h[:, 2] = sampled
+    src_h[:, 3] = 1
+    proj = torch.bmm(cams.back, src_h)  # (S, 3, P): homogeneous reference pixel
+    z = proj[:, 2]
+    d_reproj = z.float()
+    if zero_z is not None and float(z.abs().min()) == 0.0:
+        z = torch.where(z == 0, torch.as_tensor(zero_z, dtype=dtype, device=z.device), z)
+    dx = (proj[:, 0] / z).float().to(dtype) - x
+    dy = (proj[:, 1] / z).float().to(dtype) - y
+    err_c = torch.sqrt(dx * dx + dy * dy)
+    err_d = (d_reproj - d32).abs_() / d32
+    return err_c, err_d, d_reproj
+
+
+class _Bounds:
+    """Sorted bounds ``b_0 <= ... <= b_{L-1}``; counts how many are ``<= err``."""
+
+    def __init__(self, bounds: Sequence[float], dtype: torch.dtype, device: torch.device) -> None:
+        self.values = torch.tensor(bounds, dtype=dtype, device=device)
+        self.L = len(bounds)
+        self.scale: float | None = None
+        self.offset = 0
+        # bounds i * base for consecutive i and a power-of-two base: err / base is exact, so
+        # the count is a floor (the official pixel bounds 1/2, 1/4, 1/8 per level are)
+        step = bounds[1] - bounds[0] if self.L > 1 else 0.0
+        if step > 0 and math.frexp(step)[0] == 0.5 and float(bounds[0] / step).is_integer():
+            first = int(bounds[0] / step)
+            if first >= 1 and all(b == (first + j) * step for j, b in enumerate(bounds)):
+                self.scale, self.offset = 1.0 / step, first - 1
+
+    def count_below(self, err: Tensor) -> Tensor:
+        """:math:`(S, P)` int64; NaN counts as above every bound."""
+        if self.L == 1:
+            return (~(err < self.values[0])).long()
+        if self.scale is not None:
+            steps = torch.nan_to_num(err * self.scale, nan=math.inf).floor_()
+            return steps.sub_(self.offset).clamp_(0, self.L).long()
+        return torch.bucketize(err, self.values, right=True)
+
+
+class _LevelCounter:
+    """Per-source tightest levels and per-pixel votes, vectorised over sources."""
+
+    def __init__(
+        self, levels: ConsistencyLevels, S: int, dtype: torch.dtype, device: torch.device
+    ) -> None:
+        self.L = len(levels)
+        self.pix = _Bounds(levels.pixel, dtype, device)
+        self.rel = _Bounds(levels.relative, torch.float32, device)
+        # N_j >= need_j; a level needing more than S sources can never pass
+        need = [n if n <= S else S + 1 for n in levels.min_views]
+        self.need = torch.tensor(need, dtype=torch.int64, device=device).unsqueeze(1)
+
+    def first_level(self, err_c: Tensor, err_d: Tensor) -> Tensor:
+        """:math:`(S, P)` int64: the tightest level each source passes (L: none).
+
+        The thresholds are sorted, so level ``j`` holds iff ``j >= #(bounds <= error)``
+        (NaN errors count as above every bound)."""
+        return torch.maximum(self.pix.count_below(err_c), self.rel.count_below(err_d))
+
+    def pass_level(self, first: Tensor) -> tuple[Tensor, Tensor]:
+        """The first passing level per pixel (uint8, L: none) and the number of sources
+        consistent at the last level."""
+        P = first.shape[1]
+        hist = torch.zeros(self.L + 1, P, dtype=torch.int64, device=first.device)
+        hist.scatter_add_(0, first, torch.ones_like(first))
+        votes = hist[: self.L].cumsum(0)  # (L, P): sources consistent at level <= j
+        ok = votes >= self.need
+        # the first passing level = the number of levels before the first pass
+        level = (ok.cumsum(0) == 0).sum(0).to(torch.uint8)
+        return level, votes[-1]

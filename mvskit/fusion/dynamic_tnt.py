@@ -1,0 +1,69 @@
+"""``mvskit.dynamic_tnt``: ICG-MVSNet's dynamic-consistency fusion on Tanks and Temples."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import Field, model_validator
+from torch import Tensor
+
+from mvskit.fusion.dynamic import DynamicFuser, DynamicSettings
+from mvskit.fusion.tnt_scenes import scene_settings
+from mvskit.interfaces.fuser import FusionView
+
+
+class DynamicTnTFuser(DynamicFuser):
+    """Dynamic consistency with the linear relative schedule and per-scene settings.
+
+    Levels ``start..10`` with ``i * dist_base`` pixels and ``i * rel_diff_base`` relative
+    depth; no high-confidence override. ``scene`` selects the official per-scene values
+    (intermediate and advanced sets); settings given next to it override them. Without a
+    scene, ``conf`` must be given and the other levels default to D2HC-RMVSNet's 2..10,
+    1/4 px and 1/1300.
+    """
+
+    class Config(DynamicSettings):
+        type: Literal["mvskit.dynamic_tnt"] = "mvskit.dynamic_tnt"
+        scene: str | None = Field(None, description="official per-scene preset, e.g. Horse")
+        confidence: Literal["auto", "given", "stage_product", "last_stage"] = Field(
+            "auto",
+            description="what is thresholded: the product of the stage confidences "
+            "(stage_product), the last stage (last_stage), the view's confidence as saved "
+            "(given), or auto: the product when stage confidences exist, else as saved",
+        )
+
+        @model_validator(mode="before")
+        @classmethod
+        def _scene_defaults(cls, data: Any) -> Any:
+            if not isinstance(data, dict):
+                return data
+            scene = data.get("scene")
+            if scene is not None:
+                return {**scene_settings(scene), **data}
+            if "conf" not in data:
+                raise ValueError(
+                    "mvskit.dynamic_tnt needs a scene (e.g. scene: Horse) or an explicit conf"
+                )
+            defaults = {"start_level": 2, "dist_base": 1 / 4, "rel_diff_base": 1 / 1300}
+            return {**defaults, **data}
+
+    config: Config
+    schedule = "linear"
+
+    def confidence(self, view: FusionView, where: str) -> Tensor:
+        mode = self.config.confidence
+        stages = view.stage_confidences
+        if mode == "given" or (stages is None and mode in ("auto", "last_stage")):
+            return view.confidence
+        if stages is None:
+            raise ValueError(
+                f"{where}: confidence 'stage_product' needs per-stage confidences, and this "
+                f"view has only its saved confidence (use confidence: given when that map "
+                f"already is the product, as the official ICG-MVSNet writer saves it)"
+            )
+        if mode == "last_stage":
+            return stages[-1]
+        product = stages[0].float()
+        for s in range(1, stages.shape[0]):  # float32, left to right
+            product = product * stages[s].float()
+        return product

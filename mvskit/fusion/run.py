@@ -1,0 +1,116 @@
+"""Fusing a scene into a PLY file, streaming over reference views.
+
+Memory holds one reference view's working set, the scene's view cache and (only with
+voxel downsampling) the occupied voxels; points go to the PLY body as each view is done,
+and the file appears atomically when every view has been fused.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mvskit.fusion.voxel import VoxelGrid
+from mvskit.interfaces.fuser import Fuser, FusionView
+from mvskit.io import write_mask
+from mvskit.io.ply import PlyWriter
+
+
+@dataclass
+class FusionReport:
+    """What :func:`fuse_to_ply` did.
+
+    Attributes:
+        ply: the file written.
+        points: points in it.
+        views: reference views fused.
+        seconds: wall time.
+        per_view: one entry per reference view: ``view`` (name or index), ``points``,
+            ``photo``, ``geo`` and ``final`` (fractions of pixels passing each mask).
+        fuser: the fuser's resolved config.
+    """
+
+    ply: Path
+    points: int
+    views: int
+    seconds: float
+    per_view: list[dict[str, Any]] = field(default_factory=list)
+    fuser: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "ply": str(self.ply),
+            "points": self.points,
+            "views": self.views,
+            "seconds": round(self.seconds, 3),
+            "fuser": self.fuser,
+            "per_view": self.per_view,
+        }
+
+
+def fuse_to_ply(
+    fuser: Fuser,
+    views: Sequence[FusionView],
+    out: str | os.PathLike[str],
+    *,
+    refs: Sequence[int] | None = None,
+    progress: bool = True,
+    masks_dir: str | os.PathLike[str] | None = None,
+) -> FusionReport:
+    """Fuses ``views`` with ``fuser`` into the PLY file ``out``.
+
+    Args:
+        refs: the reference views to fuse (default: every view with sources, in order).
+        progress: show a progress bar.
+        masks_dir: also write each view's ``<name>_photo.png``, ``<name>_geo.png`` and
+            ``<name>_final.png`` masks there (as the official scripts do).
+    """
+    start = time.perf_counter()
+    voxel = getattr(fuser.config, "voxel_size", None)
+    grid = VoxelGrid(voxel) if voxel else None
+    per_view: list[dict[str, Any]] = []
+    writer = PlyWriter(out)
+    try:
+        for result in fuser.iter_fuse(views, refs, progress):
+            pts = result.points
+            if grid is not None:
+                grid.add(pts)
+            else:
+                writer.add(pts.xyz, pts.rgb)
+            name = views[result.ref].name or f"{result.ref:08d}"
+            if masks_dir is not None:
+                folder = Path(masks_dir)
+                for key, mask in (
+                    ("photo", result.photo_mask),
+                    ("geo", result.geo_mask),
+                    ("final", result.final_mask),
+                ):
+                    write_mask(folder / f"{name}_{key}.png", mask.cpu().numpy())
+            per_view.append(
+                {
+                    "view": name,
+                    "points": len(pts),
+                    "photo": round(float(result.photo_mask.float().mean()), 6),
+                    "geo": round(float(result.geo_mask.float().mean()), 6),
+                    "final": round(float(result.final_mask.float().mean()), 6),
+                }
+            )
+        if grid is not None:
+            cloud = grid.cloud()
+            writer.add(cloud.xyz, cloud.rgb)
+        path = writer.close()
+    except BaseException:
+        writer.abort()
+        raise
+    return FusionReport(
+        ply=path,
+        points=writer.count,
+        views=len(per_view),
+        seconds=time.perf_counter() - start,
+        per_view=per_view,
+        fuser=fuser.config.model_dump(mode="json"),
+    )

@@ -1,0 +1,174 @@
+"""A scene in the MVSNet output layout, as fusion views loaded on demand.
+
+Layout (what ``mvskit infer`` and the official test scripts write)::
+
+    SCENE/depth_est/%08d.pfm     depth
+    SCENE/confidence/%08d.pfm    confidence
+    SCENE/cams/%08d_cam.txt      camera of the depth map's pixels (depth line not needed)
+    SCENE/images/%08d.jpg        colours (any suffix mvskit.io.find_image knows)
+    SCENE/pair.txt               reference views and their sources, in fusion order
+
+Views are held in a small least-recently-used cache, so memory stays bounded on scenes
+of any length. An image larger than its depth map by an integer factor ``k`` is sampled
+at every ``k``-th pixel (the strided convention of the depth map's intrinsics).
+"""
+
+from __future__ import annotations
+
+import os
+from collections import OrderedDict
+from collections.abc import Sequence
+from pathlib import Path
+from typing import overload
+
+import numpy as np
+import torch
+
+from mvskit.interfaces.fuser import FusionView
+from mvskit.io import (
+    DataError,
+    MissingFileError,
+    find_image,
+    read_cam,
+    read_image,
+    read_pair,
+    read_pfm,
+)
+
+
+class MVSNetScene(Sequence[FusionView]):
+    """The views of one scene folder, in ``pair.txt`` order (views that appear only as
+    sources follow, without sources of their own).
+
+    Args:
+        folder: the scene folder.
+        pair_file: the pair file (default ``folder/pair.txt``).
+        cache_views: how many loaded views to keep.
+    """
+
+    def __init__(
+        self,
+        folder: str | os.PathLike[str],
+        pair_file: str | os.PathLike[str] | None = None,
+        cache_views: int = 24,
+    ) -> None:
+        self.folder = Path(folder)
+        if not self.folder.is_dir():
+            raise NotADirectoryError(f"{self.folder}: scene folder not found")
+        self.pair_file = Path(pair_file) if pair_file is not None else self.folder / "pair.txt"
+        pairs = read_pair(self.pair_file)
+        ids: list[int] = []
+        sources: dict[int, list[int]] = {}
+        for p in pairs:
+            if p.ref not in sources:
+                ids.append(p.ref)
+                sources[p.ref] = list(p.sources)
+        for p in pairs:
+            for s in p.sources:
+                if s not in sources:
+                    ids.append(s)
+                    sources[s] = []
+        self.ids = ids
+        self._pos = {v: i for i, v in enumerate(ids)}
+        self._sources = sources
+        self._cache: OrderedDict[int, FusionView] = OrderedDict()
+        self.cache_views = max(1, cache_views)
+        self.check_files()
+
+    @property
+    def name(self) -> str:
+        return self.folder.name
+
+    def paths(self, view: int) -> dict[str, Path]:
+        stem = f"{view:08d}"
+        return {
+            "depth": self.folder / "depth_est" / f"{stem}.pfm",
+            "confidence": self.folder / "confidence" / f"{stem}.pfm",
+            "cam": self.folder / "cams" / f"{stem}_cam.txt",
+        }
+
+    def check_files(self) -> None:
+        """Raises :class:`MissingFileError` listing every missing file (up to ten)."""
+        missing = []
+        for v in self.ids:
+            missing += [p for p in self.paths(v).values() if not p.is_file()]
+            try:
+                find_image(self.folder / "images", f"{v:08d}")
+            except MissingFileError as exc:
+                missing.append(exc.path)
+        if missing:
+            shown = ", ".join(str(p) for p in missing[:10])
+            more = f" and {len(missing) - 10} more" if len(missing) > 10 else ""
+            raise MissingFileError(
+                self.folder, f"{len(missing)} files of the MVSNet layout are missing: {shown}{more}"
+            )
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    @overload
+    def __getitem__(self, index: int) -> FusionView: ...
+
+    @overload
+    def __getitem__(self, index: slice) -> list[FusionView]: ...
+
+    def __getitem__(self, index: int | slice) -> FusionView | list[FusionView]:
+        if isinstance(index, slice):
+            return [self[i] for i in range(*index.indices(len(self)))]
+        if not -len(self) <= index < len(self):
+            raise IndexError(f"view index {index} out of range for {len(self)} views")
+        index %= len(self)
+        if index in self._cache:
+            self._cache.move_to_end(index)
+            return self._cache[index]
+        view = self._load(index)
+        self._cache[index] = view
+        if len(self._cache) > self.cache_views:
+            self._cache.popitem(last=False)
+        return view
+
+    def _load(self, index: int) -> FusionView:
+        vid = self.ids[index]
+        paths = self.paths(vid)
+        depth = read_pfm(paths["depth"])
+        conf = read_pfm(paths["confidence"])
+        for key, arr in (("depth", depth), ("confidence", conf)):
+            if arr.ndim != 2:
+                raise DataError(paths[key], f"expected a one-channel map, got shape {arr.shape}")
+        if conf.shape != depth.shape:
+            raise DataError(
+                paths["confidence"],
+                f"size {conf.shape[1]}x{conf.shape[0]} differs from the depth map's "
+                f"{depth.shape[1]}x{depth.shape[0]}",
+            )
+        cam = read_cam(paths["cam"], check_depth=False)
+        image_path = find_image(self.folder / "images", f"{vid:08d}")
+        image = _match_size(read_image(image_path), depth.shape, image_path)
+        return FusionView(
+            depth=torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32)),
+            confidence=torch.from_numpy(np.ascontiguousarray(conf, dtype=np.float32)),
+            image=torch.from_numpy(np.array(image, dtype=np.uint8, copy=True)),
+            K=torch.from_numpy(np.asarray(cam.K, dtype=np.float32)),
+            cam_from_world=torch.from_numpy(np.asarray(cam.cam_from_world, dtype=np.float32)),
+            sources=[self._pos[s] for s in self._sources[vid]],
+            name=f"{vid:08d}",
+        )
+
+    def view_id(self, index: int) -> int:
+        """The file id of the view at ``index``."""
+        return self.ids[index]
+
+
+def _match_size(image: np.ndarray, shape: Sequence[int], path: Path) -> np.ndarray:
+    H, W = shape
+    h, w = image.shape[:2]
+    if (h, w) == (H, W):
+        return image
+    if h % H == 0 and w % W == 0 and h // H == w // W:
+        k = h // H
+        return image[::k, ::k]
+    raise DataError(
+        path,
+        f"image is {w}x{h} but its depth map is {W}x{H} (expected the same size or an "
+        f"integer multiple)",
+    )
