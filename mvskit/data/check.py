@@ -41,6 +41,35 @@ def _sees(ref: Camera, src: Camera, depth: float, size: tuple[int, int]) -> str 
     return None
 
 
+def _agreement(
+    depth_a: np.ndarray, cam_a: Camera, depth_b: np.ndarray, cam_b: Camera
+) -> float | None:
+    """Fraction of view a's valid pixels that land, in view b, on b's depth within 1 %
+    (``None`` when too few land inside b's image)."""
+    H, W = depth_a.shape
+    ys, xs = np.mgrid[0:H, 0:W]
+    ok = depth_a > 0
+    pix = np.stack([xs[ok], ys[ok], np.ones(ok.sum())]).astype(np.float64)
+    Ea, Eb = cam_a.cam_from_world.astype(np.float64), cam_b.cam_from_world.astype(np.float64)
+    cam = np.linalg.solve(cam_a.K.astype(np.float64), pix) * depth_a[ok]
+    world = Ea[:3, :3].T @ (cam - Ea[:3, 3:])
+    in_b = Eb[:3, :3] @ world + Eb[:3, 3:]
+    uvw = cam_b.K.astype(np.float64) @ in_b
+    front = uvw[2] > 0
+    u = np.round(uvw[0] / np.where(front, uvw[2], 1)).astype(np.int64)
+    v = np.round(uvw[1] / np.where(front, uvw[2], 1)).astype(np.int64)
+    hb, wb = depth_b.shape
+    inside = front & (u >= 0) & (u < wb) & (v >= 0) & (v < hb)
+    if inside.sum() < 0.05 * max(1, ok.sum()):
+        return 0.0 if ok.sum() else None
+    found = depth_b[v[inside], u[inside]]
+    valid = found > 0
+    if valid.sum() == 0:
+        return None
+    rel = np.abs(found[valid] - in_b[2][inside][valid]) / in_b[2][inside][valid]
+    return float(np.mean(rel < 0.01))
+
+
 class _Checker:
     def __init__(self, dataset: MVSDataset) -> None:
         self.ds = dataset
@@ -108,13 +137,46 @@ class _Checker:
                     DataError(
                         path,
                         f"mismatched map size: {got[0]}x{got[1]}, but the image "
-                        f"{files.image} is {size[0]}x{size[1]} (expected {want[0]}x{want[1]})",
+                        f"{files.image} is {size[0]}x{size[1]}"
+                        + (f" (expected {want[0]}x{want[1]})" if want != size else ""),
                     )
                 )
 
+    def consistency(self, entry: Any) -> None:
+        """Reprojects the reference's ground truth into its first source's (once a scan)."""
+        ds, pair = self.ds, entry.pair
+        ref = self.view(entry.scan, pair.ref, entry.light, entry.pair_file, pair.line, "")
+        src = self.view(entry.scan, pair.sources[0], entry.light, entry.pair_file, 0, "")
+        if None in (*ref, *src):
+            return
+        maps = []
+        for files, cam, size in (ref, src):
+            try:
+                rng = depth_hypotheses(cam, ds.depth_end, ds.num_depth, ds.interval_scale)[0]
+                gt = ds.read_ground_truth(files, size, 1.0, rng)
+            except DataError:
+                return  # reported elsewhere
+            if gt is None:
+                return
+            maps.append(np.where(gt[1], gt[0], 0.0))
+        share = _agreement(maps[0], ref[1], maps[1], src[1])
+        if share is not None and share < 0.3:
+            self.add(
+                DataError(
+                    ref[0].depth,
+                    f"the ground truth of views {pair.ref} and {pair.sources[0]} "
+                    f"disagree: {100 * share:.0f}% of the reference's pixels reproject onto the "
+                    "source's depth within 1% (expected most): are the extrinsics camera-to-world "
+                    "instead of world-to-camera, or the intrinsics for another image size?",
+                ),
+                "warning",
+            )
+
     def run(self) -> list[Problem]:
         ds = self.ds
+        first: dict[str, Any] = {}
         for entry in ds.entries:
+            first.setdefault(entry.scan, entry)
             pair = entry.pair
             line = pair.line
             ref_files, ref_cam, ref_size = self.view(
@@ -164,6 +226,9 @@ class _Checker:
                             ),
                             "warning",
                         )
+        if ds.ground_truth is not False:
+            for entry in first.values():
+                self.consistency(entry)
         if not ds.entries and not self.problems:
             self.problems.append(Problem(ds.root, "the dataset has no usable sample"))
         return self.problems

@@ -42,7 +42,7 @@ def _lookup(kind: str) -> type[MVSDataset]:
     if kind in DATASETS:
         return DATASETS[kind]
     close = difflib.get_close_matches(kind, DATASETS, n=3)
-    hint = f"; did you mean {', '.join(close)}?" if close else ""
+    hint = f"; did you mean {', '.join(repr(c) for c in close)}?" if close else ""
     raise ValueError(f"unknown dataset kind {kind!r} (known: {', '.join(DATASETS)}){hint}")
 
 

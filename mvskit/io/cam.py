@@ -48,6 +48,7 @@ class Camera:
         depth_max: fourth value, when present.
         depth_line: every number of the depth line, in order.
         path: the file it was read from, if any.
+        depth_line_no: 1-based line number of the depth line in ``path`` (0 if none).
     """
 
     K: np.ndarray
@@ -58,6 +59,7 @@ class Camera:
     depth_max: float | None = None
     depth_line: tuple[float, ...] = ()
     path: Path | None = field(default=None, compare=False)
+    depth_line_no: int = field(default=0, compare=False)
 
     @property
     def center(self) -> np.ndarray:
@@ -97,7 +99,12 @@ def _matrix(lines: list[str], start: int, n: int, path: Path, what: str) -> np.n
         i = start + r
         if i >= len(lines):
             raise DataError(path, f"truncated camera file: {what} row {r + 1} is missing", i + 1)
-        rows.append(_numbers(lines[i], n, path, i + 1, f"{what} row {r + 1}"))
+        try:
+            rows.append(_numbers(lines[i], n, path, i + 1, f"{what} row {r + 1}"))
+        except DataError as err:
+            if i == len(lines) - 1:  # the file ends inside the matrix
+                raise DataError(path, f"truncated camera file: {err.reason}", i + 1) from None
+            raise
     # float64 text -> float32, as np.fromstring(..., dtype=np.float32) does
     return np.asarray(rows, dtype=np.float64).astype(np.float32)
 
@@ -161,6 +168,7 @@ def parse_cam(
             j + 1,
         )
     cam.depth_line = depth
+    cam.depth_line_no = j + 1
     padded = [*depth, None, None, None, None]
     cam.depth_min, cam.depth_interval, cam.num_depth, cam.depth_max = padded[:4]
     if check_depth:

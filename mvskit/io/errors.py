@@ -33,7 +33,11 @@ class DataError(ValueError):
         self.path = Path(path) if path is not None else None
         self.line = line
         self.reason = reason
-        super().__init__(f"{_where(path, line)}{reason}")
+        self.message = f"{_where(path, line)}{reason}"
+        super().__init__(self.message)
+
+    def __str__(self) -> str:
+        return self.message
 
 
 class MissingFileError(DataError, FileNotFoundError):
