@@ -99,11 +99,12 @@ class MVSDataset(Dataset):
         self.root = Path(root)
         if not self.root.is_dir():
             raise MissingFileError(self.root, f"{self.kind} dataset root is not a folder")
-        self.num_views = self.default_num_views if num_views == "default" else num_views
-        if self.num_views is not None and (
-            not isinstance(self.num_views, int) or self.num_views < 2
+        views = self.default_num_views if num_views == "default" else num_views
+        if views is not None and (
+            not isinstance(views, int) or isinstance(views, bool) or views < 2
         ):
             raise ValueError(f"num_views must be an integer >= 2 or None, got {num_views!r}")
+        self.num_views: int | None = views
         if num_depth < 2:
             raise ValueError(f"num_depth must be at least 2, got {num_depth}")
         self.num_depth = num_depth
@@ -120,8 +121,12 @@ class MVSDataset(Dataset):
                 f"few_sources must be 'repeat', 'skip' or 'error', got {few_sources!r}"
             )
         self.random_sources = random_sources
-        self.scale_range = tuple(scale_range) if scale_range is not None else None
-        self.color_jitter = tuple(color_jitter) if color_jitter is not None else None
+        self.scale_range: tuple[float, float] | None = (
+            (float(scale_range[0]), float(scale_range[1])) if scale_range is not None else None
+        )
+        self.color_jitter: tuple[float, float] | None = (
+            (float(color_jitter[0]), float(color_jitter[1])) if color_jitter is not None else None
+        )
         self.ground_truth = ground_truth
         if size_mismatch not in ("error", "resize"):
             raise ValueError(f"size_mismatch must be 'error' or 'resize', got {size_mismatch!r}")

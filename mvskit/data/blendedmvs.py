@@ -70,7 +70,13 @@ class BlendedMVSDataset(MVSDataset):
             self._scales[scan] = 100.0 / cam.depth_min
         return self._scales[scan]
 
-    def read_ground_truth(self, files, image_size, scale, depth_range):  # type: ignore[override]
+    def read_ground_truth(
+        self,
+        files: ViewFiles,
+        image_size: tuple[int, int],
+        scale: float,
+        depth_range: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray] | None:
         if files.depth is None or not files.depth.is_file():
             if self.ground_truth:
                 raise MissingFileError(files.depth or files.image, "ground-truth depth not found")

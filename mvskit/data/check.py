@@ -151,6 +151,7 @@ class _Checker:
             return
         maps = []
         for files, cam, size in (ref, src):
+            assert files is not None and cam is not None and size is not None
             try:
                 rng = depth_hypotheses(cam, ds.depth_end, ds.num_depth, ds.interval_scale)[0]
                 gt = ds.read_ground_truth(files, size, 1.0, rng)
@@ -159,6 +160,7 @@ class _Checker:
             if gt is None:
                 return
             maps.append(np.where(gt[1], gt[0], 0.0))
+        assert ref[0] is not None and ref[1] is not None and src[1] is not None
         share = _agreement(maps[0], ref[1], maps[1], src[1])
         if share is not None and share < 0.3:
             self.add(

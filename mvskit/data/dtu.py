@@ -165,7 +165,13 @@ class DTUTrainDataset(MVSDataset):
         top, left = (h - size[0]) // 2, (w - size[1]) // 2
         return np.ascontiguousarray(values[top : top + size[0], left : left + size[1]])
 
-    def read_ground_truth(self, files, image_size, scale, depth_range):  # type: ignore[override]
+    def read_ground_truth(
+        self,
+        files: ViewFiles,
+        image_size: tuple[int, int],
+        scale: float,
+        depth_range: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray] | None:
         if files.depth is None or not files.depth.is_file():
             if self.ground_truth:
                 raise MissingFileError(files.depth or files.image, "ground-truth depth not found")
@@ -175,8 +181,8 @@ class DTUTrainDataset(MVSDataset):
             depth = depth * np.float32(scale)
         depth = self._process(depth, files.depth, files, image_size)
         if files.mask is not None and files.mask.is_file():
-            mask = read_mask(files.mask).astype(np.float32)
-            mask = self._process(mask, files.mask, files, image_size) > 0.5
+            valid = read_mask(files.mask).astype(np.float32)
+            mask = self._process(valid, files.mask, files, image_size) > 0.5
         else:
             mask = np.ones(image_size, dtype=bool)
         return depth, mask & np.isfinite(depth) & (depth > 0)

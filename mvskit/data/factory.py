@@ -32,7 +32,7 @@ def dataset_options(kind: str) -> list[str]:
     for klass in cls.__mro__:
         if klass is object or "__init__" not in vars(klass):
             continue
-        for name, p in inspect.signature(klass.__init__).parameters.items():
+        for name, p in inspect.signature(vars(klass)["__init__"]).parameters.items():
             if p.kind is p.KEYWORD_ONLY and name not in names:
                 names.append(name)
     return names

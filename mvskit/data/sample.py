@@ -111,8 +111,8 @@ def collate(samples: Sequence[MVSSample]) -> MVSBatch:
     meta: dict[str, Any] = {}
     for key in dict.fromkeys(k for s in samples for k in s.meta):
         meta[key] = [s.meta.get(key) for s in samples]
-    values = [s.depth_values for s in samples]
-    if all(v is not None for v in values) and len({int(v.shape[0]) for v in values}) == 1:
+    values = [s.depth_values for s in samples if s.depth_values is not None]
+    if len(values) == len(samples) and len({int(v.shape[0]) for v in values}) == 1:
         meta["depth_values"] = torch.stack(values)
     return MVSBatch(
         images=torch.stack([s.images for s in samples]),

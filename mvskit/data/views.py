@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import random
 from typing import Literal
 
@@ -27,7 +28,7 @@ def choose_views(
     *,
     few: FewSources = "repeat",
     random_sources: bool = False,
-    pair_file: object = None,
+    pair_file: str | os.PathLike[str] | None = None,
 ) -> list[int]:
     """``[ref, src_1, ...]`` for one sample.
 

@@ -35,7 +35,8 @@ def cast(scene: Scene, K: np.ndarray, cam_from_world: np.ndarray, pixels: np.nda
     homo = np.concatenate([pixels.astype(np.float64), np.ones((len(pixels), 1))], axis=1)
     dirs = (np.linalg.inv(K.astype(np.float64)) @ homo.T).T @ R  # rows: R^T K^-1 p
     rays = np.concatenate([np.broadcast_to(center, dirs.shape), dirs], axis=1)
-    result = scene.raycaster.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))
+    tensor = o3d.core.Tensor(rays.astype(np.float32))  # type: ignore[call-overload]
+    result = scene.raycaster.cast_rays(tensor)
     t_hit = result["t_hit"].numpy().astype(np.float64)
     hit = np.isfinite(t_hit)
     dirs32 = rays[:, 3:].astype(np.float32).astype(np.float64)
