@@ -10,7 +10,7 @@ official training lets gradients flow back through the prior).
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 import torch.nn.functional as F
 from pydantic import Field
@@ -33,6 +33,9 @@ class GeoReg2d(Regularizer):
             description="use the previous stage's probability volume as prior; "
             "null: wherever a previous stage exists",
         )
+
+    #: A narrow instance for the conformance suite (float64 gradcheck).
+    test_config: ClassVar[dict[str, Any]] = {"base_channels": 2}
 
     def __init__(self, config: Config, spec: StageSpec) -> None:
         super().__init__(config, spec)

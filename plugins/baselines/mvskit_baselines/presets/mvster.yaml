@@ -22,3 +22,29 @@ model:
     type: mvskit.reg2d
     base_channels: 8
   head: wta
+# Training objective and the official DTU recipe (scripts/train_dtu.sh, train_mvs4.py):
+# Sinkhorn optimal transport, 10 iterations, eps 1, stage weights 1,1,1,1 (the monocular
+# L1 term has weight 0 there); Adam lr 0.001, global batch 8, 10 epochs, warm-up over 500
+# iterations from lr/3, lr halved at epochs 6, 8 and 9; seed 1.
+loss:
+  type: baselines.mvster_ot
+  stage_weights: [1.0, 1.0, 1.0, 1.0]
+  iterations: 10
+  epsilon: 1.0
+train:
+  epochs: 10
+  batch_size: 8
+  optimizer:
+    type: adam
+    lr: 0.001
+    betas: [0.9, 0.999]
+    eps: 1.0e-08
+    weight_decay: 0.0
+  schedule:
+    type: warmup_multistep
+    milestones: [6, 8, 9]
+    gamma: 0.5
+    warmup_iters: 500
+    warmup_factor: 0.3333333333333333
+    warmup_method: linear
+  seed: 1
