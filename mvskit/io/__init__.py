@@ -6,11 +6,11 @@
 - images and masks: :func:`read_image`, :func:`write_image`, :func:`read_mask`,
   :func:`write_mask`
 - split lists: :func:`read_list` / :func:`write_list`
+- point clouds: :func:`read_ply` / :func:`write_ply` (:mod:`mvskit.io.ply`)
 
 Every reader checks what it reads and raises :class:`DataError` (a ``ValueError``) naming
 the file and line; a missing file raises :class:`MissingFileError` (also a
-``FileNotFoundError``). Every writer is atomic: a temporary file, then a rename. Point
-clouds live in :mod:`mvskit.io.ply`.
+``FileNotFoundError``). Every writer is atomic: a temporary file, then a rename.
 """
 
 from mvskit.io.cam import Camera, format_cam, parse_cam, read_cam, write_cam
@@ -26,12 +26,15 @@ from mvskit.io.image import (
 from mvskit.io.lists import read_list, write_list
 from mvskit.io.pair import ViewPair, format_pair, parse_pair, read_pair, write_pair
 from mvskit.io.pfm import decode_pfm, encode_pfm, pfm_size, read_pfm, write_pfm
+from mvskit.io.ply import PlyPoints, PlyWriter, read_ply, write_ply
 
 __all__ = [
     "Camera",
     "DataError",
     "DatasetError",
     "MissingFileError",
+    "PlyPoints",
+    "PlyWriter",
     "Problem",
     "ViewPair",
     "decode_pfm",
@@ -49,10 +52,12 @@ __all__ = [
     "read_mask",
     "read_pair",
     "read_pfm",
+    "read_ply",
     "write_cam",
     "write_image",
     "write_list",
     "write_mask",
     "write_pair",
     "write_pfm",
+    "write_ply",
 ]

@@ -29,7 +29,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from plyfile import PlyData, PlyElement
 from tqdm import tqdm
 
 from mvskit.colmap.views import select_sources, view_scores
@@ -39,10 +38,10 @@ from mvskit.io.image import write_image, write_mask
 from mvskit.io.lists import write_list
 from mvskit.io.pair import ViewPair, write_pair
 from mvskit.io.pfm import write_pfm
+from mvskit.io.ply import write_ply
 from mvskit.synth.render import cast, pixel_grid, render_images
 from mvskit.synth.rig import Rig, dtu_like_rig
 from mvskit.synth.scene import Scene, random_scene
-from mvskit.utils.atomic import atomic_path
 
 #: Test-layout images use this light index when the scene has that many (DTU's choice).
 TEST_LIGHT = 3
@@ -135,22 +134,7 @@ def _write_cloud(path: Path, views: list[_View], light: int, voxel: float) -> in
     _, keep = np.unique(np.floor(pts / voxel).astype(np.int64), axis=0, return_index=True)
     keep.sort()
     pts, rgb = pts[keep], rgb[keep]
-    vertex = np.empty(
-        len(pts),
-        dtype=[
-            ("x", "<f4"),
-            ("y", "<f4"),
-            ("z", "<f4"),
-            ("red", "u1"),
-            ("green", "u1"),
-            ("blue", "u1"),
-        ],
-    )
-    vertex["x"], vertex["y"], vertex["z"] = pts.T.astype(np.float32)
-    vertex["red"], vertex["green"], vertex["blue"] = rgb.T
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as tmp:
-        PlyData([PlyElement.describe(vertex, "vertex")], text=False, byte_order="<").write(str(tmp))
+    write_ply(path, pts, rgb)
     return len(pts)
 
 
