@@ -137,7 +137,6 @@ def run_isolated(spec: dict[str, Any]) -> BenchResult:
 
 def _worker(spec: dict[str, Any]) -> BenchResult:
     torch.set_num_threads(int(spec["threads"]))
-    torch.backends.mkldnn.enabled = True
     if spec.get("builder"):
         module, _, func = spec["builder"].partition(":")
         import importlib

@@ -84,7 +84,9 @@ class CascadeMVSNet(nn.Module):
                 f"stages but model.num_stages is {S}"
             )
         self.shared = SharedModules()
-        samplers, aggregators, regularizers = [], [], []
+        samplers: list[DepthSampler] = []
+        aggregators: list[CostAggregator] = []
+        regularizers: list[Regularizer] = []
         previous: StageSpec | None = None
         provides: frozenset[str] = frozenset()
         owners: dict[str, str] = {}

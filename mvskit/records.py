@@ -170,7 +170,7 @@ class SharedModules(nn.ModuleDict):
     reference without registering a second copy in the state dict.
     """
 
-    def get(self, key: str, factory: Callable[[], nn.Module]) -> nn.Module:  # type: ignore[override]
+    def get(self, key: str, factory: Callable[[], nn.Module]) -> nn.Module:
         if key not in self:
             self[key] = factory()
         return self[key]

@@ -12,6 +12,8 @@ BatchNorm over the plane-major layout is :class:`torch.nn.BatchNorm2d`, whose st
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
@@ -198,7 +200,7 @@ class PlaneDeconvBnReLU3d(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         c = self.conv
-        args = (c.stride[1:], c.padding[1:], c.output_padding[1:])
+        args: tuple[Any, ...] = (c.stride[1:], c.padding[1:], c.output_padding[1:])
         if self.bn.training:
             y = F.conv_transpose2d(x, c.weight[:, :, 0], None, *args)
             return F.relu(self.bn(y), inplace=True)

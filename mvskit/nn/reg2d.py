@@ -27,6 +27,8 @@ multiples of 8.
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 from torch import Tensor, nn
 
@@ -41,14 +43,14 @@ class Reg2d(nn.Module):
     def __init__(self, in_channels: int, base_channels: int = 8) -> None:
         super().__init__()
         b = base_channels
-        flat = dict(kernel_size=(1, 3, 3), padding=(0, 1, 1))
-        down = dict(kernel_size=(1, 3, 3), stride=(1, 2, 2), padding=(0, 1, 1))
-        self.conv0 = PlaneConvBnReLU3d(in_channels, b, **flat)  # type: ignore[arg-type]
-        self.conv1 = PlaneConvBnReLU3d(b, 2 * b, **down)  # type: ignore[arg-type]
+        flat: dict[str, Any] = dict(kernel_size=(1, 3, 3), padding=(0, 1, 1))
+        down: dict[str, Any] = dict(kernel_size=(1, 3, 3), stride=(1, 2, 2), padding=(0, 1, 1))
+        self.conv0 = PlaneConvBnReLU3d(in_channels, b, **flat)
+        self.conv1 = PlaneConvBnReLU3d(b, 2 * b, **down)
         self.conv2 = PlaneConvBnReLU3d(2 * b, 2 * b, 3, 1, 1)
-        self.conv3 = PlaneConvBnReLU3d(2 * b, 4 * b, **down)  # type: ignore[arg-type]
+        self.conv3 = PlaneConvBnReLU3d(2 * b, 4 * b, **down)
         self.conv4 = PlaneConvBnReLU3d(4 * b, 4 * b, 3, 1, 1)
-        self.conv5 = PlaneConvBnReLU3d(4 * b, 8 * b, **down)  # type: ignore[arg-type]
+        self.conv5 = PlaneConvBnReLU3d(4 * b, 8 * b, **down)
         self.conv6 = PlaneConvBnReLU3d(8 * b, 8 * b, 3, 1, 1)
         self.conv7 = PlaneDeconvBnReLU3d(8 * b, 4 * b)
         self.conv9 = PlaneDeconvBnReLU3d(4 * b, 2 * b)

@@ -28,7 +28,7 @@ hookimpl = pluggy.HookimplMarker(PROJECT_NAME)
 
 
 @hookspec
-def mvskit_register(register: Register) -> None:  # type: ignore[empty-body]
+def mvskit_register(register: Register) -> None:
     """Registers the plugin's components, presets and checkpoint converters.
 
     ``register`` is bound to the calling plugin, so everything registered through it is

@@ -64,7 +64,7 @@ class ConverterEntry:
     """A checkpoint converter: ``fn(checkpoint_dict) -> (config_dict, state_dict)``."""
 
     name: str
-    fn: Callable[[dict[str, Any]], tuple[dict[str, Any], dict[str, Any]]]
+    fn: Callable[[dict[str, Any]], Any]  # -> mvskit.checkpoint.ConvertedCheckpoint
     description: str
     plugin: PluginInfo
 
@@ -84,8 +84,9 @@ class Register:
                 f"{cls.__qualname__} does not implement one of the mvskit interfaces "
                 f"(FeatureExtractor, DepthSampler, CostAggregator, Regularizer, Fuser, Loss)"
             )
-        if getattr(cls, "__abstractmethods__", None):
-            missing = ", ".join(sorted(cls.__abstractmethods__))
+        abstract: frozenset[str] = getattr(cls, "__abstractmethods__", frozenset())
+        if abstract:
+            missing = ", ".join(sorted(abstract))
             raise InvalidComponentError(
                 f"{cls.__qualname__} leaves abstract methods unimplemented: {missing}"
             )
@@ -115,7 +116,7 @@ class Register:
         self._registry._preset_dirs.append((directory, self.plugin))
 
     def converter(
-        self, name: str, fn: Callable[[dict[str, Any]], tuple[dict, dict]], description: str = ""
+        self, name: str, fn: Callable[[dict[str, Any]], Any], description: str = ""
     ) -> None:
         """Registers a checkpoint converter selected by ``mvskit convert --from NAME``."""
         existing = self._registry._converters.get(name)

@@ -174,7 +174,10 @@ def check_contract(name: str, registry: Registry | None = None) -> None:
             assert stage.depth.shape == (2, h, w) and stage.confidence.shape == (2, h, w)
             assert torch.isfinite(stage.prob).all(), f"{where}: non-finite probabilities"
             torch.testing.assert_close(stage.prob.sum(1), torch.ones(2, h, w))
-            spec = net.aggregators[s].cost_spec
+            agg, sampler, reg = (
+                _stage_component(net, slot, s) for slot in ("aggregator", "sampler", "regularizer")
+            )
+            spec = agg.cost_spec
             if spec is not None:
                 assert stage.cost is not None and stage.cost.shape == (
                     2,
@@ -183,11 +186,7 @@ def check_contract(name: str, registry: Registry | None = None) -> None:
                     h,
                     w,
                 ), f"{where}: shared cost"
-            for key in (
-                net.aggregators[s].provides
-                | net.samplers[s].provides
-                | net.regularizers[s].provides
-            ):
+            for key in agg.provides | sampler.provides | reg.provides:
                 assert key in stage.extras, f"{where}: declared extra {key!r} missing"
     net.eval()
     with torch.no_grad():
