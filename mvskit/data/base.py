@@ -156,6 +156,15 @@ class MVSDataset(Dataset):
         """A per-scan factor applied to translations and depths (1: none)."""
         return 1.0
 
+    def depth_file(self, files: ViewFiles) -> Path | None:
+        """The view's ground-truth depth file, ``None`` when it has none (an error when
+        ``ground_truth=True``)."""
+        if files.depth is not None and files.depth.is_file():
+            return files.depth
+        if self.ground_truth:
+            raise MissingFileError(files.depth or files.image, "ground-truth depth not found")
+        return None
+
     def read_ground_truth(
         self,
         files: ViewFiles,
@@ -166,12 +175,11 @@ class MVSDataset(Dataset):
         """Reference depth and mask at the stored image's size, or ``None`` if there is
         none. The default reads ``files.depth`` (PFM) and ``files.mask`` (PNG; without one,
         positive finite depths are valid)."""
-        if files.depth is None or not files.depth.is_file():
-            if self.ground_truth:
-                raise MissingFileError(files.depth or files.image, "ground-truth depth not found")
+        path = self.depth_file(files)
+        if path is None:
             return None
-        depth = read_pfm(files.depth)
-        check_map_size(files.depth, depth.shape[:2], files.image, image_size)
+        depth = read_pfm(path)
+        check_map_size(path, depth.shape[:2], files.image, image_size)
         depth = depth * np.float32(scale) if scale != 1.0 else depth
         if files.mask is not None and files.mask.is_file():
             mask = read_mask(files.mask)

@@ -22,7 +22,6 @@ import numpy as np
 
 from mvskit.data.base import MVSDataset, ViewFiles, check_map_size, natural_key
 from mvskit.io.cam import read_cam
-from mvskit.io.errors import MissingFileError
 from mvskit.io.pair import read_pair
 from mvskit.io.pfm import read_pfm
 
@@ -77,12 +76,11 @@ class BlendedMVSDataset(MVSDataset):
         scale: float,
         depth_range: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray] | None:
-        if files.depth is None or not files.depth.is_file():
-            if self.ground_truth:
-                raise MissingFileError(files.depth or files.image, "ground-truth depth not found")
+        path = self.depth_file(files)
+        if path is None:
             return None
-        depth = read_pfm(files.depth)
-        check_map_size(files.depth, depth.shape[:2], files.image, image_size)
+        depth = read_pfm(path)
+        check_map_size(path, depth.shape[:2], files.image, image_size)
         if scale != 1.0:
             depth = depth * np.float32(scale)
         mask = (depth >= depth_range[0]) & (depth <= depth_range[1])

@@ -172,14 +172,13 @@ class DTUTrainDataset(MVSDataset):
         scale: float,
         depth_range: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray] | None:
-        if files.depth is None or not files.depth.is_file():
-            if self.ground_truth:
-                raise MissingFileError(files.depth or files.image, "ground-truth depth not found")
+        path = self.depth_file(files)
+        if path is None:
             return None
-        depth = np.asarray(read_pfm(files.depth), dtype=np.float32)
+        depth = np.asarray(read_pfm(path), dtype=np.float32)
         if scale != 1.0:
             depth = depth * np.float32(scale)
-        depth = self._process(depth, files.depth, files, image_size)
+        depth = self._process(depth, path, files, image_size)
         if files.mask is not None and files.mask.is_file():
             valid = read_mask(files.mask).astype(np.float32)
             mask = self._process(valid, files.mask, files, image_size) > 0.5
