@@ -78,6 +78,7 @@ class _Checker:
         self.sizes: dict[Any, tuple[int, int] | None] = {}
         self.files: dict[Any, ViewFiles | None] = {}
         self.reported: set[Any] = set()
+        self.pairs_seen: set[tuple[str, int, int]] = set()
 
     def add(self, err: DataError, severity: str = "error") -> None:
         key = (err.path, err.line, err.reason)
@@ -216,7 +217,15 @@ class _Checker:
                             f"{ref_size[0]}x{ref_size[1]}",
                         )
                     )
-                if ref_cam is not None and cam is not None and rng is not None and size:
+                seen_key = (entry.scan, pair.ref, vid)
+                if (
+                    ref_cam is not None
+                    and cam is not None
+                    and rng is not None
+                    and size
+                    and (seen_key not in self.pairs_seen)
+                ):
+                    self.pairs_seen.add(seen_key)
                     why = _sees(ref_cam, cam, float(rng.mean()), size)
                     if why:
                         self.add(
