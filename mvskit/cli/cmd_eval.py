@@ -1,0 +1,221 @@
+"""``mvskit eval depth|dtu|tnt``: score depth maps and point clouds."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from mvskit.cli.common import CLIError, add_command, print_table
+
+
+def _write_json(path: str | None, data: Any) -> None:
+    if path:
+        from mvskit.utils.atomic import atomic_write_text
+
+        atomic_write_text(path, json.dumps(data, indent=2) + "\n")
+        print(f"wrote {path}")
+
+
+def _thresholds(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise CLIError(f"--thresholds {text!r}: expected comma-separated numbers") from None
+    if not values:
+        raise CLIError("--thresholds: give at least one value")
+    return values
+
+
+def eval_depth(args: argparse.Namespace) -> int:
+    from mvskit.evaluation.files import depth_pairs, evaluate_depth_files
+
+    thresholds = _thresholds(args.thresholds)
+    pairs = depth_pairs(args.pred, args.gt, args.mask)
+    result = evaluate_depth_files(pairs, thresholds)
+    keys = [k for k in result["mean"] if k != "images"]
+    if args.per_view:
+        rows = [(r["view"], *(f"{r[k]:.4f}" for k in keys)) for r in result["images"]]
+        print_table(rows, ("view", *keys))
+        print()
+    print_table(
+        [(result["mean"]["images"], *(f"{result['mean'][k]:.4f}" for k in keys))], ("images", *keys)
+    )
+    print("ade in depth units; tde_X = % of valid pixels with |error| > X")
+    _write_json(args.json, result)
+    return 0
+
+
+def eval_dtu(args: argparse.Namespace) -> int:
+    from mvskit.evaluation.dtu import DTUScanFiles
+    from mvskit.evaluation.files import evaluate_dtu_file, file_number
+
+    if bool(args.gt) == bool(args.gt_root):
+        raise CLIError("give either --gt FILE (one cloud) or --gt-root DIR (DTU SampleSet layout)")
+    if args.gt and len(args.pred) > 1:
+        raise CLIError("--gt names one ground truth; give one prediction with it")
+    options = {
+        "downsample": args.downsample,
+        "max_dist": args.max_dist,
+        "patch": args.patch,
+        "seed": args.seed,
+    }
+    results = []
+    for pred in args.pred:
+        if args.gt:
+            files = (args.gt, args.obs_mask, args.plane)
+            name = Path(pred).stem
+        else:
+            scan = args.scan if args.scan is not None else file_number(pred)
+            if scan is None:
+                raise CLIError(f"{pred}: cannot tell the scan from the name; give --scan")
+            found = DTUScanFiles.find(args.gt_root, scan)
+            files = (found.gt, found.obs_mask, found.plane)
+            name = f"{scan:03d}"
+        r = evaluate_dtu_file(pred, *files, vis_dir=args.vis, name=name, **options)
+        r["name"] = name
+        results.append(r)
+        print(
+            f"{name}: accuracy {r['accuracy']:.4f}  completeness {r['completeness']:.4f}  "
+            f"overall {r['overall']:.4f} mm  ({r['seconds']:.1f} s)"
+        )
+    rows = [
+        (
+            r["name"],
+            f"{r['accuracy']:.4f}",
+            f"{r['completeness']:.4f}",
+            f"{r['overall']:.4f}",
+            r["counts"]["thinned"],
+            r["counts"]["in_mask"],
+        )
+        for r in results
+    ]
+    mean = {k: sum(r[k] for r in results) / len(results) for k in ("accuracy", "completeness")}
+    mean["overall"] = (mean["accuracy"] + mean["completeness"]) / 2
+    if len(results) > 1:
+        rows.append(
+            ("mean", *(f"{mean[k]:.4f}" for k in ("accuracy", "completeness", "overall")), "", "")
+        )
+    print_table(rows, ("scan", "acc (mm)", "comp (mm)", "overall (mm)", "thinned", "in mask"))
+    _write_json(args.json, {"scans": results, "mean": mean})
+    return 0
+
+
+def eval_tnt(args: argparse.Namespace) -> int:
+    from mvskit.evaluation import tnt
+    from mvskit.io.ply import read_ply
+
+    files = tnt.TnTSceneFiles.find(args.scene_dir)
+    tau = args.threshold if args.threshold is not None else tnt.SCENE_TAU.get(files.scene)
+    if tau is None:
+        raise CLIError(
+            f"no threshold known for scene {files.scene!r} (known: {', '.join(tnt.SCENE_TAU)}); "
+            f"give --threshold"
+        )
+    recon = read_ply(args.recon).xyz
+    gt = read_ply(files.gt).xyz
+    crop = tnt.load_crop(files.crop) if files.crop is not None else None
+    transform = None
+    if args.transform:
+        transform = tnt.read_transform(args.transform)
+    elif args.traj:
+        if files.colmap_log is None or files.trans is None:
+            raise CLIError(
+                f"--traj needs {files.scene}_COLMAP_SfM.log and {files.scene}_trans.txt in "
+                f"{args.scene_dir}"
+            )
+        traj = tnt.read_log(args.traj)
+        mapping = None
+        if files.mapping is not None and len(traj) > 1600:
+            mapping = tnt.read_mapping(files.mapping)
+        transform = tnt.trajectory_alignment(
+            traj, tnt.read_log(files.colmap_log), tnt.read_transform(files.trans), mapping
+        )
+    refine = not args.no_refine and transform is not None
+    r = tnt.tnt_eval(recon, gt, tau, transform=transform, crop=crop, refine=refine)
+    print_table(
+        [
+            (
+                files.scene,
+                f"{tau:g}",
+                f"{100 * r.precision:.2f}",
+                f"{100 * r.recall:.2f}",
+                f"{100 * r.fscore:.2f}",
+                r.counts["recon"],
+                r.counts["gt"],
+            )
+        ],
+        ("scene", "tau", "precision %", "recall %", "F-score %", "points", "gt points"),
+    )
+    data = {
+        "scene": files.scene,
+        "recon": args.recon,
+        "refined": refine,
+        "cropped": crop is not None,
+        **r.to_dict(),
+        "histogram": r.histogram,
+    }
+    _write_json(args.json, data)
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = add_command(
+        sub,
+        "eval",
+        lambda a: a.eval_handler(a),
+        "score depth maps (ade, tde) or point clouds (DTU, Tanks and Temples)",
+    )
+    kinds = p.add_subparsers(dest="eval_kind", metavar="KIND")
+    kinds.required = True
+
+    d = kinds.add_parser(
+        "depth",
+        help="ade and tde(X) of depth maps (PFM) against ground truth",
+        description="Match prediction and ground-truth PFM files (or folders of "
+        "them) by view number and report ade (mean |error|, depth units) and "
+        "tde_X (%% of valid pixels with |error| > X), averaged over images.",
+    )
+    d.set_defaults(eval_handler=eval_depth)
+    d.add_argument("pred", help="predicted depth .pfm, or a folder of them (depth_est/)")
+    d.add_argument("--gt", required=True, help="ground-truth .pfm or folder")
+    d.add_argument("--mask", help="validity masks (PNG > 10, or PFM > 0.5); default gt > 0")
+    d.add_argument("--thresholds", default="1,2,4,8,16", help="X values (default 1,2,4,8,16)")
+    d.add_argument("--per-view", action="store_true", help="also print every view")
+    d.add_argument("--json", help="write the results as JSON")
+
+    t = kinds.add_parser(
+        "dtu",
+        help="accuracy, completeness, overall (mm), DTU protocol",
+        description="DTU point-cloud evaluation (0.2 mm thinning, ObsMask and "
+        "plane masks when present, distances >= 20 mm dropped).",
+    )
+    t.set_defaults(eval_handler=eval_dtu)
+    t.add_argument("pred", nargs="+", help="predicted .ply cloud(s), e.g. mvsnet001.ply")
+    t.add_argument("--gt-root", help="DTU evaluation root: Points/stl/, ObsMask/")
+    t.add_argument("--scan", type=int, help="scan number (default: from the file name)")
+    t.add_argument("--gt", help="ground-truth .ply (instead of --gt-root)")
+    t.add_argument("--obs-mask", help="with --gt: ObsMask<scan>_10.mat")
+    t.add_argument("--plane", help="with --gt: Plane<scan>.mat")
+    t.add_argument("--downsample", type=float, default=0.2, help="thinning spacing (mm)")
+    t.add_argument("--max-dist", type=float, default=20.0, help="outlier cut (mm)")
+    t.add_argument("--patch", type=float, default=60.0, help="inbound box margin (mm)")
+    t.add_argument("--seed", type=int, default=0, help="seed of the thinning order")
+    t.add_argument("--vis", help="write coloured distance clouds vis_<scan>_{d2s,s2d}.ply here")
+    t.add_argument("--json", help="write the results as JSON")
+
+    n = kinds.add_parser(
+        "tnt",
+        help="precision, recall, F-score at the scene threshold",
+        description="Tanks and Temples toolbox evaluation: optional trajectory "
+        "alignment and ICP refinement, crop, tau/2 voxels, P/R/F at tau.",
+    )
+    n.set_defaults(eval_handler=eval_tnt)
+    n.add_argument("recon", help="reconstruction .ply")
+    n.add_argument("--scene-dir", required=True, help="folder <Scene> with <Scene>.ply, .json, ...")
+    n.add_argument("--traj", help="the reconstruction's camera trajectory (.log) for alignment")
+    n.add_argument("--transform", help="4x4 reconstruction-to-ground-truth transform (txt/json)")
+    n.add_argument("--threshold", type=float, help="tau (default: the scene's)")
+    n.add_argument("--no-refine", action="store_true", help="skip the ICP refinement")
+    n.add_argument("--json", help="write the results as JSON")

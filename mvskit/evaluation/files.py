@@ -1,0 +1,141 @@
+"""Evaluating files: depth maps against ground-truth maps, clouds against DTU or Tanks and
+Temples ground truth, with results as plain dictionaries (JSON-ready).
+
+Convention: files are matched by the last integer in their name (``00000012.pfm``,
+``depth_map_0012.pfm`` and ``depth_visual_0012.png`` are all view 12; ``mvsnet001.ply``
+and ``scan1.ply`` are both scan 1).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from mvskit.evaluation.depth import (
+    DEFAULT_THRESHOLDS,
+    depth_metrics_per_image,
+    summarize_depth_metrics,
+)
+from mvskit.io import DataError, MissingFileError, read_mask, read_pfm
+
+_NUMBER = re.compile(r"(\d+)(?!.*\d)")
+
+
+def file_number(path: str | os.PathLike[str]) -> int | None:
+    """The last integer in a file's stem, or None."""
+    m = _NUMBER.search(Path(path).stem)
+    return int(m.group(1)) if m else None
+
+
+def _indexed(folder: Path, suffixes: tuple[str, ...]) -> dict[int, Path]:
+    out: dict[int, Path] = {}
+    for p in sorted(folder.iterdir()):
+        n = file_number(p)
+        if p.is_file() and p.suffix.lower() in suffixes and n is not None:
+            if n in out:
+                raise DataError(p, f"view {n} matches two files: {out[n].name} and {p.name}")
+            out[n] = p
+    return out
+
+
+def depth_pairs(
+    pred: str | os.PathLike[str], gt: str | os.PathLike[str], mask: str | os.PathLike[str] | None
+) -> list[tuple[int, Path, Path, Path | None]]:
+    """``(view, pred, gt, mask)`` for single files or folders matched by view number."""
+    pred, gt = Path(pred), Path(gt)
+    if pred.is_file():
+        if not gt.is_file():
+            raise MissingFileError(gt, "ground-truth depth file not found")
+        m = Path(mask) if mask is not None else None
+        return [(file_number(pred) or 0, pred, gt, m)]
+    for folder, what in ((pred, "predictions"), (gt, "ground truth")):
+        if not folder.is_dir():
+            raise MissingFileError(folder, f"{what}: no such file or folder")
+    preds, gts = _indexed(pred, (".pfm",)), _indexed(gt, (".pfm",))
+    masks = _indexed(Path(mask), (".png", ".jpg", ".pfm")) if mask is not None else {}
+    common = sorted(set(preds) & set(gts))
+    if not common:
+        raise DataError(pred, f"no view number is shared by the .pfm files here and in {gt}")
+    if mask is not None:
+        lacking = [v for v in common if v not in masks]
+        if lacking:
+            raise MissingFileError(Path(mask), f"no mask for views {lacking[:10]}")
+    return [(v, preds[v], gts[v], masks.get(v)) for v in common]
+
+
+def _read_mask(path: Path, shape: tuple[int, ...]) -> np.ndarray:
+    m = read_pfm(path) > 0.5 if path.suffix.lower() == ".pfm" else read_mask(path)
+    if m.shape != shape:
+        raise DataError(
+            path, f"mask is {m.shape[1]}x{m.shape[0]}, the depth maps {shape[1]}x{shape[0]}"
+        )
+    return m
+
+
+def evaluate_depth_files(
+    pairs: Sequence[tuple[int, Path, Path, Path | None]],
+    thresholds: Sequence[float] = DEFAULT_THRESHOLDS,
+) -> dict[str, Any]:
+    """Metrics of each pair and their mean over images (see
+    :func:`~mvskit.evaluation.depth_metrics`). Without a mask, ground truth > 0 is valid."""
+    rows = []
+    parts = []
+    for view, p, g, m in pairs:
+        pred, gt = read_pfm(p), read_pfm(g)
+        if pred.shape != gt.shape:
+            raise DataError(
+                p,
+                f"depth map is {pred.shape[1]}x{pred.shape[0]} but its ground truth {g} is "
+                f"{gt.shape[1]}x{gt.shape[0]} (evaluate at the ground truth's resolution)",
+            )
+        valid = _read_mask(m, gt.shape) if m is not None else gt > 0
+        per = depth_metrics_per_image(
+            torch.from_numpy(pred.copy()),
+            torch.from_numpy(gt.copy()),
+            torch.from_numpy(valid.copy()),
+            thresholds,
+        )
+        parts.append(per)
+        rows.append({"view": view, "pred": str(p), **{k: float(v[0]) for k, v in per.items()}})
+    merged = {k: torch.cat([q[k] for q in parts]) for k in parts[0]}
+    return {"mean": summarize_depth_metrics(merged), "images": rows}
+
+
+def evaluate_dtu_file(
+    pred_path: str | os.PathLike[str],
+    gt_path: str | os.PathLike[str],
+    obs_mask_path: str | os.PathLike[str] | None = None,
+    plane_path: str | os.PathLike[str] | None = None,
+    vis_dir: str | os.PathLike[str] | None = None,
+    name: str | None = None,
+    **options: Any,
+) -> dict[str, Any]:
+    """:func:`~mvskit.evaluation.dtu.dtu_eval` on files; ``options`` go to it."""
+    from mvskit.evaluation.dtu import ObsMask, dtu_eval, load_plane, visualize
+    from mvskit.io.ply import read_ply
+
+    pred = read_ply(pred_path).xyz
+    gt = read_ply(gt_path).xyz
+    if len(pred) == 0:
+        raise DataError(pred_path, "the predicted cloud has no points")
+    obs = ObsMask.load(obs_mask_path) if obs_mask_path is not None else None
+    plane = load_plane(plane_path) if plane_path is not None else None
+    result = dtu_eval(
+        pred, gt, obs_mask=obs, plane=plane, keep_distances=vis_dir is not None, **options
+    )
+    if vis_dir is not None:
+        max_dist = options.get("max_dist", 20.0)
+        visualize(result, pred, gt, vis_dir, name or Path(pred_path).stem, max_dist=max_dist)
+    return {
+        "pred": str(pred_path),
+        "gt": str(gt_path),
+        "obs_mask": None if obs_mask_path is None else str(obs_mask_path),
+        "plane": None if plane_path is None else str(plane_path),
+        **result.to_dict(),
+    }
