@@ -66,6 +66,9 @@ class GeometryAwareAggregation(GroupCorrelation):
         self.provides = frozenset({"depth_filtered"}) if self.rho is not None else frozenset()
         if not self.fuses:
             return
+        self.requires = frozenset({"previous.extras.depth_filtered"})
+        if spec.is_first:
+            return  # assembly reports the missing previous stage
         channels = spec.feature_channels
         if channels not in GeometryFusion.tail_channels:
             raise ValueError(
@@ -76,7 +79,6 @@ class GeometryAwareAggregation(GroupCorrelation):
             )
         self.tail = GeometryFusion.tail_channels.index(channels)
         hold_shared(self, "fusion", spec.shared_module(SHARED_KEY, GeometryFusion))
-        self.requires = frozenset({"previous.extras.depth_filtered"})
 
     def previous_depth(self, ctx: StageContext, size: tuple[int, int]) -> Tensor:
         """The previous filtered depth upsampled to ``size``: :math:`(B, 1, h, w)`."""
