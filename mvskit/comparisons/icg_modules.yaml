@@ -1,0 +1,22 @@
+# ICG-MVSNet's two modules against their plain counterparts, trained from scratch under
+# identical conditions: the full model, without Intra-View Fusion (plain FPN), and
+# without Cross-View Aggregation (plain group-correlation view aggregation).
+name: icg_modules
+description: ICG-MVSNet's Intra-View Fusion and Cross-View Aggregation, each swapped for its plain counterpart
+base: icg_mvsnet
+set:
+  - train.epochs=1000
+  - train.max_steps=150
+  - train.batch_size=2
+  - train.schedule.warmup_iters=20
+  - train.schedule.milestones=[]
+  - train.deterministic=true
+  - train.checkpoint_every=0
+  - train.log_every=5
+variants:
+  icg: []
+  without_ivf: [model.feature.type=mvskit.fpn]
+  without_cva: [model.aggregator.type=mvskit.group_correlation]
+seeds: [0]
+fuser: {type: mvskit.dynamic_dtu}
+bench: {repeats: 3}

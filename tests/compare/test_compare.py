@@ -1,0 +1,98 @@
+"""Module-swap comparisons on a tiny synthetic dataset."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+from mvskit.compare import ComparisonData, ComparisonSpec, markdown_table, run_comparison
+from mvskit.config import ConfigError
+from mvskit.synth import generate
+
+TINY = [
+    "train.epochs=100",
+    "train.max_steps=2",
+    "train.batch_size=1",
+    "train.schedule.warmup_iters=1",
+    "train.schedule.milestones=[]",
+    "train.checkpoint_every=0",
+    "train.log_every=1",
+    "train.deterministic=true",
+]
+
+
+@pytest.fixture(scope="module")
+def synth(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("cmp") / "data"
+    generate(root, scenes=2, views=3, size=(64, 64), seed=1, lights=1, progress=False)
+    return root
+
+
+def _spec(tmp_path: Path, **extra) -> ComparisonSpec:
+    data = {
+        "name": "tiny",
+        "base": "icg_mvsnet",
+        "set": TINY,
+        "variants": {"icg": [], "plain_fpn": ["model.feature.type=mvskit.fpn"]},
+        "bench": {"enabled": False},
+        **extra,
+    }
+    path = tmp_path / "spec.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return ComparisonSpec.load(path)
+
+
+def test_comparison_writes_tables_and_plots(synth: Path, tmp_path: Path) -> None:
+    spec = _spec(tmp_path)
+    data = ComparisonData.from_synthetic(synth)
+    result = run_comparison(spec, data, tmp_path / "out", progress=False, log=lambda m: None)
+    assert [r["variant"] for r in result.rows] == ["icg", "plain_fpn"]
+    icg, plain = result.rows
+    assert icg["parameters"] == 1471054 and plain["parameters"] < icg["parameters"]
+    assert icg["steps"] == plain["steps"] == 2
+    for row in result.rows:
+        assert row["test_ade"] > 0 and 0 <= row["test_tde_8"] <= 100
+    report = result.report.read_text()
+    assert "| icg |" in report and "model.feature.type=mvskit.fpn" in report
+    assert "(resolved settings that differ: model.feature.type" in report
+    assert (tmp_path / "out" / "plots" / "loss.png").stat().st_size > 1000
+    with (tmp_path / "out" / "results.csv").open() as fh:
+        assert [r["variant"] for r in csv.DictReader(fh)] == ["icg", "plain_fpn"]
+    saved = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert len(saved["runs"]) == 2 and saved["runs"][0]["curve"]
+    # a second run into the same folder reuses the finished runs
+    seen: list[str] = []
+    again = run_comparison(spec, data, tmp_path / "out", progress=False, log=seen.append)
+    assert any("reusing" in m for m in seen) and again.rows == result.rows
+
+
+def test_variants_may_not_change_training(tmp_path: Path) -> None:
+    spec = _spec(tmp_path, variants={"a": [], "b": ["train.max_steps=99"]})
+    with pytest.raises(ConfigError, match=r"variant 'b' changes train.max_steps=99"):
+        spec.variant_config("b", 0)
+
+
+def test_bad_override_names_the_variant(tmp_path: Path) -> None:
+    spec = _spec(tmp_path, variants={"a": [], "b": ["model.aggregator.type=icg.nope"]})
+    with pytest.raises(ConfigError, match=r"variant 'b'.*Did you mean: icg.cva"):
+        spec.variant_config("b", 0)
+
+
+def test_spec_errors_name_the_file(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nbase: icg_mvsnet\nvariants: {}\nbogus: 1\n")
+    with pytest.raises(ConfigError, match="bad.yaml: .*bogus"):
+        ComparisonSpec.load(bad)
+
+
+def test_markdown_table_deltas() -> None:
+    rows = [
+        {"variant": "a", "test_ade": 10.0},
+        {"variant": "b", "test_ade": 8.0, "test_ade_std": 0.5},
+    ]
+    table = markdown_table(rows)
+    assert "| b | 8.00 ± 0.50 | -20.0 % |" in table
