@@ -171,7 +171,7 @@ def test_the_wrong_converter_says_what_the_file_is(tmp_path: Path) -> None:
 def test_a_truncated_mvster_checkpoint_names_the_missing_weight(tmp_path: Path) -> None:
     state = {k: v for k, v in _official_mvster().items() if not k.startswith("reg.3.")}
     torch.save({"model": state}, tmp_path / "short.ckpt")
-    with pytest.raises(CheckpointError, match=r"stages \[0, 1, 2\]"):
+    with pytest.raises(CheckpointError, match=r"stages \[0, 1, 2\] \(reg.<i>\)"):
         convert_checkpoint("mvster-official", tmp_path / "short.ckpt", tmp_path / "o.ckpt")
 
 

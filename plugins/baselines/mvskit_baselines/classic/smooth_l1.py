@@ -16,49 +16,33 @@ import torch.nn.functional as F
 from pydantic import Field
 from torch import Tensor
 
-from mvskit.config import ComponentConfig
-from mvskit.interfaces import Loss, LossOutput
-from mvskit.records import MVSBatch, MVSOutput
-from mvskit.training.targets import stage_target
-from mvskit_baselines.stage_weights import stage_weights
+from mvskit.records import MVSBatch, StageOutput
+from mvskit.training.targets import StageTarget
+from mvskit_baselines.stage_loss import StageLoss, StageLossConfig
 
 
-class SmoothL1DepthLoss(Loss):
+class SmoothL1DepthLoss(StageLoss):
     """Smooth-L1 distance of each stage's depth to the ground truth."""
 
-    class Config(ComponentConfig):
+    class Config(StageLossConfig):
         type: Literal["baselines.smooth_l1"] = "baselines.smooth_l1"
-        stage_weights: list[float] | float = Field(
-            1.0, description="weight of each stage's term (one value, or one per stage)"
-        )
         beta: float = Field(1.0, gt=0, description="where the loss turns from L2 to L1")
 
     def __init__(self, config: Config, num_stages: int) -> None:
         super().__init__(config, num_stages)
-        self.weights = stage_weights(config.stage_weights, num_stages, config.type)
         self.beta = config.beta
 
-    def forward(self, output: MVSOutput, batch: MVSBatch) -> LossOutput:
-        if len(output.stages) != self.num_stages:
+    def stage_term(
+        self, s: int, stage: StageOutput, target: StageTarget, batch: MVSBatch
+    ) -> tuple[Tensor, dict[str, Tensor]]:
+        if stage.prob.requires_grad and not stage.depth.requires_grad:
             raise ValueError(
-                f"{self.component_name()} was built for {self.num_stages} stages, "
-                f"the output has {len(output.stages)}"
+                f"{self.component_name()}: stage {s} depth carries no gradient; "
+                f"regressing depth needs model.head: soft_argmax"
             )
-        total: Tensor | None = None
-        terms: dict[str, Tensor] = {}
-        for s, (stage, weight) in enumerate(zip(output.stages, self.weights), start=1):
-            target = stage_target(batch, stage)
-            if stage.prob.requires_grad and not stage.depth.requires_grad:
-                raise ValueError(
-                    f"{self.component_name()}: stage {s} depth carries no gradient; "
-                    f"regressing depth needs model.head: soft_argmax"
-                )
-            valid = target.mask
-            if bool(valid.any()):
-                loss = F.smooth_l1_loss(stage.depth[valid], target.depth[valid], beta=self.beta)
-            else:
-                loss = stage.depth.sum() * 0
-            terms[f"smooth_l1/stage{s}"] = loss.detach()
-            total = weight * loss if total is None else total + weight * loss
-        assert total is not None
-        return LossOutput(total=total, terms=terms)
+        valid = target.mask
+        if bool(valid.any()):
+            loss = F.smooth_l1_loss(stage.depth[valid], target.depth[valid], beta=self.beta)
+        else:
+            loss = stage.depth.sum() * 0
+        return loss, {f"smooth_l1/stage{s}": loss.detach()}

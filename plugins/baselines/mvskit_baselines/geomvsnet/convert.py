@@ -22,7 +22,7 @@ import re
 from typing import Any
 
 from mvskit.checkpoint import CheckpointError, ConvertedCheckpoint, KeyMap, official_state_dict
-from mvskit.config import dump_config, load_config
+from mvskit_baselines.official import converted, stage_indices, weight_shape
 
 _BN = r"(?:weight|bias|running_mean|running_var|num_batches_tracked)"
 _FUSION_SEQ = {  # official Sequential(conv, bn, relu) layers of the fusion network
@@ -101,44 +101,23 @@ KEY_MAP = KeyMap(rules=_rules())  # type: ignore[arg-type]
 DEFAULT_PRESET = "geomvsnet"
 
 
-def _shape(state: dict[str, Any], key: str) -> tuple[int, ...]:
-    for name in (key, f"module.{key}"):
-        if name in state:
-            return tuple(state[name].shape)
-    raise CheckpointError(f"not a GeoMVSNet checkpoint: it has no {key!r} weight")
-
-
 def convert_official(checkpoint: Any) -> ConvertedCheckpoint:
     """Maps an official GeoMVSNet checkpoint onto the ``geomvsnet`` preset."""
     state = official_state_dict(checkpoint, "the GeoMVSNet checkpoint")
     names = {k.removeprefix("module.") for k in state}
     if not any(k.startswith("GeoFeatureFusionNet.") for k in names):
         raise CheckpointError("not a GeoMVSNet checkpoint: it has no GeoFeatureFusionNet.* weights")
-    stages = sorted({int(k.split(".")[1]) for k in names if k.startswith("RegNet_stages.")})
-    if stages != list(range(4)):
-        raise CheckpointError(
-            f"the GeoMVSNet checkpoint has regularizers for stages {stages}; the dual FPN "
-            f"has 4 stages (RegNet_stages.0 .. 3)"
-        )
-    init = [_shape(state, f"RegNet_stages.{s}.conv_init.conv.weight") for s in stages]
-    first = [_shape(state, f"RegNet_stages.{s}.encoder_layer1.conv1.weight") for s in stages]
-    groups = [shape[1] for shape in init]
+    stages = stage_indices(names, "RegNet_stages", "GeoMVSNet")
+    reg = [f"RegNet_stages.{s}" for s in stages]
+    init = [weight_shape(state, f"{r}.conv_init.conv.weight", "GeoMVSNet") for r in reg]
+    first = [weight_shape(state, f"{r}.encoder_layer1.conv1.weight", "GeoMVSNet") for r in reg]
     base = [shape[0] for shape in init]
-    prior = [f[1] == b + 1 for f, b in zip(first, base)]
-    fpn = _shape(state, "FeatureNet.conv0.0.conv.weight")[0]
-    config = load_config(
-        DEFAULT_PRESET,
-        [
-            f"model.feature.base_channels={fpn}",
-            f"model.aggregator.groups={groups}",
-            f"model.regularizer.base_channels={base}",
-            f"model.regularizer.prior={json.dumps(prior)}",
-        ],
-    )
-    mapped, notices = KEY_MAP.apply(state)
-    meta: dict[str, Any] = {}
-    if isinstance(checkpoint, dict) and "epoch" in checkpoint:
-        meta["official_epoch"] = int(checkpoint["epoch"])
-    return ConvertedCheckpoint(
-        config=dump_config(config), state_dict=mapped, notices=notices, meta=meta
-    )
+    prior = [f[1] == b + 1 for f, b in zip(first, base)]  # one prior channel or none
+    fpn = weight_shape(state, "FeatureNet.conv0.0.conv.weight", "GeoMVSNet")[0]
+    overrides = [
+        f"model.feature.base_channels={fpn}",
+        f"model.aggregator.groups={[shape[1] for shape in init]}",
+        f"model.regularizer.base_channels={base}",
+        f"model.regularizer.prior={json.dumps(prior)}",
+    ]
+    return converted(checkpoint, state, KEY_MAP, DEFAULT_PRESET, overrides)

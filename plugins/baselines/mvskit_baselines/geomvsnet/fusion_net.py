@@ -48,6 +48,11 @@ def _same3(cin: int, cout: int) -> DeconvBnReLU2d:
     return DeconvBnReLU2d(cin, cout, 3, 1, 1, 0)
 
 
+def _encoder(in_channels: list[int]) -> nn.ModuleList:
+    """Five geometry blocks to 16 ... 256 channels from the given input widths."""
+    return nn.ModuleList(GeoBlock2d(i, c, s) for i, (c, s) in zip(in_channels, _ENCODER))
+
+
 class FusionTail(nn.Module):
     """``out(merge(x) + feature)``."""
 
@@ -69,21 +74,15 @@ class GeometryFusion(nn.Module):
 
     def __init__(self) -> None:
         super().__init__()
-        widths = [8] + [c for c, _ in _ENCODER]
         self.rgb_init = ConvBnReLU2d(4, 8, 5)
-        self.rgb_enc = nn.ModuleList(
-            GeoBlock2d(widths[i], c, s) for i, (c, s) in enumerate(_ENCODER)
-        )
+        self.rgb_enc = _encoder([8, 16, 32, 64, 128])
         self.rgb_dec4 = _up5(256, 128)
         self.rgb_dec2 = _up5(128, 32)
         self.rgb_dec1 = _same3(32, 16)
         self.rgb_dec0 = _up5(16, 8)
         self.rgb_out = _same3(8, 2)
         self.depth_init = ConvBnReLU2d(2, 8, 5)
-        depth_in = [8, 16, 64, 64, 256]  # layers 3 and 5 also take r2' and r4'
-        self.depth_enc = nn.ModuleList(
-            GeoBlock2d(depth_in[i], c, s) for i, (c, s) in enumerate(_ENCODER)
-        )
+        self.depth_enc = _encoder([8, 16, 64, 64, 256])  # layers 3 and 5 also take r2', r4'
         self.dec3 = _up5(256, 128)
         self.dec4 = _same3(128, 64)
         self.dec5 = _up5(64, 32)

@@ -28,11 +28,9 @@ import torch.nn.functional as F
 from pydantic import Field
 from torch import Tensor
 
-from mvskit.config import ComponentConfig
-from mvskit.interfaces import Loss, LossOutput
-from mvskit.records import MVSBatch, MVSOutput
-from mvskit.training.targets import stage_target
-from mvskit_baselines.stage_weights import stage_weights
+from mvskit.records import MVSBatch, StageOutput
+from mvskit.training.targets import StageTarget
+from mvskit_baselines.stage_loss import StageLoss, StageLossConfig
 
 
 def pixel_wise_loss(prob: Tensor, hypotheses: Tensor, gt: Tensor, valid: Tensor) -> Tensor:
@@ -68,56 +66,38 @@ def depth_distribution_similarity(
     return total
 
 
-class GeoMVSNetLoss(Loss):
+class GeoMVSNetLoss(StageLoss):
     """Pixel-wise cross entropy plus the depth-distribution similarity term."""
 
-    class Config(ComponentConfig):
+    class Config(StageLossConfig):
         type: Literal["baselines.geomvsnet_loss"] = "baselines.geomvsnet_loss"
-        stage_weights: list[float] | float = Field(
-            1.0, description="weight of each stage's term (one value, or one per stage)"
-        )
         pw_weight: float = Field(0.8, ge=0, description="weight of the pixel-wise term")
         dds_weight: float = Field(0.2, ge=0, description="weight of the DDS term")
         bins: int = Field(47, ge=1, description="DDS depth bins (bins + 1 edges)")
 
     def __init__(self, config: Config, num_stages: int) -> None:
         super().__init__(config, num_stages)
-        self.weights = stage_weights(config.stage_weights, num_stages, config.type)
         self.pw_weight, self.dds_weight, self.bins = (
             config.pw_weight,
             config.dds_weight,
             config.bins,
         )
 
-    def forward(self, output: MVSOutput, batch: MVSBatch) -> LossOutput:
-        if len(output.stages) != self.num_stages:
+    def stage_term(
+        self, s: int, stage: StageOutput, target: StageTarget, batch: MVSBatch
+    ) -> tuple[Tensor, dict[str, Tensor]]:
+        pw = pixel_wise_loss(stage.prob, stage.hypotheses, target.depth, target.mask)
+        parts = {f"pw/stage{s}": pw.detach()}
+        if not self.dds_weight:
+            return self.pw_weight * pw, parts
+        if "depth_filtered" not in stage.extras:
             raise ValueError(
-                f"{self.component_name()} was built for {self.num_stages} stages, "
-                f"the output has {len(output.stages)}"
+                f"{self.component_name()}: stage {s} has no extras['depth_filtered'] for the "
+                f"DDS term (baselines.geo_aggregator with filter_rho provides it); use "
+                f"another aggregator with dds_weight: 0"
             )
-        total: Tensor | None = None
-        terms: dict[str, Tensor] = {}
-        for s, (stage, weight) in enumerate(zip(output.stages, self.weights), start=1):
-            target = stage_target(batch, stage)
-            pw = pixel_wise_loss(stage.prob, stage.hypotheses, target.depth, target.mask)
-            term = self.pw_weight * pw
-            terms[f"pw/stage{s}"] = pw.detach()
-            if self.dds_weight:
-                if "depth_filtered" not in stage.extras:
-                    raise ValueError(
-                        f"{self.component_name()}: stage {s} has no extras['depth_filtered'] "
-                        f"for the DDS term (baselines.geo_aggregator with filter_rho provides "
-                        f"it); use another aggregator with dds_weight: 0"
-                    )
-                dds = depth_distribution_similarity(
-                    stage.extras["depth_filtered"],
-                    target.depth,
-                    target.mask,
-                    batch.depth_range,
-                    self.bins,
-                )
-                terms[f"dds/stage{s}"] = dds
-                term = term + self.dds_weight * dds
-            total = weight * term if total is None else total + weight * term
-        assert total is not None
-        return LossOutput(total=total, terms=terms)
+        dds = depth_distribution_similarity(
+            stage.extras["depth_filtered"], target.depth, target.mask, batch.depth_range, self.bins
+        )
+        parts[f"dds/stage{s}"] = dds
+        return self.pw_weight * pw + self.dds_weight * dds, parts

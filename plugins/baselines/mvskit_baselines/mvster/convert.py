@@ -16,7 +16,7 @@ from __future__ import annotations
 from typing import Any
 
 from mvskit.checkpoint import CheckpointError, ConvertedCheckpoint, KeyMap, official_state_dict
-from mvskit.config import dump_config, load_config
+from mvskit_baselines.official import converted, stage_indices, weight_shape
 
 KEY_MAP = KeyMap(
     rules=[
@@ -41,13 +41,6 @@ KEY_MAP = KeyMap(
 DEFAULT_PRESET = "mvster"
 
 
-def _shape(state: dict[str, Any], key: str) -> tuple[int, ...]:
-    for name in (key, f"module.{key}"):
-        if name in state:
-            return tuple(state[name].shape)
-    raise CheckpointError(f"not an MVSTER checkpoint: it has no {key!r} weight")
-
-
 def convert_official(checkpoint: Any) -> ConvertedCheckpoint:
     """Maps an official MVSTER checkpoint onto the ``mvster`` preset."""
     state = official_state_dict(checkpoint, "the MVSTER checkpoint")
@@ -59,27 +52,12 @@ def convert_official(checkpoint: Any) -> ConvertedCheckpoint:
             "not an MVSTER checkpoint: expected feature.* and reg.<stage>.* weights and no "
             "cross_view_net.* (that is ICG-MVSNet: use --from icg-official)"
         )
-    stages = sorted({int(k.split(".")[1]) for k in names if k.startswith("reg.")})
-    if stages != list(range(4)):
-        raise CheckpointError(
-            f"the MVSTER checkpoint has regularizers for stages {stages}; the mvskit FPN "
-            f"has 4 stages (reg.0 .. reg.3)"
-        )
-    groups = [_shape(state, f"reg.{s}.conv0.conv.weight")[1] for s in stages]
-    reg_width = [_shape(state, f"reg.{s}.conv0.conv.weight")[0] for s in stages]
-    fpn_width = _shape(state, "feature.conv0.0.conv.weight")[0]
-    config = load_config(
-        DEFAULT_PRESET,
-        [
-            f"model.feature.base_channels={fpn_width}",
-            f"model.aggregator.groups={groups}",
-            f"model.regularizer.base_channels={reg_width}",
-        ],
-    )
-    mapped, notices = KEY_MAP.apply(state)
-    meta: dict[str, Any] = {}
-    if isinstance(checkpoint, dict) and "epoch" in checkpoint:
-        meta["official_epoch"] = int(checkpoint["epoch"])
-    return ConvertedCheckpoint(
-        config=dump_config(config), state_dict=mapped, notices=notices, meta=meta
-    )
+    stages = stage_indices(names, "reg", "MVSTER")
+    reg_in = [weight_shape(state, f"reg.{s}.conv0.conv.weight", "MVSTER") for s in stages]
+    fpn_width = weight_shape(state, "feature.conv0.0.conv.weight", "MVSTER")[0]
+    overrides = [
+        f"model.feature.base_channels={fpn_width}",
+        f"model.aggregator.groups={[shape[1] for shape in reg_in]}",
+        f"model.regularizer.base_channels={[shape[0] for shape in reg_in]}",
+    ]
+    return converted(checkpoint, state, KEY_MAP, DEFAULT_PRESET, overrides)

@@ -27,11 +27,9 @@ import torch
 from pydantic import Field
 from torch import Tensor
 
-from mvskit.config import ComponentConfig
-from mvskit.interfaces import Loss, LossOutput
-from mvskit.records import MVSBatch, MVSOutput
-from mvskit.training.targets import stage_target
-from mvskit_baselines.stage_weights import stage_weights
+from mvskit.records import MVSBatch, StageOutput
+from mvskit.training.targets import StageTarget
+from mvskit_baselines.stage_loss import StageLoss, StageLossConfig
 
 
 def sinkhorn_plan(prob: Tensor, target: Tensor, iterations: int, eps: float) -> Tensor:
@@ -77,37 +75,23 @@ def ot_stage_loss(
     return (plan * cost).sum(dim=(1, 2)).mean()
 
 
-class OptimalTransportLoss(Loss):
+class OptimalTransportLoss(StageLoss):
     """Sinkhorn optimal transport between predicted and one-hot target distributions."""
 
-    class Config(ComponentConfig):
+    class Config(StageLossConfig):
         type: Literal["baselines.mvster_ot"] = "baselines.mvster_ot"
-        stage_weights: list[float] | float = Field(
-            1.0, description="weight of each stage's term (one value, or one per stage)"
-        )
         iterations: int = Field(10, ge=1, description="Sinkhorn iterations")
         epsilon: float = Field(1.0, gt=0, description="entropic regularisation eps")
 
     def __init__(self, config: Config, num_stages: int) -> None:
         super().__init__(config, num_stages)
-        self.weights = stage_weights(config.stage_weights, num_stages, config.type)
         self.iterations = config.iterations
         self.eps = config.epsilon
 
-    def forward(self, output: MVSOutput, batch: MVSBatch) -> LossOutput:
-        if len(output.stages) != self.num_stages:
-            raise ValueError(
-                f"{self.component_name()} was built for {self.num_stages} stages, "
-                f"the output has {len(output.stages)}"
-            )
-        total: Tensor | None = None
-        terms: dict[str, Tensor] = {}
-        for s, (stage, weight) in enumerate(zip(output.stages, self.weights), start=1):
-            target = stage_target(batch, stage)
-            ot = ot_stage_loss(
-                stage.prob, stage.hypotheses, target.depth, target.mask, self.iterations, self.eps
-            )
-            terms[f"ot/stage{s}"] = ot.detach()
-            total = weight * ot if total is None else total + weight * ot
-        assert total is not None
-        return LossOutput(total=total, terms=terms)
+    def stage_term(
+        self, s: int, stage: StageOutput, target: StageTarget, batch: MVSBatch
+    ) -> tuple[Tensor, dict[str, Tensor]]:
+        ot = ot_stage_loss(
+            stage.prob, stage.hypotheses, target.depth, target.mask, self.iterations, self.eps
+        )
+        return ot, {f"ot/stage{s}": ot.detach()}
