@@ -9,9 +9,15 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from mvskit.training.config import TrainConfig
+from mvskit.training.config import DataConfig, TrainConfig
 
 _LAZY = {
+    "train": "mvskit.training.run",
+    "TrainResult": "mvskit.training.run",
+    "TrainingError": "mvskit.training.run",
+    "Trainer": "mvskit.training.trainer",
+    "StepResult": "mvskit.training.trainer",
+    "validate": "mvskit.training.validate",
     "StageTarget": "mvskit.training.targets",
     "stage_target": "mvskit.training.targets",
     "build_optimizer": "mvskit.training.optim",
@@ -19,7 +25,7 @@ _LAZY = {
     "WarmupMultiStepLR": "mvskit.training.schedule",
 }
 
-__all__ = ["TrainConfig", *_LAZY]
+__all__ = ["DataConfig", "TrainConfig", *_LAZY]
 
 
 def __getattr__(name: str) -> Any:
