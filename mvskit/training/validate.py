@@ -18,6 +18,16 @@ from mvskit.evaluation import DEFAULT_THRESHOLDS, depth_metrics_per_image, summa
 from mvskit.interfaces import Loss
 from mvskit.network import CascadeMVSNet
 from mvskit.records import MVSBatch
+from mvskit.training.targets import stage_stride
+
+
+def final_target(batch: MVSBatch, depth: Tensor) -> tuple[Tensor, Tensor]:
+    """Ground truth and mask at the pixels of a final depth map :math:`(B, h, w)` (the
+    full-resolution maps, or every ``s``-th pixel of them for a stride-``s`` last stage)."""
+    assert batch.depth is not None
+    mask = batch.mask if batch.mask is not None else batch.depth > 0
+    stride = stage_stride(batch.image_size, (int(depth.shape[-2]), int(depth.shape[-1])))
+    return batch.depth[:, ::stride, ::stride], mask[:, ::stride, ::stride]
 
 
 @torch.inference_mode()
@@ -40,9 +50,9 @@ def validate(
             batch = batch.to(device)
             if batch.depth is None:
                 raise ValueError("validation needs ground-truth depth; a batch has none")
-            mask = batch.mask if batch.mask is not None else batch.depth > 0
             out = network(batch)
-            per_image = depth_metrics_per_image(out.depth, batch.depth, mask, thresholds)
+            gt, mask = final_target(batch, out.depth)
+            per_image = depth_metrics_per_image(out.depth, gt, mask, thresholds)
             parts.append({k: v.cpu() for k, v in per_image.items()})
             if loss is not None:
                 loss_sum += float(loss(out, batch).total) * batch.batch_size

@@ -76,3 +76,13 @@ def test_non_finite_loss_stops_with_the_terms() -> None:
     batch.images[:] = float("nan")
     with pytest.raises(FloatingPointError, match="loss is nan at step 1"):
         t.train_step(batch)
+
+
+def test_validation_targets_follow_a_strided_final_stage() -> None:
+    from mvskit.training.validate import final_target
+
+    batch = RandomScenes(1, size=(8, 12))[0]
+    gt, mask = final_target(batch, torch.zeros(1, 4, 6))
+    assert torch.equal(gt, batch.depth[:, ::2, ::2]) and torch.equal(mask, batch.mask[:, ::2, ::2])
+    gt, _ = final_target(batch, torch.zeros(1, 8, 12))
+    assert torch.equal(gt, batch.depth)
