@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
+from mvskit.evaluation.spatial import morton_order
 from mvskit.evaluation.thinning import thin_points, thinning_order
 from mvskit.io import DataError, MissingFileError
 
@@ -122,6 +123,8 @@ class DTUResult:
 def _nearest(
     tree_points: np.ndarray, queries: np.ndarray, max_dist: float, workers: int
 ) -> np.ndarray:
+    """Distance of each query to its nearest tree point (``inf`` from ``max_dist`` on); both
+    sets should be spatially coherent (Morton order) for speed."""
     if len(queries) == 0:
         return np.zeros(0)
     if len(tree_points) == 0:
@@ -165,16 +168,24 @@ def dtu_eval(
             from ``seed`` (the official script draws an unseeded one).
         workers: KD-tree query threads (-1: all cores).
         keep_distances: keep the distance arrays (for visualisations).
+
+    The thinning result (and so every number) depends on ``order`` only; ``seed=s`` is
+    the order ``numpy.random.default_rng(s).permutation(N)``.
     """
     start = time.perf_counter()
     pred = _points(pred, "pred")
     gt = _points(gt, "gt")
+    # every array below is kept in Morton order (coherent KD-trees, several times faster);
+    # the indices into the inputs go along, so nothing depends on the order
+    pred_order = morton_order(pred)
     if downsample:
         if order is None:
             order = thinning_order(len(pred), seed)
-        keep = thin_points(pred, downsample, order=order)
+        kept = np.zeros(len(pred), dtype=bool)
+        kept[thin_points(pred, downsample, order=order, spatial=pred_order)] = True
+        keep = pred_order[kept[pred_order]]
     else:
-        keep = np.arange(len(pred))
+        keep = pred_order
     down = pred[keep]
     if obs_mask is not None:
         bb = obs_mask.bb.astype(np.float32)  # the official casts BB to float32
@@ -192,15 +203,18 @@ def dtu_eval(
         inbound = np.ones(len(down), dtype=bool)
         data_in = data_in_obs = down
         pred_index = keep
+    gt_order = morton_order(gt)
+    gt_sorted = gt[gt_order]
     if plane is not None:
         p = np.asarray(plane, dtype=np.float64).reshape(4)
-        side = ((p[0] * gt[:, 0] + p[1] * gt[:, 1]) + p[2] * gt[:, 2]) + p[3]
-        gt_index = np.flatnonzero(side > 0)
-        above = gt[gt_index]
+        g = gt_sorted
+        side = ((p[0] * g[:, 0] + p[1] * g[:, 1]) + p[2] * g[:, 2]) + p[3]
+        gt_index = gt_order[side > 0]
+        above = gt_sorted[side > 0]
     else:
-        gt_index = np.arange(len(gt))
-        above = gt
-    d2s = _nearest(gt, data_in_obs, max_dist, workers)
+        gt_index = gt_order
+        above = gt_sorted
+    d2s = _nearest(gt_sorted, data_in_obs, max_dist, workers)
     s2d = _nearest(data_in, above, max_dist, workers)
     acc, n_acc = _mean_below(d2s, max_dist)
     comp, n_comp = _mean_below(s2d, max_dist)
@@ -224,7 +238,7 @@ def dtu_eval(
         s2d=s2d if keep_distances else None,
         pred_index=pred_index if keep_distances else None,
         gt_index=gt_index if keep_distances else None,
-        thinned=keep if keep_distances else None,
+        thinned=np.sort(keep) if keep_distances else None,
     )
 
 

@@ -15,6 +15,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from mvskit.evaluation.spatial import morton_order
+
 _UNDECIDED, _KEPT, _REMOVED = 0, 1, 2
 
 
@@ -58,6 +60,7 @@ def thin_points(
     radius: float = 0.2,
     order: np.ndarray | None = None,
     seed: int | None = 0,
+    spatial: np.ndarray | None = None,
 ) -> np.ndarray:
     """Indices (ascending) of the points greedy thinning keeps.
 
@@ -67,6 +70,7 @@ def thin_points(
         order: visiting order (a permutation of ``range(N)``); default
             :func:`thinning_order` with ``seed``.
         seed: seed of the default order.
+        spatial: a Morton order of the points if already computed (only speeds it up).
     """
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3:
@@ -79,5 +83,15 @@ def thin_points(
         raise ValueError(f"order: expected a permutation of range({n})")
     if n == 0:
         return np.zeros(0, dtype=np.int64)
-    pairs = cKDTree(pts).query_pairs(radius, output_type="ndarray")
+    pairs = neighbour_pairs(pts, radius, spatial)
     return np.flatnonzero(greedy_independent_set(n, pairs, order))
+
+
+def neighbour_pairs(
+    points: np.ndarray, radius: float, spatial: np.ndarray | None = None
+) -> np.ndarray:
+    """:math:`(M, 2)` index pairs of points within ``radius`` (inclusive), each pair once."""
+    # a tree over points in Morton order is several times faster; the indices map back
+    m = morton_order(points) if spatial is None else spatial
+    pairs = cKDTree(points[m]).query_pairs(radius, output_type="ndarray")
+    return m[pairs] if len(pairs) else pairs.reshape(0, 2).astype(np.int64)

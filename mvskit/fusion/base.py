@@ -42,6 +42,16 @@ class FuserSettings(ComponentConfig):
     voxel_size: float | None = Field(
         None, gt=0, description="if set, average the fused cloud in voxels of this size"
     )
+    threads: int | None = Field(
+        None,
+        ge=1,
+        description="CPU threads working on chunks side by side (default: torch's count)",
+    )
+    full_masks: bool = Field(
+        False,
+        description="run the geometric test at every pixel (for the saved masks); by "
+        "default only where the photometric test passes, which gives the same points",
+    )
 
 
 class ConsistencyFuser(Fuser):
@@ -102,6 +112,9 @@ class ConsistencyFuser(Fuser):
             device=dev,
         )
         depth = view.depth.to(device=dev, dtype=torch.float32)
+        conf = self.confidence(view, where).to(device=dev, dtype=torch.float32)
+        threshold = torch.tensor(self.confidence_threshold(), dtype=torch.float32, device=dev)
+        photo = conf > threshold
         padded = PaddedImages(torch.stack([src.depth for src in sources]).to(dev))
         result = check_consistency(
             depth,
@@ -111,10 +124,9 @@ class ConsistencyFuser(Fuser):
             remap=self.config.remap,
             zero_z=self.zero_z,
             chunk_pixels=self.config.chunk_pixels,
+            pixels=None if self.config.full_masks else photo,
+            workers=self.config.threads or torch.get_num_threads(),
         )
-        conf = self.confidence(view, where).to(device=dev, dtype=torch.float32)
-        threshold = torch.tensor(self.confidence_threshold(), dtype=torch.float32, device=dev)
-        photo = conf > threshold
         fused = result.fused_depth(depth)
         keep = self.keep_reference_depth(view, conf)
         if keep is not None:

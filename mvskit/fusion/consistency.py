@@ -31,6 +31,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -162,10 +163,6 @@ class ConsistencyResult:
         return total.double() / (self.num_consistent + 1).double()
 
 
-def _rows_per_chunk(height: int, width: int, sources: int, chunk_pixels: int) -> int:
-    return max(1, min(height, chunk_pixels // max(1, width * max(1, sources))))
-
-
 def check_consistency(
     ref_depth: Tensor,
     src_depths: Tensor | PaddedImages,
@@ -175,8 +172,10 @@ def check_consistency(
     remap: RemapMode = "opencv5",
     zero_z: float | None = 1e-5,
     chunk_pixels: int = 1 << 16,
+    pixels: Tensor | None = None,
+    workers: int = 1,
 ) -> ConsistencyResult:
-    """Checks every reference pixel against every source at once.
+    """Checks reference pixels against every source at once.
 
     Args:
         ref_depth: :math:`(H, W)` reference depth.
@@ -189,6 +188,11 @@ def check_consistency(
             1e-5 there; ``None`` leaves the division by zero, as MVSTER / GeoMVSNet do).
         chunk_pixels: about how many (pixel, source) pairs are processed at once; bounds
             the working memory (roughly 200 bytes per pair in float64).
+        pixels: optional :math:`(H, W)` bool, the pixels to check (default all); the
+            others get ``geo_mask`` False and no votes. Each pixel's result does not
+            depend on which others are checked.
+        workers: CPU threads that process chunks side by side (each op single-threaded,
+            which stays fast on a busy machine where per-op thread teams stall).
 
     Returns:
         A :class:`ConsistencyResult`.
@@ -201,32 +205,53 @@ def check_consistency(
         raise ValueError(f"{S} source depth maps but {cams.to_source.shape[0]} source cameras")
     H, W = ref_depth.shape
     device, dtype = cams.to_source.device, cams.to_source.dtype
-    ref32 = ref_depth.to(device=device, dtype=torch.float32)
+    ref32 = ref_depth.to(device=device, dtype=torch.float32).reshape(-1)
     counter = _LevelCounter(levels, S, dtype, device)
     L = len(levels)
     geo = torch.zeros(H * W, dtype=torch.bool, device=device)
     dsum = torch.zeros(H * W, dtype=torch.float32, device=device)
     count = torch.zeros(H * W, dtype=torch.int64, device=device)
     passed = torch.full((H * W,), L, dtype=torch.uint8, device=device)
-    rows = _rows_per_chunk(H, W, S, chunk_pixels)
-    xs_row = torch.arange(W, dtype=dtype, device=device)
-    for r0 in range(0, H, rows):
-        r1 = min(H, r0 + rows)
-        sl = slice(r0 * W, r1 * W)
-        d32 = ref32[r0:r1].reshape(-1)
-        x = xs_row.repeat(r1 - r0)
-        y = torch.arange(r0, r1, dtype=dtype, device=device).repeat_interleave(W)
+    if pixels is None:
+        index = None
+        total = H * W
+    else:
+        if tuple(pixels.shape) != (H, W):
+            raise ValueError(f"pixels: expected shape {(H, W)}, got {tuple(pixels.shape)}")
+        index = torch.nonzero(pixels.to(device).reshape(-1)).squeeze(1)
+        total = len(index)
+    step = max(1, chunk_pixels // max(1, S))
+
+    def run(p0: int) -> None:
+        p1 = min(total, p0 + step)
+        where = torch.arange(p0, p1, device=device) if index is None else index[p0:p1]
+        d32 = ref32[where]
+        x = (where % W).to(dtype)
+        y = torch.div(where, W, rounding_mode="floor").to(dtype)
         err_c, err_d, d_reproj = _errors(d32, x, y, padded, cams, remap, zero_z)
         first = counter.first_level(err_c, err_d)
         level, n_last = counter.pass_level(first)
-        passed[sl] = level
-        geo[sl] = level < L
-        count[sl] = n_last
+        passed[where] = level
+        geo[where] = level < L
+        count[where] = n_last
         masked = torch.nan_to_num(d_reproj) * (first < L)
         acc = masked[0].clone()
         for k in range(1, S):  # float32, in source order, as the official sum()
             acc += masked[k]
-        dsum[sl] = acc
+        dsum[where] = acc
+
+    starts = range(0, total, step)
+    if workers > 1 and device.type == "cpu" and len(starts) > 1:
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            with ThreadPoolExecutor(workers) as pool:
+                list(pool.map(run, starts))
+        finally:
+            torch.set_num_threads(threads)
+    else:
+        for p0 in starts:
+            run(p0)
     shape = (H, W)
     return ConsistencyResult(
         geo.view(shape), dsum.view(shape), count.view(shape), passed.view(shape)

@@ -46,6 +46,7 @@ def _loop(fuser, views, ref):
         lambda: DynamicDTUFuser(DynamicDTUFuser.Config(conf=0.4)),
         lambda: DynamicTnTFuser(DynamicTnTFuser.Config(scene="Family")),
         lambda: PcdFuser(PcdFuser.Config(min_views=2, chunk_pixels=1024)),
+        lambda: DynamicDTUFuser(DynamicDTUFuser.Config(full_masks=True)),
     ],
 )
 @pytest.mark.parametrize("rig", [(5, 40, 56, 4, 0), (4, 23, 37, 3, 1)])
@@ -56,7 +57,9 @@ def test_vectorised_equals_per_source_loop(make, rig) -> None:
     for ref in range(V):
         got = fuser.fuse_reference(views, ref)
         want = _loop(fuser, views, ref)
-        assert np.array_equal(got.geo_mask.numpy(), want.geo_mask)
+        photo = got.photo_mask.numpy() | fuser.config.full_masks
+        assert np.array_equal(got.geo_mask.numpy() & photo, want.geo_mask & photo)
+        assert not (got.geo_mask.numpy() & ~photo).any()
         assert np.array_equal(got.final_mask.numpy(), want.final_mask)
         assert got.final_mask.sum() > 0
         assert np.abs(got.points.xyz.numpy() - want.xyz).max() <= 1e-3
@@ -95,3 +98,12 @@ def test_pinhole_intrinsics_are_required() -> None:
     K[2, 0] = 0.1
     with pytest.raises(ValueError, match="last row 0 0 1"):
         PairCameras.build(K, torch.eye(4), torch.eye(3)[None], torch.eye(4)[None])
+
+
+def test_worker_threads_give_identical_results() -> None:
+    views = synthetic_scene(4, 30, 44, seed=5).views
+    one = DynamicDTUFuser(DynamicDTUFuser.Config(chunk_pixels=2048, threads=1))
+    two = DynamicDTUFuser(DynamicDTUFuser.Config(chunk_pixels=2048, threads=2))
+    a, b = one.fuse_reference(views, 1), two.fuse_reference(views, 1)
+    assert torch.equal(a.final_mask, b.final_mask) and torch.equal(a.pass_level, b.pass_level)
+    assert torch.equal(a.points.xyz, b.points.xyz)

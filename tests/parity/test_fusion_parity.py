@@ -140,9 +140,12 @@ def test_fused_cloud_matches_the_official(case: dict[str, Any], prefix: str) -> 
     fuser = make(case)
     results = list(fuser.iter_fuse(_views(case, with_stages)))
     _compare(prefix, case, results)
-    if prefix == "dypcd":
+    if prefix == "dypcd":  # the geometric mask everywhere, as the official saves it
+        fuser.config = fuser.config.model_copy(update={"full_masks": True})
+        full = list(fuser.iter_fuse(_views(case, with_stages)))
+        _compare(prefix, case, full)
         for key in ("photo", "geo"):
-            mine = np.stack([getattr(r, f"{key}_mask").numpy() for r in results])
+            mine = np.stack([getattr(r, f"{key}_mask").numpy() for r in full])
             ref = case[f"dypcd_{key}_mask"]
             assert int((mine != ref).sum()) <= MASK_FRACTION * ref.sum(), key
 
