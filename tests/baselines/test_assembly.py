@@ -131,3 +131,12 @@ def test_auto_fusion_and_prior_follow_the_previous_stage() -> None:
 def test_groups_must_divide_the_feature_channels() -> None:
     with pytest.raises(AssemblyError, match=r"baselines\.geo_aggregator, stage 4\).*groups=3"):
         mvskit.build_network("geomvsnet", ["model.aggregator.groups=[8, 8, 4, 3]"])
+
+
+@pytest.mark.parametrize("preset", ["mvster", "geomvsnet", "casmvsnet_variance"])
+def test_preset_round_trips_through_its_dump(preset: str) -> None:
+    from mvskit.config import dump_config, load_config
+
+    config = load_config(preset)
+    assert load_config(dump_config(config)) == config
+    assert config.loss is not None and config.loss.name.startswith("baselines.")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from importlib import resources
 
+from mvskit.interfaces import Component
 from mvskit.registry import Register, hookimpl
 from mvskit_baselines.classic.smooth_l1 import SmoothL1DepthLoss
 from mvskit_baselines.classic.unet3d import UNet3d
@@ -19,9 +20,17 @@ from mvskit_baselines.mvster.loss import OptimalTransportLoss
 
 @hookimpl
 def mvskit_register(register: Register) -> None:
-    for component in (DualFPN, GeometryAwareAggregation, GeoReg2d, GeoMVSNetLoss):
-        register.component(component)
-    for component in (VarianceAggregation, UNet3d, SmoothL1DepthLoss, OptimalTransportLoss):
+    components: list[type[Component]] = [
+        DualFPN,
+        GeometryAwareAggregation,
+        GeoReg2d,
+        GeoMVSNetLoss,
+        OptimalTransportLoss,
+        VarianceAggregation,
+        UNet3d,
+        SmoothL1DepthLoss,
+    ]
+    for component in components:
         register.component(component)
     register.presets(resources.files("mvskit_baselines") / "presets")
     register.converter(

@@ -46,7 +46,7 @@ class DeconvBnReLU3d(nn.Module):
 
     def __init__(self, cin: int, cout: int, stride: tuple[int, int, int]) -> None:
         super().__init__()
-        out_pad = tuple(s - 1 for s in stride)
+        out_pad = (stride[0] - 1, stride[1] - 1, stride[2] - 1)
         self.conv = nn.ConvTranspose3d(cin, cout, 3, stride, 1, out_pad, bias=False)
         self.bn = nn.BatchNorm3d(cout)
 

@@ -92,7 +92,7 @@ class GeometryAwareAggregation(GroupCorrelation):
 
     def fuse(self, ref: Tensor, ctx: StageContext) -> Tensor:
         """The fused reference feature :math:`(B, C, h, w)`."""
-        depth = self.previous_depth(ctx, ref.shape[-2:]).to(ref.dtype)
+        depth = self.previous_depth(ctx, (ref.shape[-2], ref.shape[-1])).to(ref.dtype)
         fusion = held(self, "fusion")
         return fusion(ctx.ref_image.to(ref.dtype), depth, ctx.depth_range, ref, self.tail)
 
