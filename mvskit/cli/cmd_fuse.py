@@ -44,26 +44,30 @@ def fuse(args: argparse.Namespace) -> int:
     spec = args.config if args.config else (args.fuser or DEFAULT_FUSER)
     if args.threads:
         torch.set_num_threads(args.threads)
-    fuser = build_fuser(spec, args.overrides, device=_device(args.device))
+    overrides = [*args.overrides, *(["full_masks=true"] if args.masks else [])]
+    fuser = build_fuser(spec, overrides, device=_device(args.device))
     reports = []
     for scene_dir in scenes:
         scene = MVSNetScene(scene_dir, pair_file=args.pair)
         target = out / f"{scene.name}.ply" if to_folder else out
         masks = scene_dir / "mask" if args.masks else None
         report = fuse_to_ply(fuser, scene, target, progress=not args.no_progress, masks_dir=masks)
-        reports.append(report)
+        reports.append((scene.name, report))
         print(
             f"{scene.name}: {report.points} points from {report.views} views in "
             f"{report.seconds:.1f} s -> {report.ply}"
         )
     rows = [
-        (r.ply.stem, r.views, r.points, f"{r.seconds:.1f}", f"{r.seconds / max(r.views, 1):.2f}")
-        for r in reports
+        (name, r.views, r.points, f"{r.seconds:.1f}", f"{r.seconds / max(r.views, 1):.2f}")
+        for name, r in reports
     ]
     print_table(rows, ("scene", "views", "points", "seconds", "s/view"))
     print(f"fuser: {fuser.component_name()} on {fuser.device} ({torch.get_num_threads()} threads)")
     if args.json:
-        data = {"scenes": [r.to_dict() for r in reports], "threads": torch.get_num_threads()}
+        data = {
+            "scenes": [{"scene": name, **r.to_dict()} for name, r in reports],
+            "threads": torch.get_num_threads(),
+        }
         atomic_write_text(args.json, json.dumps(data, indent=2) + "\n")
         print(f"wrote {args.json}")
     return 0
