@@ -90,7 +90,7 @@ def test_fusion_widths_must_match_the_feature_extractor() -> None:
         mvskit.build_network("geomvsnet", ["model.feature.base_channels=16"])
     msg = str(err.value)
     assert "model.aggregator (baselines.geo_aggregator, stage 2)" in msg
-    assert "feature extractor gives 64 channels" in msg and "(32, 16, 8)" in msg
+    assert "model.feature gives 64 channels" in msg and "(32, 16, 8)" in msg
 
 
 def test_fusion_at_the_first_stage_is_refused() -> None:

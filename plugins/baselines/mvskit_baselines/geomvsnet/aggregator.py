@@ -73,8 +73,8 @@ class GeometryAwareAggregation(GroupCorrelation):
         if channels not in GeometryFusion.tail_channels:
             raise ValueError(
                 f"the geometry fusion's tails produce {GeometryFusion.tail_channels} "
-                f"channels, but the feature extractor gives {channels} channels at this "
-                f"stage (stride {spec.stride}); use one whose widths match (e.g. "
+                f"channels, but model.feature gives {channels} channels at this stage "
+                f"(stride {spec.stride}); use a feature extractor whose widths match (e.g. "
                 f"base_channels 8) or set fusion: false here"
             )
         self.tail = GeometryFusion.tail_channels.index(channels)
