@@ -223,7 +223,7 @@ class CascadeMVSNet(nn.Module):
         prob = torch.softmax(logits, dim=1)
         depth, confidence = self.head(prob, hypotheses)
         shared = agg.shared.detach() if agg.shared is not None else None
-        return StageOutput(
+        out = StageOutput(
             depth=depth,
             confidence=confidence,
             prob=prob,
@@ -231,6 +231,16 @@ class CascadeMVSNet(nn.Module):
             cost=shared,
             logits=logits,
         )
+        for comp in (self.samplers[stage], self.aggregators[stage], self.regularizers[stage]):
+            if comp.provides:
+                extras = comp.stage_extras(out, ctx)
+                if set(extras) != set(comp.provides):
+                    raise RuntimeError(
+                        f"{comp.component_name()} declares extras {sorted(comp.provides)} "
+                        f"but stage_extras returned {sorted(extras)}"
+                    )
+                out.extras.update(extras)
+        return out
 
     def forward(self, batch: MVSBatch) -> MVSOutput:
         H, W = batch.image_size

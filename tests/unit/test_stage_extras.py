@@ -1,0 +1,94 @@
+"""Components' declared extras reach the stage output and the next stage's context."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import pytest
+import torch
+
+import mvskit
+from mvskit.components import GroupCorrelation, InverseDepthSampler
+from mvskit.config import ComponentConfig
+from mvskit.network import AssemblyError
+from mvskit.registry import Registry, hookimpl
+from mvskit.testing.conformance import tiny_batch
+
+
+class HalfDepth(InverseDepthSampler):
+    """Adds half the chosen depth as an extra."""
+
+    provides = frozenset({"half_depth"})
+
+    class Config(ComponentConfig):
+        type: Literal["test.half_depth"] = "test.half_depth"
+        num_hypotheses: int = 4
+        interval_ratio: float = 0.5
+
+    def stage_extras(self, output, ctx):
+        return {"half_depth": output.depth / 2}
+
+
+class NeedsHalf(GroupCorrelation):
+    """Reads the previous stage's half depth (when there is a previous stage)."""
+
+    class Config(ComponentConfig):
+        type: Literal["test.needs_half"] = "test.needs_half"
+        groups: int = 4
+        temperature: float = 2.0
+
+    def __init__(self, config, spec):
+        super().__init__(config, spec)
+        self.seen: list[torch.Tensor] = []
+        if not spec.is_first:
+            self.requires = frozenset({"previous.extras.half_depth"})
+
+    def forward(self, ref, warped, ctx):
+        if ctx.previous is not None:
+            self.seen.append(ctx.previous.extras["half_depth"])
+        return super().forward(ref, warped, ctx)
+
+
+@pytest.fixture
+def reg() -> Registry:
+    r = Registry.from_entry_points(strict=True, disable="")
+
+    class Plugin:
+        @hookimpl
+        def mvskit_register(self, register):
+            register.component(HalfDepth)
+            register.component(NeedsHalf)
+
+    r.add_plugin(Plugin(), "test")
+    return r
+
+
+def _model(sampler: str) -> dict:
+    return {
+        "model": {
+            "num_stages": 4,
+            "feature": {"type": "mvskit.fpn"},
+            "sampler": {"type": sampler, "num_hypotheses": 4},
+            "aggregator": {"type": "test.needs_half", "groups": 4},
+            "regularizer": {"type": "mvskit.reg2d"},
+        }
+    }
+
+
+def test_extras_flow_to_the_next_stage(reg: Registry) -> None:
+    net = mvskit.build_network(_model("test.half_depth"), registry=reg).eval()
+    with torch.inference_mode():
+        out = net(tiny_batch(batch_size=1))
+    for stage in out.stages:
+        torch.testing.assert_close(stage.extras["half_depth"], stage.depth / 2)
+    assert len(net.aggregators[1].seen) == 1
+    torch.testing.assert_close(net.aggregators[1].seen[0], out.stages[0].depth / 2)
+
+
+def test_missing_provider_fails_at_assembly(reg: Registry) -> None:
+    with pytest.raises(
+        AssemblyError,
+        match=r"test.needs_half, stage 2\) needs "
+        r"previous.extras.half_depth",
+    ):
+        mvskit.build_network(_model("mvskit.inverse_depth"), registry=reg)
