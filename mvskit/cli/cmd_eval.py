@@ -12,9 +12,10 @@ from mvskit.cli.common import CLIError, add_command, print_table
 
 def _write_json(path: str | None, data: Any) -> None:
     if path:
+        from mvskit.evaluation.files import jsonable
         from mvskit.utils.atomic import atomic_write_text
 
-        atomic_write_text(path, json.dumps(data, indent=2) + "\n")
+        atomic_write_text(path, json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n")
         print(f"wrote {path}")
 
 

@@ -27,6 +27,24 @@ from mvskit.io import DataError, MissingFileError, read_mask, read_pfm
 _NUMBER = re.compile(r"(\d+)(?!.*\d)")
 
 
+def jsonable(value: Any) -> Any:
+    """``value`` with NaN and infinite floats replaced by None (strict JSON has neither),
+    NumPy scalars and arrays as Python numbers and lists, and paths as strings."""
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
 def file_number(path: str | os.PathLike[str]) -> int | None:
     """The last integer in a file's stem, or None."""
     m = _NUMBER.search(Path(path).stem)

@@ -1,0 +1,185 @@
+"""``mvskit reconstruct CHECKPOINT --data DIR --out OUT``: inference, fusion and, where
+ground truth exists, evaluation, in one command."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from mvskit.cli.common import CLIError, add_command, add_overrides, print_table
+
+DEFAULT_FUSER = "mvskit.dynamic_dtu"
+
+
+def _gt_cloud(args: argparse.Namespace, scan: str) -> tuple[str, dict[str, Any]] | None:
+    """The ground truth of a scan's cloud: ``(kind, files)`` or None."""
+    from mvskit.evaluation.dtu import DTUScanFiles
+    from mvskit.evaluation.files import file_number
+
+    if args.gt_root:
+        number = file_number(scan)
+        if number is None:
+            raise CLIError(f"scan {scan!r}: no scan number for --gt-root")
+        found = DTUScanFiles.find(args.gt_root, number)
+        return "dtu", {
+            "gt_path": found.gt,
+            "obs_mask_path": found.obs_mask,
+            "plane_path": found.plane,
+        }
+    folders = (
+        [Path(args.gt_points)]
+        if args.gt_points
+        else [
+            Path(args.data) / "points",
+            Path(args.data).parent / "points",
+        ]
+    )
+    for folder in folders:
+        candidate = folder / f"{scan}.ply"
+        if candidate.is_file():
+            return "points", {"gt_path": candidate}
+    if args.gt_points:
+        raise CLIError(f"--gt-points {args.gt_points}: no {scan}.ply there")
+    return None
+
+
+def reconstruct(args: argparse.Namespace) -> int:
+    import torch
+    from torch.utils.data import DataLoader
+
+    from mvskit.checkpoint import load_network
+    from mvskit.cli.cmd_infer import _options, _pairs
+    from mvskit.data import build_dataset, collate
+    from mvskit.evaluation.files import evaluate_dtu_file, jsonable
+    from mvskit.fusion import MVSNetScene, build_fuser, fuse_to_ply
+    from mvskit.inference import run_inference
+    from mvskit.training.distributed import DistInfo, resolve_device
+    from mvskit.utils.atomic import atomic_write_text
+
+    if not Path(args.data).is_dir():
+        raise CLIError(f"--data {args.data}: not a folder")
+    device = resolve_device(args.device, DistInfo())
+    network = load_network(args.checkpoint, map_location=device)
+    stored = getattr(network.config, "fusion", None)
+    spec = args.config or args.fuser or stored or DEFAULT_FUSER
+    fuser = build_fuser(spec, args.overrides, device=device)
+    confidence = args.confidence
+    if confidence is None:  # what the fuser thresholds, as the official writers save it
+        product = fuser.component_name() == "mvskit.dynamic_tnt" and getattr(
+            fuser.config, "confidence", "auto"
+        ) in ("auto", "given", "stage_product")
+        confidence = "product" if product else "last"
+    dataset = build_dataset(args.kind, args.data, **_options(args))
+    if len(dataset) == 0:
+        raise CLIError(f"{args.data}: the dataset has no samples ({dataset!r})")
+    out = Path(args.out)
+    print(f"dataset: {dataset!r}")
+    loader = DataLoader(dataset, batch_size=1, num_workers=args.num_workers, collate_fn=collate)
+    inference = run_inference(
+        network,
+        loader,
+        out,
+        device=device,
+        pairs=_pairs(dataset),
+        confidence=confidence,
+        previews=not args.no_previews,
+        progress=not args.no_progress,
+        total=len(dataset),
+    )
+    print(
+        f"inference: {inference.views} views in {inference.seconds:.1f} s "
+        f"(confidence: {confidence})"
+    )
+    summary: dict[str, Any] = {
+        "checkpoint": str(args.checkpoint),
+        "data": str(args.data),
+        "threads": torch.get_num_threads(),
+        "device": str(device),
+        "inference": {
+            "views": inference.views,
+            "seconds": round(inference.seconds, 3),
+            "confidence": confidence,
+            "depth_metrics": inference.metrics,
+        },
+        "fuser": fuser.config.model_dump(mode="json"),
+        "scans": [],
+    }
+    rows = []
+    for scan in inference.scans:
+        scene = MVSNetScene(out / scan)
+        fused = fuse_to_ply(
+            fuser, scene, out / "plys" / f"{scan}.ply", progress=not args.no_progress
+        )
+        entry: dict[str, Any] = {"scan": scan, "fusion": fused.to_dict()}
+        gt = None if args.no_eval else _gt_cloud(args, scan)
+        acc = comp = overall = "-"
+        if gt is not None and fused.points > 0:
+            kind, files = gt
+            files["vis_dir"] = out / "vis" if args.vis else None
+            result = evaluate_dtu_file(fused.ply, name=scan, seed=args.seed, **files)
+            entry["evaluation"] = {"ground_truth": kind, **result}
+            acc, comp, overall = (
+                f"{result[k]:.4f}" for k in ("accuracy", "completeness", "overall")
+            )
+        summary["scans"].append(entry)
+        rows.append((scan, fused.views, fused.points, f"{fused.seconds:.1f}", acc, comp, overall))
+    print_table(rows, ("scan", "views", "points", "fusion s", "acc", "comp", "overall"))
+    if inference.metrics:
+        print("depth errors: " + ", ".join(f"{k} {v:.4g}" for k, v in inference.metrics.items()))
+    report = out / "reconstruct.json"
+    atomic_write_text(report, json.dumps(jsonable(summary), indent=2, allow_nan=False) + "\n")
+    print(f"wrote {report}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = add_command(
+        sub,
+        "reconstruct",
+        reconstruct,
+        "inference, fusion and evaluation of a dataset in one command",
+        description="Run a checkpoint over a dataset (as `mvskit infer`), fuse every scan "
+        "(as `mvskit fuse`, into OUT/plys/<scan>.ply) and, where ground truth exists, score "
+        "the depth maps (ade, tde) and the clouds (accuracy, completeness, overall, DTU "
+        "protocol). Writes OUT/reconstruct.json.",
+    )
+    p.add_argument("checkpoint", metavar="CHECKPOINT", help="mvskit checkpoint")
+    p.add_argument("--data", required=True, metavar="DIR", help="dataset folder")
+    p.add_argument("--out", required=True, metavar="OUT", help="output folder")
+    p.add_argument("--kind", default="auto", help="dataset layout (default: detect)")
+    p.add_argument("--num-views", type=int, help="views per sample, reference included")
+    p.add_argument("--scans", help="comma-separated scan names, or a list file")
+    p.add_argument("--resize", help="resolution policy, e.g. official:864x1152")
+    p.add_argument(
+        "--option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="any other dataset option (YAML value); repeatable",
+    )
+    p.add_argument(
+        "--confidence",
+        choices=("last", "product"),
+        help="confidence to save (default: what the fuser thresholds)",
+    )
+    p.add_argument(
+        "--fuser",
+        help=f"fuser name (default: the checkpoint config's fusion: section, else {DEFAULT_FUSER})",
+    )
+    p.add_argument("--config", help="YAML file with a fusion: section")
+    add_overrides(p)
+    p.add_argument(
+        "--gt-points",
+        help="folder of ground-truth clouds <scan>.ply (default: "
+        "DATA/points or DATA/../points, as mvskit synth writes them)",
+    )
+    p.add_argument("--gt-root", help="DTU evaluation root (Points/stl, ObsMask) instead")
+    p.add_argument("--seed", type=int, default=0, help="thinning order of the evaluation")
+    p.add_argument("--vis", action="store_true", help="write distance-coloured clouds")
+    p.add_argument("--no-eval", action="store_true", help="skip the cloud evaluation")
+    p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda when available)")
+    p.add_argument("--num-workers", type=int, default=1, help="data-loading processes")
+    p.add_argument("--no-previews", action="store_true", help="skip the PNG previews")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
