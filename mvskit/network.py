@@ -104,8 +104,24 @@ class CascadeMVSNet(nn.Module):
                 registry, model.sampler, "sampler", s, lambda cls, cfg, sp=spec: cls(cfg, sp)
             )
             spec = replace(spec, num_hypotheses=sampler.num_hypotheses)
+            inputs = (
+                f"it gets {spec.feature_channels} feature channels at stride {spec.stride} "
+                f"from model.feature ({model.feature.name}) and {spec.num_hypotheses} "
+                f"hypotheses from model.sampler ({model.sampler.name})"
+            )
+            if spec.previous_cost is not None:
+                inputs += (
+                    f", and a previous cost volume of {spec.previous_cost.channels} groups x "
+                    f"{spec.previous_cost.num_hypotheses} hypotheses from model.aggregator "
+                    f"({model.aggregator.name}, stage {s})"
+                )
             aggregator: CostAggregator = _build(
-                registry, model.aggregator, "aggregator", s, lambda cls, cfg, sp=spec: cls(cfg, sp)
+                registry,
+                model.aggregator,
+                "aggregator",
+                s,
+                lambda cls, cfg, sp=spec: cls(cfg, sp),
+                inputs,
             )
             spec = replace(spec, cost_channels=aggregator.out_channels)
             regularizer: Regularizer = _build(
@@ -114,6 +130,9 @@ class CascadeMVSNet(nn.Module):
                 "regularizer",
                 s,
                 lambda cls, cfg, sp=spec: cls(cfg, sp),
+                f"it gets {spec.cost_channels} cost channels from model.aggregator "
+                f"({model.aggregator.name}) and {spec.num_hypotheses} hypotheses from "
+                f"model.sampler ({model.sampler.name})",
             )
             for slot, comp in (
                 ("sampler", sampler),
@@ -127,7 +146,12 @@ class CascadeMVSNet(nn.Module):
             provides = ALWAYS_PROVIDED | {
                 f"previous.extras.{k}" for k in _provided(sampler, aggregator, regularizer)
             }
-            owners = {"previous.cost": f"{model.aggregator.name} (stage {s + 1} aggregator)"}
+            names = (
+                f"{model.sampler.name}, {model.aggregator.name} and "
+                f"{model.regularizer.name} (stage {s + 1})"
+            )
+            owners = {"*": names}
+            owners["previous.cost"] = f"{model.aggregator.name} (stage {s + 1} aggregator)"
             if aggregator.cost_spec is not None:
                 provides = provides | {"previous.cost"}
             previous = spec
@@ -294,7 +318,12 @@ def _crop_stage(out: StageOutput, H: int, W: int, stride: int) -> StageOutput:
 
 
 def _build(
-    registry: Registry, choice: ComponentChoice, slot: str, stage: int | None, make: Any
+    registry: Registry,
+    choice: ComponentChoice,
+    slot: str,
+    stage: int | None,
+    make: Any,
+    inputs: str = "",
 ) -> Any:
     kind = {
         "feature": ComponentKind.FEATURE_EXTRACTOR,
@@ -309,7 +338,7 @@ def _build(
     except AssemblyError:
         raise
     except (ValueError, TypeError) as exc:
-        raise AssemblyError(f"{where}: {exc}") from exc
+        raise AssemblyError(f"{where}: {exc}" + (f" ({inputs})" if inputs else "")) from exc
 
 
 def _provided(*components: Any) -> set[str]:
@@ -333,7 +362,8 @@ def _check_requires(
             f"configure it without that input at stage 1"
         )
     whom = "; ".join(
-        f"{m} is not provided" + (f" by {owners[m]}" if m in owners else "") for m in missing
+        f"{m} is not provided" + (f" by {owners.get(m, owners.get('*'))}" if owners else "")
+        for m in missing
     )
     raise AssemblyError(
         f"model.{slot} ({name}, stage {stage + 1}) needs {', '.join(missing)}: {whom}"

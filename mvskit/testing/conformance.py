@@ -236,10 +236,15 @@ def check_gradients(name: str, registry: Registry | None = None) -> None:
     slot = SLOTS[kind]
     for s, (args, ctx) in enumerate(capture(net, slot, batch)):
         comp = _stage_component(net, slot, s)
-        inputs = tuple(a.detach().clone().requires_grad_(True) for a in args)
+        # gradcheck perturbs by a fixed step, so inputs are checked in units of their own
+        # scale (some volumes are ~1e-10 at a random init): d/dx' f(x' * r) with x' = x / r
+        scales = [float(a.detach().abs().max()) or 1.0 for a in args]
+        inputs = tuple((a.detach() / r).clone().requires_grad_(True) for a, r in zip(args, scales))
 
-        def fn(*xs: Tensor, comp: Any = comp, ctx: StageContext = ctx) -> Any:
-            out = comp(*xs, ctx)
+        def fn(
+            *xs: Tensor, comp: Any = comp, ctx: StageContext = ctx, scales: list[float] = scales
+        ) -> Any:
+            out = comp(*(x * r for x, r in zip(xs, scales)), ctx)
             return out.volume if hasattr(out, "volume") else out
 
         assert torch.autograd.gradcheck(fn, inputs, fast_mode=True, atol=1e-5, rtol=1e-4), (
