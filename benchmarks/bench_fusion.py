@@ -45,7 +45,7 @@ def main() -> int:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--precision", default="float64", choices=("float64", "float32"))
-    parser.add_argument("--chunk", type=int, default=1 << 16, help="chunk_pixels")
+    parser.add_argument("--chunk", type=int, default=None, help="chunk_pixels (default: auto)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     H, W = (int(v) for v in args.size.split("x"))

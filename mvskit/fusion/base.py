@@ -20,7 +20,6 @@ from torch import Tensor
 from mvskit.config.component import ComponentConfig
 from mvskit.fusion.consistency import ConsistencyLevels, PairCameras, check_consistency
 from mvskit.fusion.remap import PaddedImages
-from mvskit.fusion.voxel import VoxelGrid
 from mvskit.interfaces.fuser import Fuser, FusionView, PointCloud, ViewFusion
 
 
@@ -36,8 +35,11 @@ class FuserSettings(ComponentConfig):
     remap: Literal["opencv5", "opencv4"] = Field(
         "opencv5", description="bilinear sampling numerics of OpenCV 5 (exact) or 4 (1/32 px)"
     )
-    chunk_pixels: int = Field(
-        1 << 16, ge=1024, description="(pixel, source) pairs processed at once (memory bound)"
+    chunk_pixels: int | None = Field(
+        None,
+        ge=1024,
+        description="(pixel, source) pairs processed at once, the working-memory bound "
+        "(default 65536 on a CPU, 4194304 on a GPU)",
     )
     voxel_size: float | None = Field(
         None, gt=0, description="if set, average the fused cloud in voxels of this size"
@@ -123,7 +125,7 @@ class ConsistencyFuser(Fuser):
             self.levels(len(sources)),
             remap=self.config.remap,
             zero_z=self.zero_z,
-            chunk_pixels=self.config.chunk_pixels,
+            chunk_pixels=self.config.chunk_pixels or (1 << 22 if dev.type == "cuda" else 1 << 16),
             pixels=None if self.config.full_masks else photo,
             workers=self.config.threads or torch.get_num_threads(),
         )
@@ -134,20 +136,6 @@ class ConsistencyFuser(Fuser):
         final = photo & result.geo_mask
         points = _points(fused, final, cams, view.image.to(dev), ref)
         return ViewFusion(ref, points, photo, result.geo_mask, final, result.pass_level)
-
-    def fuse(
-        self,
-        views: Sequence[FusionView],
-        refs: Sequence[int] | None = None,
-        progress: bool = False,
-    ) -> PointCloud:
-        """Fuses every reference view into one cloud (voxel-averaged if ``voxel_size``)."""
-        if self.config.voxel_size is None:
-            return super().fuse(views, refs, progress)
-        grid = VoxelGrid(self.config.voxel_size)
-        for result in self.iter_fuse(views, refs, progress):
-            grid.add(result.points)
-        return grid.cloud()
 
 
 def _points(depth: Tensor, mask: Tensor, cams: PairCameras, image: Tensor, ref: int) -> PointCloud:

@@ -185,5 +185,15 @@ class Fuser(Component, ABC):
         refs: Sequence[int] | None = None,
         progress: bool = False,
     ) -> PointCloud:
-        """Fuses every reference view into one cloud (on the CPU)."""
-        return PointCloud.cat(r.points for r in self.iter_fuse(views, refs, progress))
+        """Fuses every reference view into one cloud (on the CPU); averaged in voxels when
+        the config has a ``voxel_size`` (see :mod:`mvskit.fusion.voxel`)."""
+        results = self.iter_fuse(views, refs, progress)
+        voxel = getattr(self.config, "voxel_size", None)
+        if not voxel:
+            return PointCloud.cat(r.points for r in results)
+        from mvskit.fusion.voxel import VoxelGrid
+
+        grid = VoxelGrid(voxel)
+        for r in results:
+            grid.add(r.points)
+        return grid.cloud()
