@@ -4,7 +4,7 @@ from mvskit.interfaces.component import Component, ComponentKind
 from mvskit.interfaces.cost_aggregator import AggregatedCost, CostAggregator
 from mvskit.interfaces.depth_sampler import DepthSampler
 from mvskit.interfaces.feature_extractor import FeatureExtractor
-from mvskit.interfaces.fuser import Fuser, FusionView, PointCloud
+from mvskit.interfaces.fuser import Fuser, FusionView, PointCloud, ViewFusion
 from mvskit.interfaces.loss import Loss, LossOutput
 from mvskit.interfaces.regularizer import Regularizer
 
@@ -21,4 +21,5 @@ __all__ = [
     "LossOutput",
     "PointCloud",
     "Regularizer",
+    "ViewFusion",
 ]
