@@ -7,11 +7,13 @@ and reports time, peak memory and, where the samples carry ground truth, depth e
 
 Peak memory: on CPU the peak resident set size of the process (``ru_maxrss``, which
 includes loading the model and data); on CUDA also the peak memory allocated by torch on
-the device during the run.
+the device during the run. On CPU, freed heap memory is handed back to the system after
+every batch, so the peak is that of one forward pass, not of the fragments of several.
 """
 
 from __future__ import annotations
 
+import ctypes
 import resource
 import sys
 import time
@@ -28,6 +30,7 @@ from mvskit.inference.writer import MVSNetWriter, ViewResult, image_for_output
 from mvskit.io import ViewPair
 from mvskit.network import CascadeMVSNet
 from mvskit.records import MVSBatch, MVSOutput
+from mvskit.training.batching import prepare_batch
 from mvskit.training.targets import stage_stride
 
 
@@ -58,6 +61,22 @@ def peak_rss_bytes() -> int:
     """Peak resident set size of this process so far."""
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return int(peak if sys.platform == "darwin" else peak * 1024)
+
+
+def release_memory() -> None:
+    """Returns freed heap memory to the system (glibc ``malloc_trim``), so that the peak
+    of one view's forward pass does not stack on the fragments of the previous one."""
+    global _TRIM
+    if _TRIM is None:
+        try:
+            _TRIM = ctypes.CDLL("libc.so.6").malloc_trim
+        except (OSError, AttributeError):
+            _TRIM = False
+    if _TRIM:
+        _TRIM(0)
+
+
+_TRIM = None
 
 
 def final_confidence(output: MVSOutput, mode: str) -> torch.Tensor:
@@ -169,7 +188,7 @@ def run_inference(
     bar = tqdm(total=total, desc="infer", unit="view", disable=not progress, file=sys.stderr)
     try:
         for batch in batches:
-            batch = batch.to(device)
+            batch = prepare_batch(batch, device)
             output = network(batch)
             for r in view_results(batch, output, confidence, counter=count):
                 writer.write(r)
@@ -182,6 +201,9 @@ def run_inference(
                         torch.from_numpy(r.gt_mask),
                     )
                 count += 1
+            del output
+            if device.type == "cpu":
+                release_memory()
             bar.set_postfix(views=count, rss=f"{peak_rss_bytes() / 2**30:.2f}GiB", refresh=False)
             bar.update(batch.batch_size)
     finally:

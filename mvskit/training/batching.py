@@ -82,3 +82,13 @@ def concat_batches(batches: list[MVSBatch]) -> MVSBatch:
         mask=cat("mask"),
         meta=meta,
     )
+
+
+def prepare_batch(batch: MVSBatch, device: torch.device | str) -> MVSBatch:
+    """``batch`` on ``device`` with contiguous images: images stacked from HWC arrays keep
+    a channels-last layout, which makes the convolutions and reductions of the networks
+    much slower on CPU."""
+    batch = batch.to(device)
+    if not batch.images.is_contiguous():
+        batch = replace(batch, images=batch.images.contiguous())
+    return batch

@@ -25,7 +25,7 @@ from torch.nn.parallel import DistributedDataParallel
 from mvskit.interfaces import Loss
 from mvskit.network import CascadeMVSNet
 from mvskit.records import MVSBatch
-from mvskit.training.batching import split_batch
+from mvskit.training.batching import prepare_batch, split_batch
 from mvskit.training.config import TrainConfig
 from mvskit.training.distributed import DistInfo, all_reduce_sum
 from mvskit.training.optim import build_optimizer
@@ -125,7 +125,7 @@ class Trainer:
         """
         self.model.train()
         self.optimizer.zero_grad(set_to_none=True)
-        batch = batch.to(self.device)
+        batch = prepare_batch(batch, self.device)
         share = batch.batch_size
         expected = self.config.per_process_batch(self.dist.world_size)
         if share != expected:

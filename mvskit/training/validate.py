@@ -18,6 +18,7 @@ from mvskit.evaluation import DEFAULT_THRESHOLDS, depth_metrics_per_image, summa
 from mvskit.interfaces import Loss
 from mvskit.network import CascadeMVSNet
 from mvskit.records import MVSBatch
+from mvskit.training.batching import prepare_batch
 from mvskit.training.targets import stage_stride
 
 
@@ -47,7 +48,7 @@ def validate(
     loss_sum, samples = 0.0, 0
     try:
         for batch in batches:
-            batch = batch.to(device)
+            batch = prepare_batch(batch, device)
             if batch.depth is None:
                 raise ValueError("validation needs ground-truth depth; a batch has none")
             out = network(batch)

@@ -1,0 +1,191 @@
+"""Inference memory and time at 512x640, V=5: the whole ``mvskit infer`` command against
+bare forward passes, side by side.
+
+    .venv/bin/python benchmarks/bench_infer.py --size 512x640 --views 5 --threads 1 2
+
+Renders one synthetic scene of ``--views`` views at ``--size`` (``mvskit synth``), writes a
+checkpoint of the config with seeded random weights, and then measures, each in a fresh
+process with the given thread count:
+
+- ``mvskit-infer``: the real command (``mvskit infer CKPT --data ... --out ...``) over
+  every view of the scene: data loading, eval-mode forward under ``torch.inference_mode``,
+  PFM/camera/image writing and previews. Peak memory is the child's peak resident set
+  size (``ru_maxrss`` of the finished process); time is per view.
+- ``reference-structure``: one forward pass of the same weights in the official
+  implementation's op structure (``benchmarks/icg_reference.py``, ICG configs only);
+- ``mvskit-forward``: one forward pass of mvskit's network (``mvskit.bench``).
+
+Prints peak RSS, time and ratios to the reference structure; the core target for
+ICG-MVSNet is a peak at most 0.8x the official one (1.75-1.85 GiB on the reference
+machine).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from mvskit.bench import run_isolated  # noqa: E402
+
+OFFICIAL_PEAK_GIB = (1.75, 1.85)
+
+
+def _script(name: str) -> str:
+    path = Path(sys.executable).parent / name
+    return str(path) if path.is_file() else name
+
+
+def _checkpoint(config: str, path: Path) -> None:
+    import torch
+
+    from mvskit import CascadeMVSNet, load_config, save_network
+
+    torch.manual_seed(0)
+    save_network(CascadeMVSNet(load_config(config)), path, meta={"benchmark": "random weights"})
+
+
+def _infer(ckpt: Path, data: Path, out: Path, views: int, threads: int) -> dict:
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads))
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    start = time.perf_counter()
+    proc = subprocess.run(
+        [
+            _script("mvskit"),
+            "infer",
+            str(ckpt),
+            "--data",
+            str(data),
+            "--out",
+            str(out),
+            "--num-views",
+            str(views),
+            "--num-workers",
+            "0",
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=False,
+    )
+    wall = time.perf_counter() - start
+    if proc.returncode != 0:
+        raise RuntimeError(f"mvskit infer failed:\n{proc.stderr[-4000:]}")
+    peak_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    if peak_kib <= before:
+        print("note: another child had a higher peak; the infer peak is at most that")
+    views_written = next(
+        int(line.split()[1]) for line in proc.stdout.splitlines() if line.startswith("wrote ")
+    )
+    loop_s = float(proc.stdout.split(" in ", 1)[1].split(" s ", 1)[0])
+    return {
+        "peak_mib": peak_kib / 1024,
+        "wall_s": wall,
+        "per_view_s": loop_s / views_written,
+        "views": views_written,
+        "printed": proc.stdout.strip().splitlines()[-2:],
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--size", default="512x640")
+    parser.add_argument("--views", type=int, default=5)
+    parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--config", default="icg_mvsnet")
+    args = parser.parse_args()
+    h, w = (int(v) for v in args.size.split("x"))
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp_path = Path(tmp)
+        data = tmp_path / "data"
+        subprocess.run(
+            [
+                _script("mvskit"),
+                "synth",
+                str(data),
+                "--scenes",
+                "1",
+                "--views",
+                str(args.views),
+                "--size",
+                f"{h}x{w}",
+                "--lights",
+                "1",
+                "--quiet",
+            ],
+            check=True,
+            capture_output=True,
+        )
+        ckpt = tmp_path / "model.ckpt"
+        _checkpoint(args.config, ckpt)
+        for threads in args.threads:
+            # the command first: RUSAGE_CHILDREN keeps the largest child peak so far
+            infer = _infer(ckpt, data / "mvs", tmp_path / f"out{threads}", args.views, threads)
+            rows = []
+            if args.config.startswith("icg"):
+                rows.append(
+                    run_isolated(
+                        {
+                            "label": "reference-structure",
+                            "threads": threads,
+                            "size": (h, w),
+                            "views": args.views,
+                            "batch": 1,
+                            "warmup": 1,
+                            "repeats": 1,
+                            "builder": "benchmarks.icg_reference:build_reference",
+                            "builder_args": {"config": args.config},
+                        }
+                    )
+                )
+            rows.append(
+                run_isolated(
+                    {
+                        "label": "mvskit-forward",
+                        "threads": threads,
+                        "size": (h, w),
+                        "views": args.views,
+                        "batch": 1,
+                        "warmup": 1,
+                        "repeats": 1,
+                        "config": args.config,
+                    }
+                )
+            )
+            base = rows[0]
+            print(f"\n{args.config} inference, {h}x{w}, V={args.views}, {threads} thread(s)")
+            print(f"{'row':<20} {'peak RSS MiB':>12} {'s/view':>8} {'peak/ref':>9} {'time/ref':>9}")
+            for r in rows:
+                print(
+                    f"{r.label:<20} {r.peak_rss_mib:>12.0f} {r.median_s:>8.2f} "
+                    f"{r.peak_rss_mib / base.peak_rss_mib:>9.2f} "
+                    f"{r.median_s / base.median_s:>9.2f}"
+                )
+            print(
+                f"{'mvskit-infer':<20} {infer['peak_mib']:>12.0f} {infer['per_view_s']:>8.2f} "
+                f"{infer['peak_mib'] / base.peak_rss_mib:>9.2f} "
+                f"{infer['per_view_s'] / base.median_s:>9.2f}"
+            )
+            print(
+                f"  ({infer['views']} views; the command printed: {' / '.join(infer['printed'])})"
+            )
+            lo, hi = OFFICIAL_PEAK_GIB
+            gib = infer["peak_mib"] / 1024
+            print(
+                f"  mvskit infer peak {gib:.2f} GiB = {gib / hi:.2f}-{gib / lo:.2f}x the "
+                f"official {lo}-{hi} GiB (target <= 0.8x)"
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,237 @@
+"""Training throughput: samples per second of mvskit's training step, side by side.
+
+    .venv/bin/python benchmarks/bench_train.py --size 128x192 --views 5 --batch 2 --threads 1
+
+Each measurement runs in a fresh process with the given thread count: build the network
+from the config (``icg_mvsnet`` by default, its loss and ``train:`` recipe), warm up, then
+time ``--steps`` optimiser steps on one fixed batch (random images, DTU-like rig, a
+ground-truth plane). Rows:
+
+- ``trainer``: :class:`mvskit.training.trainer.Trainer` (the step ``mvskit train`` runs:
+  micro-batches, loss, backward, Adam, schedule, global-batch bookkeeping);
+- ``plain-loop``: the same network, loss and optimiser in the bare loop of the official
+  training scripts (zero_grad, forward, loss, backward, step, schedule step), to show what
+  the trainer adds;
+- ``--end-to-end``: also ``mvskit.training.train`` on a rendered synthetic dataset of the
+  same size (data loading, logging and checkpointing included), from its CSV log.
+
+Prints samples/s (median step), the ratio to the first row, and the ratio to the official
+ICG-MVSNet training loop's throughput on the reference machine (``--official``, 0.84
+samples/s with 1 thread at 128x192, V=5, batch 2). On a shared machine only ratios
+measured in the same run mean something.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+OFFICIAL_SAMPLES_PER_S = 0.84
+
+
+def _batch(size: tuple[int, int], views: int, batch: int):
+    import torch
+
+    from mvskit.bench import bench_batch
+
+    b = bench_batch(size, views, batch)
+    H, W = size
+    gen = torch.Generator().manual_seed(1)
+    b.depth = 600.0 + 50.0 * torch.rand(batch, H, W, generator=gen)
+    b.mask = torch.ones(batch, H, W, dtype=torch.bool)
+    return b
+
+
+def worker(spec: dict) -> dict:
+    import torch
+
+    torch.set_num_threads(spec["threads"])
+    from mvskit import CascadeMVSNet, load_config
+    from mvskit.training.run import build_loss
+    from mvskit.training.trainer import Trainer
+
+    cfg = load_config(spec["config"], [f"train.batch_size={spec['batch']}", *spec["overrides"]])
+    torch.manual_seed(0)
+    net = CascadeMVSNet(cfg)
+    loss = build_loss(cfg, net.num_stages)
+    batch = _batch(tuple(spec["size"]), spec["views"], spec["batch"])
+    trainer = Trainer(net, loss, cfg.train, steps_per_epoch=10**6, total_steps=10**6)
+    if spec["mode"] == "trainer":
+
+        def step() -> None:
+            trainer.train_step(batch)
+
+    else:
+        opt, sched = trainer.optimizer, trainer.scheduler
+
+        def step() -> None:
+            net.train()
+            opt.zero_grad()
+            out = net(batch)
+            loss(out, batch).total.backward()
+            opt.step()
+            sched.step()
+
+    for _ in range(spec["warmup"]):
+        step()
+    times = []
+    for _ in range(spec["steps"]):
+        t = time.perf_counter()
+        step()
+        times.append(time.perf_counter() - t)
+    median = statistics.median(times)
+    return {
+        "label": spec["label"],
+        "threads": torch.get_num_threads(),
+        "median_step_s": median,
+        "samples_per_s": spec["batch"] / median,
+    }
+
+
+def end_to_end(spec: dict) -> dict:
+    import csv
+
+    import torch
+
+    torch.set_num_threads(spec["threads"])
+    from mvskit.cli import main
+    from mvskit.data import build_dataset, collate
+    from mvskit.training.run import train
+
+    H, W = spec["size"]
+    with tempfile.TemporaryDirectory() as tmp:
+        data = Path(tmp) / "data"
+        main(
+            [
+                "synth",
+                str(data),
+                "--scenes",
+                "2",
+                "--views",
+                str(spec["views"]),
+                "--size",
+                f"{H}x{W}",
+                "--lights",
+                "1",
+                "--quiet",
+            ]
+        )
+        dataset = build_dataset("mvsnet", data / "mvs", num_views=spec["views"])
+        steps = spec["warmup"] + spec["steps"]
+        train(
+            spec["config"],
+            dataset,
+            Path(tmp) / "run",
+            collate=collate,
+            progress=False,
+            log=lambda _m: None,
+            overrides=[
+                f"train.batch_size={spec['batch']}",
+                f"train.max_steps={steps}",
+                "train.epochs=1000",
+                "train.log_every=1",
+                "train.num_workers=1",
+                "train.checkpoint_every=0",
+                *spec["overrides"],
+            ],
+        )
+        with (Path(tmp) / "run" / "train_log.csv").open() as f:
+            rows = list(csv.DictReader(f))[spec["warmup"] :]
+    median = statistics.median(spec["batch"] / float(r["samples_per_s"]) for r in rows)
+    return {
+        "label": spec["label"],
+        "threads": torch.get_num_threads(),
+        "median_step_s": median,
+        "samples_per_s": spec["batch"] / median,
+    }
+
+
+def run_isolated(spec: dict) -> dict:
+    env = dict(os.environ, OMP_NUM_THREADS=str(spec["threads"]))
+    proc = subprocess.run(
+        [sys.executable, __file__, "--worker", json.dumps(spec)],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=ROOT,
+        check=False,
+    )
+    if proc.returncode != 0:
+        raise RuntimeError(f"{spec['label']} failed:\n{proc.stderr[-4000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--size", default="128x192")
+    parser.add_argument("--views", type=int, default=5)
+    parser.add_argument("--batch", type=int, default=2)
+    parser.add_argument("--threads", type=int, nargs="+", default=[1])
+    parser.add_argument("--steps", type=int, default=5)
+    parser.add_argument("--warmup", type=int, default=2)
+    parser.add_argument("--config", default="icg_mvsnet")
+    parser.add_argument("--set", dest="overrides", action="append", default=[])
+    parser.add_argument("--end-to-end", action="store_true")
+    parser.add_argument(
+        "--official",
+        type=float,
+        default=OFFICIAL_SAMPLES_PER_S,
+        help="official samples/s to compare with (default %(default)s)",
+    )
+    parser.add_argument("--worker", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.worker:
+        spec = json.loads(args.worker)
+        result = end_to_end(spec) if spec["mode"] == "end-to-end" else worker(spec)
+        print(json.dumps(result))
+        return 0
+    h, w = (int(v) for v in args.size.split("x"))
+    modes = ["trainer", "plain-loop"] + (["end-to-end"] if args.end_to_end else [])
+    for threads in args.threads:
+        rows = []
+        for mode in modes:
+            spec = {
+                "label": mode,
+                "mode": mode,
+                "threads": threads,
+                "size": [h, w],
+                "views": args.views,
+                "batch": args.batch,
+                "steps": args.steps,
+                "warmup": args.warmup,
+                "config": args.config,
+                "overrides": args.overrides,
+            }
+            rows.append(run_isolated(spec))
+        print(
+            f"\n{args.config} training, {h}x{w}, V={args.views}, batch {args.batch}, "
+            f"{threads} thread(s), median of {args.steps} steps after {args.warmup} warm-up"
+        )
+        print(
+            f"{'row':<12} {'threads':>7} {'step s':>8} {'samples/s':>10} {'/first':>7} "
+            f"{'/official':>9}"
+        )
+        for r in rows:
+            print(
+                f"{r['label']:<12} {r['threads']:>7} {r['median_step_s']:>8.3f} "
+                f"{r['samples_per_s']:>10.3f} {r['samples_per_s'] / rows[0]['samples_per_s']:>7.2f} "
+                f"{r['samples_per_s'] / args.official:>9.2f}"
+            )
+        print(
+            f"(official ICG-MVSNet loop: {args.official} samples/s with 1 thread on the "
+            f"reference machine; /official > 1 is faster)"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(ROOT))
+    sys.exit(main())
