@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_train.py --size 128x192 --views 5 --batch 2 --threads 1
 
-Each measurement runs in a fresh process with the given thread count: build the network
+Measurements run in fresh processes with the given thread count: build the network
 from the config (``icg_mvsnet`` by default, its loss and ``train:`` recipe), warm up, then
 time ``--steps`` optimiser steps on one fixed batch (random images, DTU-like rig, a
 ground-truth plane). Rows:
@@ -11,7 +11,7 @@ ground-truth plane). Rows:
   micro-batches, loss, backward, Adam, schedule, global-batch bookkeeping);
 - ``plain-loop``: the same network, loss and optimiser in the bare loop of the official
   training scripts (zero_grad, forward, loss, backward, step, schedule step), to show what
-  the trainer adds;
+  the trainer adds; its steps alternate with the trainer's in the same process;
 - ``--end-to-end``: also ``mvskit.training.train`` on a rendered synthetic dataset of the
   same size (data loading, logging and checkpointing included), from its CSV log.
 
@@ -50,7 +50,9 @@ def _batch(size: tuple[int, int], views: int, batch: int):
     return b
 
 
-def worker(spec: dict) -> dict:
+def worker(spec: dict) -> list[dict]:
+    """Trainer and plain loop in one process, their steps interleaved (so both see the
+    same machine load), each timed separately."""
     import torch
 
     torch.set_num_threads(spec["threads"])
@@ -64,36 +66,39 @@ def worker(spec: dict) -> dict:
     loss = build_loss(cfg, net.num_stages)
     batch = _batch(tuple(spec["size"]), spec["views"], spec["batch"])
     trainer = Trainer(net, loss, cfg.train, steps_per_epoch=10**6, total_steps=10**6)
-    if spec["mode"] == "trainer":
+    opt, sched = trainer.optimizer, trainer.scheduler
 
-        def step() -> None:
-            trainer.train_step(batch)
+    def plain() -> None:
+        net.train()
+        opt.zero_grad()
+        out = net(batch)
+        loss(out, batch).total.backward()
+        opt.step()
+        sched.step()
 
-    else:
-        opt, sched = trainer.optimizer, trainer.scheduler
-
-        def step() -> None:
-            net.train()
-            opt.zero_grad()
-            out = net(batch)
-            loss(out, batch).total.backward()
-            opt.step()
-            sched.step()
-
+    steps = {"trainer": lambda: trainer.train_step(batch), "plain-loop": plain}
     for _ in range(spec["warmup"]):
-        step()
-    times = []
-    for _ in range(spec["steps"]):
-        t = time.perf_counter()
-        step()
-        times.append(time.perf_counter() - t)
-    median = statistics.median(times)
-    return {
-        "label": spec["label"],
-        "threads": torch.get_num_threads(),
-        "median_step_s": median,
-        "samples_per_s": spec["batch"] / median,
-    }
+        for step in steps.values():
+            step()
+    times: dict[str, list[float]] = {name: [] for name in steps}
+    for i in range(spec["steps"]):
+        order = list(steps) if i % 2 == 0 else list(reversed(steps))
+        for name in order:
+            t = time.perf_counter()
+            steps[name]()
+            times[name].append(time.perf_counter() - t)
+    out = []
+    for name, values in times.items():
+        median = statistics.median(values)
+        out.append(
+            {
+                "label": name,
+                "threads": torch.get_num_threads(),
+                "median_step_s": median,
+                "samples_per_s": spec["batch"] / median,
+            }
+        )
+    return out
 
 
 def end_to_end(spec: dict) -> dict:
@@ -154,7 +159,7 @@ def end_to_end(spec: dict) -> dict:
     }
 
 
-def run_isolated(spec: dict) -> dict:
+def run_isolated(spec: dict) -> list[dict]:
     env = dict(os.environ, OMP_NUM_THREADS=str(spec["threads"]))
     proc = subprocess.run(
         [sys.executable, __file__, "--worker", json.dumps(spec)],
@@ -190,11 +195,11 @@ def main() -> int:
     args = parser.parse_args()
     if args.worker:
         spec = json.loads(args.worker)
-        result = end_to_end(spec) if spec["mode"] == "end-to-end" else worker(spec)
+        result = [end_to_end(spec)] if spec["mode"] == "end-to-end" else worker(spec)
         print(json.dumps(result))
         return 0
     h, w = (int(v) for v in args.size.split("x"))
-    modes = ["trainer", "plain-loop"] + (["end-to-end"] if args.end_to_end else [])
+    modes = ["steps"] + (["end-to-end"] if args.end_to_end else [])
     for threads in args.threads:
         rows = []
         for mode in modes:
@@ -210,7 +215,7 @@ def main() -> int:
                 "config": args.config,
                 "overrides": args.overrides,
             }
-            rows.append(run_isolated(spec))
+            rows.extend(run_isolated(spec))
         print(
             f"\n{args.config} training, {h}x{w}, V={args.views}, batch {args.batch}, "
             f"{threads} thread(s), median of {args.steps} steps after {args.warmup} warm-up"
@@ -220,10 +225,10 @@ def main() -> int:
             f"{'/official':>9}"
         )
         for r in rows:
+            rate = r["samples_per_s"]
             print(
-                f"{r['label']:<12} {r['threads']:>7} {r['median_step_s']:>8.3f} "
-                f"{r['samples_per_s']:>10.3f} {r['samples_per_s'] / rows[0]['samples_per_s']:>7.2f} "
-                f"{r['samples_per_s'] / args.official:>9.2f}"
+                f"{r['label']:<12} {r['threads']:>7} {r['median_step_s']:>8.3f} {rate:>10.3f} "
+                f"{rate / rows[0]['samples_per_s']:>7.2f} {rate / args.official:>9.2f}"
             )
         print(
             f"(official ICG-MVSNet loop: {args.official} samples/s with 1 thread on the "
