@@ -113,7 +113,8 @@ class TrainConfig(_Section):
 
     Attributes:
         epochs: passes over the training set.
-        max_steps: stop after this many optimiser steps in total (``None``: run all epochs).
+        max_steps: stop after this many optimiser steps in total, or at the end of
+            ``epochs``, whichever comes first (``None``: run all epochs).
         batch_size: global batch (samples per optimiser step over all processes).
         micro_batch_size: samples per forward pass in each process (``None``: the whole
             per-process share, ``batch_size / world_size``).

@@ -160,6 +160,7 @@ class _Run:
         full = tc.epochs * self.steps_per_epoch
         self.total_steps = min(full, tc.max_steps) if tc.max_steps else full
         self.checkpoint = self._find_resume(resume)
+        D.barrier()  # every process has looked at the folder before rank 0 writes to it
 
         set_deterministic(tc.deterministic, self.device)
         seed_everything(tc.seed)
