@@ -11,7 +11,25 @@ import yaml
 from mvskit.cli.common import CLIError, add_command
 
 
-def _options(args: argparse.Namespace) -> dict[str, Any]:
+def add_dataset_arguments(p: argparse.ArgumentParser) -> None:
+    """``--data``, ``--kind``, ``--num-views``, ``--scans``, ``--resize``, ``--option``: the
+    dataset selection shared by the commands that read a dataset folder."""
+    p.add_argument("--data", required=True, metavar="DIR", help="dataset folder")
+    p.add_argument("--kind", default="auto", help="dataset layout (default: detect)")
+    p.add_argument("--num-views", type=int, help="views per sample, reference included")
+    p.add_argument("--scans", help="comma-separated scan names, or a list file")
+    p.add_argument("--resize", help="resolution policy, e.g. official:864x1152 (docs/data.md)")
+    p.add_argument(
+        "--option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="any other dataset option (YAML value), e.g. interval_scale=1.06; repeatable",
+    )
+
+
+def dataset_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``build_dataset`` options of :func:`add_dataset_arguments`' arguments."""
     options: dict[str, Any] = {}
     for item in args.option:
         key, sep, text = item.partition("=")
@@ -30,7 +48,8 @@ def _options(args: argparse.Namespace) -> dict[str, Any]:
     return options
 
 
-def _pairs(dataset: Any) -> dict[str, list]:
+def scan_pairs(dataset: Any) -> dict[str, list]:
+    """Each scan's pair-file entries, for the output's ``pair.txt``."""
     from mvskit.io import read_pair
 
     pairs = {}
@@ -55,7 +74,7 @@ def infer(args: argparse.Namespace) -> int:
         raise CLIError(f"--data {args.data}: not a folder")
     device = resolve_device(args.device, DistInfo())
     network = load_network(args.checkpoint, map_location=device)
-    dataset = build_dataset(args.kind, args.data, **_options(args))
+    dataset = build_dataset(args.kind, args.data, **dataset_options(args))
     if len(dataset) == 0:
         raise CLIError(f"{args.data}: the dataset has no samples ({dataset!r})")
     print(f"dataset: {dataset!r}")
@@ -71,7 +90,7 @@ def infer(args: argparse.Namespace) -> int:
         loader,
         args.out,
         device=device,
-        pairs=_pairs(dataset),
+        pairs=scan_pairs(dataset),
         confidence=args.confidence,
         previews=not args.no_previews,
         progress=not args.no_progress,
@@ -103,19 +122,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "cams/%%08d_cam.txt, images/%%08d.jpg, pair.txt and previews/*.png.",
     )
     p.add_argument("checkpoint", metavar="CHECKPOINT", help="mvskit checkpoint")
-    p.add_argument("--data", required=True, metavar="DIR", help="dataset folder")
+    add_dataset_arguments(p)
     p.add_argument("--out", required=True, metavar="OUT", help="output folder")
-    p.add_argument("--kind", default="auto", help="dataset layout (default: detect)")
-    p.add_argument("--num-views", type=int, help="views per sample, reference included")
-    p.add_argument("--scans", help="comma-separated scan names, or a list file")
-    p.add_argument("--resize", help="resolution policy, e.g. official:864x1152 (docs/data.md)")
-    p.add_argument(
-        "--option",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="any other dataset option (YAML value), e.g. interval_scale=1.06; repeatable",
-    )
     p.add_argument(
         "--confidence",
         choices=("last", "product"),
@@ -127,3 +135,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda when available)")
     p.add_argument("--no-previews", action="store_true", help="skip the PNG previews")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+# earlier names, kept for the commands that use them
+_options = dataset_options
+_pairs = scan_pairs

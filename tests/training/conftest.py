@@ -60,3 +60,12 @@ def run(cmd: list[str], timeout: float = 300) -> subprocess.CompletedProcess:
     )
     assert proc.returncode == 0, f"{' '.join(cmd)} failed:\n{proc.stdout}\n{proc.stderr}"
     return proc
+
+
+def train_args(data: Path, out: Path, sets: list[str], *flags: str) -> list[str]:
+    """``mvskit train`` arguments: the ICG preset on ``data``'s MVSNet layout with 3 views
+    and a global batch of 2, then ``--set`` each of ``sets``, then ``flags``."""
+    args = ["train", "icg_mvsnet", "--data", str(data / "mvs"), "--out", str(out), "--no-progress"]
+    for item in ["data.kind=mvsnet", "data.options.num_views=3", "train.batch_size=2", *sets]:
+        args += ["--set", item]
+    return [*args, *flags]

@@ -8,38 +8,19 @@ from pathlib import Path
 
 import torch
 
-from tests.training.conftest import console_script, run
+from tests.training.conftest import console_script, run, train_args
 
 BN = ("running_mean", "running_var", "num_batches_tracked")
 
 
 def _args(data: Path, out: Path, *extra: str) -> list[str]:
-    return [
-        "train",
-        "icg_mvsnet",
-        "--data",
-        str(data / "mvs"),
-        "--out",
-        str(out),
-        "--device",
-        "cpu",
-        "--no-progress",
-        "--set",
-        "data.kind=mvsnet",
-        "--set",
-        "data.options.num_views=3",
-        "--set",
+    sets = [
         "data.val.scans=[scan3]",
-        "--set",
-        "train.batch_size=2",
-        "--set",
         "train.max_steps=3",
-        "--set",
         "train.log_every=1",
-        "--set",
         "train.num_workers=0",
-        *extra,
     ]
+    return train_args(data, out, sets, "--device", "cpu", *extra)
 
 
 def _losses(run_dir: Path) -> list[float]:

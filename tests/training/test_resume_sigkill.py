@@ -10,42 +10,21 @@ from pathlib import Path
 
 import torch
 
-from tests.training.conftest import console_script, one_thread_env, run
+from tests.training.conftest import console_script, one_thread_env, run, train_args
 
 STEPS = 8
 
 
 def _cmd(data: Path, out: Path, *extra: str) -> list[str]:
-    return [
-        *console_script("mvskit"),
-        "train",
-        "icg_mvsnet",
-        "--data",
-        str(data / "mvs"),
-        "--out",
-        str(out),
-        "--deterministic",
-        "--no-progress",
-        "--set",
-        "data.kind=mvsnet",
-        "--set",
-        "data.options.num_views=3",
-        "--set",
+    sets = [
         "data.train.random_sources=true",
-        "--set",
         "data.train.color_jitter=[0.3, 0.3]",
-        "--set",
-        "train.batch_size=2",
-        "--set",
         "train.epochs=2",
-        "--set",
         "train.checkpoint_every=2",
-        "--set",
         "train.log_every=1",
-        "--set",
         "train.num_workers=1",
-        *extra,
     ]
+    return [*console_script("mvskit"), *train_args(data, out, sets, "--deterministic", *extra)]
 
 
 def test_sigkill_then_resume_equals_uninterrupted(synth_small: Path, tmp_path: Path) -> None:
