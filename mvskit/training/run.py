@@ -162,6 +162,8 @@ class _Run:
         self.checkpoint = self._find_resume(resume)
         D.barrier()  # every process has looked at the folder before rank 0 writes to it
 
+        if tc.amp and self.device.type != "cuda":
+            self.log(f"note: train.amp applies on CUDA only; training in float32 on {self.device}")
         set_deterministic(tc.deterministic, self.device)
         seed_everything(tc.seed)
         network = CascadeMVSNet(self.config)
