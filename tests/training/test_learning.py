@@ -78,6 +78,11 @@ def test_training_lowers_the_validation_error(tmp_path: Path) -> None:
     with (run / "train_log.csv").open() as f:
         losses = [float(r["loss"]) for r in csv.DictReader(f)]
     ade, tde = float(final["ade"]), float(final["tde_16"])
+    print(
+        f"untrained ade {[round(m['ade'], 1) for m in untrained]}, tde_16 "
+        f"{[round(m['tde_16'], 1) for m in untrained]}; trained ade {ade:.1f}, tde_16 {tde:.1f}; "
+        f"loss {losses[0]:.3f} -> {losses[-1]:.3f}"
+    )
     assert ade < 0.5 * best_ade, f"ade {ade:.1f} mm vs untrained {best_ade:.1f} mm"
     assert tde < best_tde - 3, f"tde_16 {tde:.1f} % vs untrained {best_tde:.1f} %"
     first, last = sum(losses[:10]) / 10, sum(losses[-10:]) / 10

@@ -46,7 +46,13 @@ def test_run_folder(tmp_path: Path) -> None:
     val = list(csv.DictReader(paths.val_csv.open()))
     assert [int(r["epoch"]) for r in val] == [1, 2] and float(val[-1]["ade"]) > 0
     assert result.validation["ade"] == pytest.approx(float(val[-1]["ade"]))
-    assert any(paths.tensorboard.glob("events.out.tfevents.*"))
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(paths.tensorboard))
+    events.Reload()
+    assert [e.step for e in events.Scalars("train/loss")] == list(range(1, 7))
+    assert [e.step for e in events.Scalars("val/ade")] == [3, 6]
+    assert events.Scalars("train/loss")[0].value == pytest.approx(float(rows[0]["loss"]))
     step_losses = [r.loss for r in result.history]
     assert step_losses == pytest.approx([float(r["loss"]) for r in rows], rel=1e-6)
 
@@ -74,3 +80,8 @@ def test_resume_continues_exactly_and_may_extend(tmp_path: Path) -> None:
     assert all(torch.equal(a[k], b[k]) for k in a)
     again = _run(tmp_path / "part", "train.epochs=3", n=4, resume=True)
     assert again.step == 6 and again.history == []
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(RunPaths(tmp_path / "part").tensorboard))
+    events.Reload()
+    assert [e.step for e in events.Scalars("train/loss")] == list(range(1, 7))
