@@ -20,6 +20,7 @@ import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -76,7 +77,7 @@ def release_memory() -> None:
         _TRIM(0)
 
 
-_TRIM = None
+_TRIM: Any = None
 
 
 def final_confidence(output: MVSOutput, mode: str) -> torch.Tensor:
@@ -118,7 +119,7 @@ def view_results(
     """The per-sample :class:`ViewResult` objects of one batch."""
     depth = output.depth.float()
     conf = final_confidence(output, confidence).float()
-    stride = stage_stride(batch.image_size, tuple(depth.shape[-2:]))
+    stride = stage_stride(batch.image_size, (int(depth.shape[-2]), int(depth.shape[-1])))
     K = scale_intrinsics(batch.intrinsics[:, 0].float(), 1.0 / stride)
     results = []
     for i in range(batch.batch_size):
@@ -210,7 +211,8 @@ def run_inference(
         bar.close()
     seconds = time.perf_counter() - start
     for scan, entries in used.items():
-        writer.write_pairs(scan, list((pairs or {}).get(scan) or _unique(entries)))
+        known = (pairs or {}).get(scan)
+        writer.write_pairs(scan, list(known) if known else _unique(entries))
     metrics = meter.compute() if with_gt else {}
     return InferenceReport(
         out=Path(out),

@@ -63,14 +63,16 @@ def concat_batches(batches: list[MVSBatch]) -> MVSBatch:
     meta: dict[str, Any] = {}
     for key, value in first.meta.items():
         parts = [b.meta.get(key) for b in batches]
-        if isinstance(value, list) and all(isinstance(p, list) for p in parts):
-            meta[key] = [x for p in parts for x in p]
+        lists = [p for p in parts if isinstance(p, list)]
+        tensors = [p for p in parts if isinstance(p, Tensor) and p.ndim > 0]
+        if isinstance(value, list) and len(lists) == len(parts):
+            meta[key] = [x for p in lists for x in p]
         elif (
             isinstance(value, Tensor)
-            and value.ndim > 0
-            and all(isinstance(p, Tensor) and p.shape[1:] == value.shape[1:] for p in parts)
+            and len(tensors) == len(parts)
+            and all(p.shape[1:] == value.shape[1:] for p in tensors)
         ):
-            meta[key] = torch.cat(parts, dim=0)
+            meta[key] = torch.cat(tensors, dim=0)
         else:
             meta[key] = value
     return MVSBatch(

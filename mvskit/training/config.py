@@ -24,10 +24,10 @@ class AdamConfig(_Section):
     """``torch.optim.Adam`` (the official cascade recipes)."""
 
     type: Literal["adam"] = "adam"
-    lr: float = Field(0.002, gt=0)
+    lr: float = Field(default=0.002, gt=0)
     betas: tuple[float, float] = (0.9, 0.999)
-    eps: float = Field(1e-8, gt=0)
-    weight_decay: float = Field(0.0, ge=0)
+    eps: float = Field(default=1e-8, gt=0)
+    weight_decay: float = Field(default=0.0, ge=0)
     amsgrad: bool = False
 
 
@@ -35,20 +35,20 @@ class AdamWConfig(_Section):
     """``torch.optim.AdamW`` (decoupled weight decay)."""
 
     type: Literal["adamw"] = "adamw"
-    lr: float = Field(0.001, gt=0)
+    lr: float = Field(default=0.001, gt=0)
     betas: tuple[float, float] = (0.9, 0.999)
-    eps: float = Field(1e-8, gt=0)
-    weight_decay: float = Field(0.01, ge=0)
+    eps: float = Field(default=1e-8, gt=0)
+    weight_decay: float = Field(default=0.01, ge=0)
 
 
 class SGDConfig(_Section):
     """``torch.optim.SGD``."""
 
     type: Literal["sgd"] = "sgd"
-    lr: float = Field(0.01, gt=0)
-    momentum: float = Field(0.9, ge=0)
+    lr: float = Field(default=0.01, gt=0)
+    momentum: float = Field(default=0.9, ge=0)
     nesterov: bool = False
-    weight_decay: float = Field(0.0, ge=0)
+    weight_decay: float = Field(default=0.0, ge=0)
 
 
 OptimizerConfig = Annotated[AdamConfig | AdamWConfig | SGDConfig, Field(discriminator="type")]
@@ -65,9 +65,9 @@ class WarmupMultiStepConfig(_Section):
 
     type: Literal["warmup_multistep"] = "warmup_multistep"
     milestones: list[float] = Field(default_factory=list)
-    gamma: float = Field(0.1, gt=0)
-    warmup_iters: int = Field(500, ge=0)
-    warmup_factor: float = Field(1.0 / 3.0, gt=0)
+    gamma: float = Field(default=0.1, gt=0)
+    warmup_iters: int = Field(default=500, ge=0)
+    warmup_factor: float = Field(default=1.0 / 3.0, gt=0)
     warmup_method: Literal["linear", "constant"] = "linear"
 
     @model_validator(mode="after")
@@ -81,18 +81,18 @@ class CosineConfig(_Section):
     """Linear warm-up, then cosine decay to ``min_factor`` times the lr at the last step."""
 
     type: Literal["cosine"] = "cosine"
-    warmup_iters: int = Field(0, ge=0)
-    warmup_factor: float = Field(1.0 / 3.0, gt=0)
-    min_factor: float = Field(0.0, ge=0)
+    warmup_iters: int = Field(default=0, ge=0)
+    warmup_factor: float = Field(default=1.0 / 3.0, gt=0)
+    min_factor: float = Field(default=0.0, ge=0)
 
 
 class OneCycleConfig(_Section):
     """``torch.optim.lr_scheduler.OneCycleLR`` over the whole run (peak = the lr)."""
 
     type: Literal["onecycle"] = "onecycle"
-    pct_start: float = Field(0.3, gt=0, lt=1)
-    div_factor: float = Field(25.0, gt=0)
-    final_div_factor: float = Field(1e4, gt=0)
+    pct_start: float = Field(default=0.3, gt=0, lt=1)
+    div_factor: float = Field(default=25.0, gt=0)
+    final_div_factor: float = Field(default=1e4, gt=0)
     anneal_strategy: Literal["cos", "linear"] = "cos"
 
 
@@ -142,26 +142,26 @@ class TrainConfig(_Section):
             gradient in a step (needed by networks with branches the loss ignores).
     """
 
-    epochs: int = Field(15, ge=1)
-    max_steps: int | None = Field(None, ge=1)
-    batch_size: int = Field(4, ge=1)
-    micro_batch_size: int | None = Field(None, ge=1)
-    optimizer: OptimizerConfig = Field(default_factory=AdamConfig)
-    schedule: ScheduleConfig = Field(default_factory=WarmupMultiStepConfig)
+    epochs: int = Field(default=15, ge=1)
+    max_steps: int | None = Field(default=None, ge=1)
+    batch_size: int = Field(default=4, ge=1)
+    micro_batch_size: int | None = Field(default=None, ge=1)
+    optimizer: OptimizerConfig = AdamConfig()
+    schedule: ScheduleConfig = WarmupMultiStepConfig()
     lr_scaling: Literal["none", "linear", "sqrt"] = "none"
-    reference_batch_size: int | None = Field(None, ge=1)
-    grad_clip: float | None = Field(None, gt=0)
+    reference_batch_size: int | None = Field(default=None, ge=1)
+    grad_clip: float | None = Field(default=None, gt=0)
     amp: bool = False
     amp_dtype: Literal["float16", "bfloat16"] = "float16"
     seed: int = 0
     deterministic: bool = False
-    checkpoint_every: int = Field(1000, ge=0)
-    keep_checkpoints: int = Field(3, ge=1)
-    log_every: int = Field(10, ge=1)
-    validate_every: int = Field(1, ge=0)
+    checkpoint_every: int = Field(default=1000, ge=0)
+    keep_checkpoints: int = Field(default=3, ge=1)
+    log_every: int = Field(default=10, ge=1)
+    validate_every: int = Field(default=1, ge=0)
     val_thresholds: list[float] = Field(default_factory=lambda: [1.0, 2.0, 4.0, 8.0, 16.0])
-    val_batch_size: int = Field(1, ge=1)
-    num_workers: int = Field(1, ge=0)
+    val_batch_size: int = Field(default=1, ge=1)
+    num_workers: int = Field(default=1, ge=0)
     find_unused_parameters: bool = False
 
     @model_validator(mode="before")

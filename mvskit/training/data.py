@@ -86,7 +86,7 @@ def steps_per_epoch(num_samples: int, batch_size: int) -> int:
 
 def epoch_indices(num_samples: int, seed: int, epoch: int, dist: DistInfo) -> list[int]:
     """This process's sample indices of ``epoch``, in order."""
-    sampler = DistributedSampler(
+    sampler: DistributedSampler[int] = DistributedSampler(
         range(num_samples),  # type: ignore[arg-type]
         num_replicas=dist.world_size,
         rank=dist.rank,

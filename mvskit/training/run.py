@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import torch
 from torch.utils.data import Dataset
@@ -88,7 +88,7 @@ def build_loss(config: Config, num_stages: int) -> Loss:
         )
     entry = get_registry().get("loss", config.loss.name)
     try:
-        return entry.cls(config.loss.config(), num_stages)  # type: ignore[call-arg]
+        return cast(Loss, entry.cls(config.loss.config(), num_stages))  # type: ignore[call-arg]
     except (ValueError, TypeError) as exc:
         raise ConfigError(f"loss ({config.loss.name}): {exc}") from exc
 
@@ -117,7 +117,7 @@ def _check_resumable(stored: dict[str, Any], current: Config, path: Path) -> Non
 
 
 def _with_train(config: Config) -> tuple[Config, TrainConfig]:
-    tc = config.train or TrainConfig()
+    tc = config.train or TrainConfig.model_validate({})
     if config.train is None:
         config = load_config({**dump_config(config), "train": tc.model_dump(mode="json")})
     return config, tc

@@ -30,7 +30,7 @@ class FactorSchedule(LRScheduler):
 
     def get_lr(self) -> list[float]:  # type: ignore[override]
         f = self.factor(self.last_epoch)
-        return [base * f for base in self.base_lrs]
+        return [float(base) * f for base in self.base_lrs]
 
 
 class WarmupMultiStepLR(FactorSchedule):

@@ -64,8 +64,8 @@ def validate(
         gathered: list[object] = [None] * dist.get_world_size()
         dist.all_gather_object(gathered, (parts, loss_sum, samples))
         parts = [p for g in gathered for p in g[0]]  # type: ignore[index]
-        loss_sum = sum(g[1] for g in gathered)  # type: ignore[index,misc]
-        samples = sum(g[2] for g in gathered)  # type: ignore[index,misc]
+        loss_sum = sum(g[1] for g in gathered)  # type: ignore[index]
+        samples = sum(g[2] for g in gathered)  # type: ignore[index]
     if not parts:
         raise ValueError("the validation set is empty")
     merged = {k: torch.cat([p[k] for p in parts]) for k in parts[0]}

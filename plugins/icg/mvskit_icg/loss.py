@@ -36,9 +36,11 @@ class HypothesisCrossEntropy(Loss):
     class Config(ComponentConfig):
         type: Literal["icg.cross_entropy"] = "icg.cross_entropy"
         stage_weights: list[float] | float = Field(
-            1.0, description="weight of each stage's term (one value, or one per stage)"
+            default=1.0, description="weight of each stage's term (one value, or one per stage)"
         )
-        eps: float = Field(1e-6, gt=0, description="added to p and to the valid-pixel count")
+        eps: float = Field(
+            default=1e-6, gt=0, description="added to p and to the valid-pixel count"
+        )
 
     def __init__(self, config: Config, num_stages: int) -> None:
         super().__init__(config, num_stages)
