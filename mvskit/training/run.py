@@ -34,7 +34,13 @@ from mvskit.training.checkpoints import (
 from mvskit.training.config import TrainConfig
 from mvskit.training.data import Collate, default_collate, steps_per_epoch, train_loader, val_loader
 from mvskit.training.logs import CSVLog, TensorBoardLog, progress
-from mvskit.training.state import rng_state, seed_everything, set_deterministic, set_rng_state
+from mvskit.training.state import (
+    kernel_settings,
+    rng_state,
+    seed_everything,
+    set_deterministic,
+    set_rng_state,
+)
 from mvskit.training.trainer import StepResult, Trainer
 from mvskit.training.validate import validate
 from mvskit.utils.atomic import atomic_write_text
@@ -406,15 +412,21 @@ def train(
             config = load_config(dump_config(config), list(overrides))
     else:
         config = load_config(config, list(overrides))
-    run = _Run(
-        config,
-        train_set,
-        Path(out),
-        val_set=val_set,
-        collate=collate,
-        resume=resume,
-        device=device,
-        show_progress=progress,
-        log=log,
-    )
-    return run.run()
+    owns_group = not torch.distributed.is_initialized()
+    try:
+        with kernel_settings():
+            run = _Run(
+                config,
+                train_set,
+                Path(out),
+                val_set=val_set,
+                collate=collate,
+                resume=resume,
+                device=device,
+                show_progress=progress,
+                log=log,
+            )
+            return run.run()
+    finally:
+        if owns_group:
+            D.shutdown()

@@ -6,9 +6,11 @@ RNG states are stored in checkpoints as tensors and plain Python values, so they
 
 from __future__ import annotations
 
+import contextlib
 import os
 import random
 import warnings
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -20,6 +22,24 @@ def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed % 2**32)
     torch.manual_seed(seed)
+
+
+@contextlib.contextmanager
+def kernel_settings() -> Iterator[None]:
+    """Restores torch's deterministic-algorithm and cuDNN settings on exit (a run sets
+    them for itself, not for the rest of the process)."""
+    saved = (
+        torch.are_deterministic_algorithms_enabled(),
+        torch.is_deterministic_algorithms_warn_only_enabled(),
+        torch.backends.cudnn.benchmark,
+        torch.backends.cudnn.deterministic,
+    )
+    try:
+        yield
+    finally:
+        torch.use_deterministic_algorithms(saved[0], warn_only=saved[1])
+        torch.backends.cudnn.benchmark = saved[2]
+        torch.backends.cudnn.deterministic = saved[3]
 
 
 def set_deterministic(enabled: bool, device: torch.device) -> None:

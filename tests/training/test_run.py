@@ -85,3 +85,9 @@ def test_resume_continues_exactly_and_may_extend(tmp_path: Path) -> None:
     events = EventAccumulator(str(RunPaths(tmp_path / "part").tensorboard))
     events.Reload()
     assert [e.step for e in events.Scalars("train/loss")] == list(range(1, 7))
+
+
+def test_a_run_leaves_the_kernel_settings_as_it_found_them(tmp_path: Path) -> None:
+    before = torch.are_deterministic_algorithms_enabled()
+    _run(tmp_path, "train.epochs=1", n=2)  # deterministic: true
+    assert torch.are_deterministic_algorithms_enabled() == before
