@@ -190,6 +190,14 @@ class _Run:
         if self.checkpoint is not None:
             self._restore(self.checkpoint)
             self.saved_step = self.trainer.step
+        micro, accumulation = tc.micro_batches(self.dist.world_size)
+        self.log(
+            f"{n} training samples; global batch {tc.batch_size} = {self.dist.world_size} "
+            f"process(es) x {self.per_process} ({accumulation} pass(es) of {micro}); "
+            f"{self.steps_per_epoch} steps per epoch, {self.total_steps} in all; lr "
+            f"{tc.scaled_lr():g} ({tc.optimizer.type}, {tc.schedule.type}); device {self.device}, "
+            f"{torch.get_num_threads()} thread(s)"
+        )
         resume_step = self.trainer.step if self.checkpoint is not None else None
         if self.dist.is_main:
             remove_stale_temporaries(self.paths)
