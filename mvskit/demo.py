@@ -25,7 +25,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--out", default="demo_out", help="output folder (default demo_out/)")
     parser.add_argument("--scenes", type=int, default=10, help="synthetic scenes (20%% held out)")
-    parser.add_argument("--size", default="64x80", help="image size HxW")
+    parser.add_argument("--size", default="64x128", help="image size HxW (multiples of 64 "
+                        "avoid padding)")
+    parser.add_argument("--views", type=int, default=3, help="views per sample (reference "
+                        "and its best sources)")
     parser.add_argument("--steps", type=int, default=None, help="training steps per variant")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     parser.add_argument("--quiet", action="store_true")
@@ -58,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     spec = ComparisonSpec.load(local)
     if args.steps is not None:
         spec = spec.model_copy(update={"set": [*spec.set, f"train.max_steps={args.steps}"]})
-    data = ComparisonData.from_synthetic(data_dir)
+    data = ComparisonData.from_synthetic(data_dir, views=args.views)
     print(f"comparing {', '.join(spec.variants)} on {data.description}")
     result = run_comparison(spec, data, out / "comparison", progress=not args.quiet)
     print()

@@ -39,10 +39,13 @@ class ComparisonData:
         *,
         views: int | None = None,
         train_views: int | None = None,
+        train_layout: str = "mvs",
         **test_options: Any,
     ) -> ComparisonData:
-        """A ``mvskit synth`` folder: training on the DTU layout of ``lists/train.txt``,
-        testing on the MVSNet layout of ``lists/val.txt``, scored against ``points/``."""
+        """A ``mvskit synth`` folder: training on the scans of ``lists/train.txt`` (MVSNet
+        layout; with ``train_layout="dtu"`` the DTU training layout with its lighting
+        variants and shared cameras), testing on the MVSNet layout of ``lists/val.txt``,
+        scored against ``points/``."""
         root = Path(root)
         if not (root / "synth.json").is_file():
             raise FileNotFoundError(
@@ -57,9 +60,11 @@ class ComparisonData:
                 f"(generate at least 2 scenes)"
             )
         n_train = train_views or views
+        if train_layout not in ("mvs", "dtu"):
+            raise ValueError(f"train_layout must be 'mvs' or 'dtu', got {train_layout!r}")
         train = build_dataset(
-            "dtu_train",
-            root / "dtu",
+            "mvsnet" if train_layout == "mvs" else "dtu_train",
+            root / train_layout,
             scans=train_scans,
             **({"num_views": n_train} if n_train else {}),
         )

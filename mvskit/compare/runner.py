@@ -161,6 +161,10 @@ def _score_clouds(
     return {f"cloud_{k}": float(np.mean(v)) for k, v in scores.items() if v}
 
 
+def untrained_label(variant: str) -> str:
+    return f"{variant}_untrained"
+
+
 def run_one(
     spec: ComparisonSpec,
     variant: str,
@@ -170,40 +174,56 @@ def run_one(
     *,
     progress: bool,
     log: Log,
+    untrained: bool = False,
 ) -> RunResult:
+    """Trains (unless ``untrained``: the random initialisation of the same seed), tests,
+    fuses and scores one variant; the result is stored and reused."""
+    from mvskit.checkpoint import save_network
     from mvskit.inference import run_inference
+    from mvskit.network import CascadeMVSNet
     from mvskit.training.run import train
+    from mvskit.training.state import seed_everything
 
-    folder = out / variant / f"seed{seed}"
+    label = untrained_label(variant) if untrained else variant
+    folder = out / label / f"seed{seed}"
     cached = folder / "result.json"
     if cached.is_file():
-        log(f"[{variant} seed {seed}] reusing {cached}")
+        log(f"[{label} seed {seed}] reusing {cached}")
         return RunResult.from_dict(json.loads(cached.read_text(encoding="utf-8")))
     config = spec.variant_config(variant, seed)
-    log(f"[{variant} seed {seed}] training")
-    start = time.perf_counter()
-    trained = train(
-        config,
-        data.train,
-        folder / "run",
-        val_set=data.test,
-        collate=collate,
-        resume=True,
-        device="cpu",
-        progress=progress,
-        log=lambda m: None,
-    )
-    metrics: dict[str, float] = {
-        "train_seconds": time.perf_counter() - start,
-        "steps": float(trained.step),
-    }
-    curve = _loss_curve(folder / "run") or [(r.step, float(r.loss)) for r in trained.history]
-    if curve:
-        tail = [v for _, v in curve[-max(1, len(curve) // 10) :]]
-        metrics["final_train_loss"] = float(statistics.fmean(tail))
-    net = load_network(trained.checkpoint)
+    metrics: dict[str, float] = {}
+    curve: list[tuple[int, float]] = []
+    if untrained:
+        seed_everything(seed)  # what a training run does before building the network
+        checkpoint = save_network(
+            CascadeMVSNet(config),
+            folder / "run" / "model.ckpt",
+            meta={"untrained": True, "seed": seed},
+        )
+        metrics["steps"] = 0.0
+    else:
+        log(f"[{label} seed {seed}] training")
+        start = time.perf_counter()
+        trained = train(
+            config,
+            data.train,
+            folder / "run",
+            val_set=data.test,
+            collate=collate,
+            resume=True,
+            device="cpu",
+            progress=progress,
+            log=lambda m: None,
+        )
+        metrics.update({"train_seconds": time.perf_counter() - start, "steps": float(trained.step)})
+        curve = _loss_curve(folder / "run") or [(r.step, float(r.loss)) for r in trained.history]
+        if curve:
+            tail = [v for _, v in curve[-max(1, len(curve) // 10) :]]
+            metrics["final_train_loss"] = float(statistics.fmean(tail))
+        checkpoint = trained.checkpoint
+    net = load_network(checkpoint)
     metrics["parameters"] = float(sum(p.numel() for p in net.parameters()))
-    log(f"[{variant} seed {seed}] testing on {len(data.test)} views")
+    log(f"[{label} seed {seed}] testing on {len(data.test)} views")
     scans = sorted({str(data.test[i].meta.get("scan", "scan")) for i in range(len(data.test))})
     report = run_inference(
         net,
@@ -219,7 +239,7 @@ def run_one(
     metrics["test_seconds_per_view"] = report.seconds / max(1, report.views)
     fuser = spec.fuser if spec.fuser is not None else config.fusion
     if fuser is not None and data.clouds:
-        log(f"[{variant} seed {seed}] fusing and scoring {len(data.clouds)} point clouds")
+        log(f"[{label} seed {seed}] fusing and scoring {len(data.clouds)} point clouds")
         metrics.update(
             _score_clouds(
                 spec,
@@ -230,7 +250,7 @@ def run_one(
                 log,
             )
         )
-    result = RunResult(variant, seed, metrics, curve)
+    result = RunResult(label, seed, metrics, curve)
     atomic_write_text(cached, json.dumps(result.to_dict(), indent=2))
     return result
 
@@ -260,14 +280,16 @@ def _profile(
 def aggregate(spec: ComparisonSpec, runs: list[RunResult]) -> list[dict[str, Any]]:
     """One row per variant: mean (and standard deviation over seeds) of every metric."""
     rows = []
-    for variant in spec.variants:
+    first = next(iter(spec.variants))
+    labels = {v: "; ".join(o) or "(reference)" for v, o in spec.variants.items()}
+    if spec.untrained:
+        labels[untrained_label(first)] = "random initialisation, not trained"
+    for variant, changes in labels.items():
         mine = [r for r in runs if r.variant == variant]
+        if not mine:
+            continue
         keys = sorted({k for r in mine for k in r.metrics})
-        row: dict[str, Any] = {
-            "variant": variant,
-            "seeds": len(mine),
-            "changes": "; ".join(spec.variants[variant]) or "(reference)",
-        }
+        row: dict[str, Any] = {"variant": variant, "seeds": len(mine), "changes": changes}
         for key in keys:
             values = [
                 r.metrics[key] for r in mine if key in r.metrics and not math.isnan(r.metrics[key])
@@ -305,6 +327,12 @@ def run_comparison(
         for v in spec.variants
         for seed in spec.seeds
     ]
+    if spec.untrained:
+        first = next(iter(spec.variants))
+        runs += [
+            run_one(spec, first, seed, data, out, progress=progress, log=log, untrained=True)
+            for seed in spec.seeds
+        ]
     if spec.bench.enabled and len(data.test):
         sample = data.test[0]
         size = spec.bench.size or tuple(int(x) for x in sample.images.shape[-2:])

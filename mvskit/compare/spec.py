@@ -61,6 +61,11 @@ class ComparisonSpec(BaseModel):
     fuser: dict[str, Any] | str | None = None
     bench: BenchSpec = Field(default_factory=BenchSpec)
     allow_training_changes: bool = False
+    untrained: bool = Field(
+        True,
+        description="also test the first variant's random initialisation (same seed), "
+        "to show what training achieved",
+    )
     source: Path | None = Field(None, exclude=True)
 
     @field_validator("variants")

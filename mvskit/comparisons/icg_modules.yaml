@@ -6,7 +6,7 @@ description: ICG-MVSNet's Intra-View Fusion and Cross-View Aggregation, each swa
 base: icg_mvsnet
 set:
   - train.epochs=1000
-  - train.max_steps=150
+  - train.max_steps=200
   - train.batch_size=2
   - train.schedule.warmup_iters=20
   - train.schedule.milestones=[]
@@ -18,5 +18,6 @@ variants:
   without_ivf: [model.feature.type=mvskit.fpn]
   without_cva: [model.aggregator.type=mvskit.group_correlation]
 seeds: [0]
-fuser: {type: mvskit.dynamic_dtu}
+# the DTU dynamic fusion, with a confidence threshold for 4-plane stages trained briefly
+fuser: {type: mvskit.dynamic_dtu, conf: 0.35}
 bench: {repeats: 3}

@@ -50,10 +50,11 @@ def test_comparison_writes_tables_and_plots(synth: Path, tmp_path: Path) -> None
     spec = _spec(tmp_path)
     data = ComparisonData.from_synthetic(synth)
     result = run_comparison(spec, data, tmp_path / "out", progress=False, log=lambda m: None)
-    assert [r["variant"] for r in result.rows] == ["icg", "plain_fpn"]
-    icg, plain = result.rows
+    assert [r["variant"] for r in result.rows] == ["icg", "plain_fpn", "icg_untrained"]
+    icg, plain, init = result.rows
     assert icg["parameters"] == 1471054 and plain["parameters"] < icg["parameters"]
-    assert icg["steps"] == plain["steps"] == 2
+    assert icg["steps"] == plain["steps"] == 2 and init["steps"] == 0
+    assert init["parameters"] == icg["parameters"] and "final_train_loss" not in init
     for row in result.rows:
         assert row["test_ade"] > 0 and 0 <= row["test_tde_8"] <= 100
     report = result.report.read_text()
@@ -61,9 +62,9 @@ def test_comparison_writes_tables_and_plots(synth: Path, tmp_path: Path) -> None
     assert "(resolved settings that differ: model.feature.type" in report
     assert (tmp_path / "out" / "plots" / "loss.png").stat().st_size > 1000
     with (tmp_path / "out" / "results.csv").open() as fh:
-        assert [r["variant"] for r in csv.DictReader(fh)] == ["icg", "plain_fpn"]
+        assert [r["variant"] for r in csv.DictReader(fh)] == ["icg", "plain_fpn", "icg_untrained"]
     saved = json.loads((tmp_path / "out" / "results.json").read_text())
-    assert len(saved["runs"]) == 2 and saved["runs"][0]["curve"]
+    assert len(saved["runs"]) == 3 and saved["runs"][0]["curve"]
     # a second run into the same folder reuses the finished runs
     seen: list[str] = []
     again = run_comparison(spec, data, tmp_path / "out", progress=False, log=seen.append)
