@@ -20,9 +20,11 @@ from torch import Tensor, nn
 
 
 def to_plane_major(volume: Tensor) -> Tensor:
-    """:math:`(B, C, D, h, w)` -> :math:`(B D, C, h, w)`."""
+    """:math:`(B, C, D, h, w)` -> :math:`(B D, C, h, w)`, in channels-last memory order
+    (on CPU, oneDNN's convolutions run about twice as fast on it at these widths)."""
     B, C, D, H, W = volume.shape
-    return volume.permute(0, 2, 1, 3, 4).reshape(B * D, C, H, W)
+    planes = volume.permute(0, 2, 3, 4, 1).reshape(B * D, H, W, C)
+    return planes.permute(0, 3, 1, 2)
 
 
 def from_plane_major(planes: Tensor, depth: int) -> Tensor:
@@ -48,7 +50,11 @@ class ConvBnReLU2d(nn.Module):
         self.bn = nn.BatchNorm2d(out_channels)
 
     def forward(self, x: Tensor) -> Tensor:
-        return F.relu(self.bn(self.conv(x)), inplace=True)
+        if self.bn.training:
+            return F.relu(self.bn(self.conv(x)), inplace=True)
+        c = self.conv
+        weight, bias = fold_batchnorm(c.weight, None, self.bn)
+        return F.relu(F.conv2d(x, weight, bias, c.stride, c.padding), inplace=True)
 
 
 class DeconvBnReLU2d(nn.Module):
@@ -70,7 +76,14 @@ class DeconvBnReLU2d(nn.Module):
         self.bn = nn.BatchNorm2d(out_channels)
 
     def forward(self, x: Tensor) -> Tensor:
-        return F.relu(self.bn(self.conv(x)), inplace=True)
+        if self.bn.training:
+            return F.relu(self.bn(self.conv(x)), inplace=True)
+        c = self.conv
+        weight, bias = fold_batchnorm(c.weight, None, self.bn, out_dim=1)
+        return F.relu(
+            F.conv_transpose2d(x, weight, bias, c.stride, c.padding, c.output_padding),
+            inplace=True,
+        )
 
 
 def _triple(v: int | tuple[int, int, int]) -> tuple[int, int, int]:
@@ -116,6 +129,16 @@ class PlaneConv3d(nn.Conv3d):
         w = self.weight if weight is None else weight
         b = self.bias if weight is None else bias
         if w.shape[2] == 1:
+            if w.shape[0] == 1 and w.shape[-2:] == (1, 1) and stride == (1, 1):
+                # one output channel: a weighted channel sum (oneDNN is slow at this shape)
+                N, C, H, W = x.shape
+                if x.is_contiguous(memory_format=torch.channels_last):
+                    y = torch.matmul(x.permute(0, 2, 3, 1).reshape(N, H * W, C), w.reshape(C, 1))
+                else:
+                    y = torch.matmul(w.reshape(1, C), x.reshape(N, C, H * W))
+                if b is not None:
+                    y = y + b.view(1, 1, 1)
+                return y.view(N, 1, H, W)
             return F.conv2d(x, w[:, :, 0], b, stride, padding)
         # depth taps 0, 1, 2 read planes d - 1, d, d + 1 (zeros beyond the ends)
         out = F.conv2d(x, w[:, :, 1], b, stride, padding)
@@ -123,6 +146,7 @@ class PlaneConv3d(nn.Conv3d):
             return out
         BD, C = x.shape[:2]
         B = BD // depth
+        channels_last = x.is_contiguous(memory_format=torch.channels_last)
         planes = x.view(B, depth, C, *x.shape[2:])
         acc = out.view(B, depth, *out.shape[1:])
         for tap, src, dst in (
@@ -130,6 +154,8 @@ class PlaneConv3d(nn.Conv3d):
             (2, slice(1, None), slice(None, -1)),
         ):
             part = planes[:, src].reshape(B * (depth - 1), C, *x.shape[2:])
+            if channels_last and not part.is_contiguous(memory_format=torch.channels_last):
+                part = part.contiguous(memory_format=torch.channels_last)
             y = F.conv2d(part, w[:, :, tap], None, stride, padding)
             acc[:, dst] += y.view(B, depth - 1, *y.shape[1:])
             del part, y

@@ -42,16 +42,29 @@ class IntraViewFusion(CoordAttn):
             has_skip=False,
         )
 
+    def gates(self, row_means: Tensor, col_means: Tensor) -> tuple[Tensor, Tensor]:
+        """``(a_h, a_w)`` from the row means :math:`(N, C, H, 1)` and column means
+        :math:`(N, C, 1, W)` of the input."""
+        H = row_means.shape[2]
+        y = torch.cat([row_means, col_means.transpose(-1, -2)], 2)
+        y = self.act(self.bn1(self.conv1(y)))
+        y_h, y_w = torch.split(y, [H, y.shape[2] - H], dim=2)
+        return self.gate(self.conv_h(y_h)), self.gate(self.conv_w(y_w.transpose(-1, -2)))
+
     def forward(self, x: Tensor) -> Tensor:
         if torch.is_grad_enabled():
             return super().forward(x)
-        _, _, H, W = x.shape
-        y = torch.cat([x.mean(3, keepdim=True), x.mean(2, keepdim=True).transpose(-1, -2)], 2)
-        y = self.act(self.bn1(self.conv1(y)))
-        y_h, y_w = torch.split(y, [H, W], dim=2)
-        a_h = self.gate(self.conv_h(y_h))
-        a_w = self.gate(self.conv_w(y_w.transpose(-1, -2)))
+        a_h, a_w = self.gates(x.mean(3, keepdim=True), x.mean(2, keepdim=True))
         return x.mul_(a_w).mul_(a_h)
+
+    def accumulate(self, top: Tensor, inner: nn.Module, skip: Tensor) -> Tensor:
+        """``top + self(inner(skip))`` in place (inference), for the 1x1 ``inner`` conv of
+        the pyramid: the pooled means of ``inner(skip)`` are ``inner`` of the means of
+        ``skip`` (an affine map commutes with averaging), so the wide map is never
+        pooled."""
+        a_h, a_w = self.gates(inner(skip.mean(3, keepdim=True)), inner(skip.mean(2, keepdim=True)))
+        x = inner(skip).mul_(a_w)
+        return top.addcmul_(x, a_h)
 
 
 def intra_view_fusion(channels: int, reduced: int) -> nn.Module:
