@@ -71,6 +71,33 @@ def _place(mesh: o3d.geometry.TriangleMesh, R: np.ndarray, at: np.ndarray):
     return mesh
 
 
+#: Every surface stays at least this far (mm) from every camera centre.
+CAMERA_CLEARANCE = 150.0
+
+
+def _clear_plane(point: np.ndarray, normal: np.ndarray, centers: np.ndarray) -> np.ndarray:
+    """``point`` moved along ``normal`` so that every camera centre (rig frame) is on the
+    reference camera's side of the plane, at least :data:`CAMERA_CLEARANCE` from it."""
+    n = normal / np.linalg.norm(normal)
+    side = np.sign(n @ (centers[0] - point)) or 1.0
+    gap = (side * (centers - point) @ n).min()
+    if gap < CAMERA_CLEARANCE:
+        point = point - side * (CAMERA_CLEARANCE - gap) * n
+    return point
+
+
+def _clear_of_cameras(
+    at: np.ndarray, radius: float, centers: np.ndarray, axis: np.ndarray | None = None
+) -> bool:
+    """Whether a body of ``radius`` around ``at`` (or around the line through ``at`` along
+    ``axis``) keeps :data:`CAMERA_CLEARANCE` from every camera centre."""
+    d = centers - at
+    if axis is not None:
+        a = axis / np.linalg.norm(axis)
+        d = d - np.outer(d @ a, a)
+    return bool((np.linalg.norm(d, axis=1) >= radius + CAMERA_CLEARANCE).all())
+
+
 def _frustum_point(
     rng: np.random.Generator, z: float, half_w: float, half_h: float, fill: float = 0.75
 ) -> np.ndarray:
@@ -87,47 +114,42 @@ def random_scene(
     K = rig.K[0]
     half_w, half_h = (W / 2) / K[0, 0], (H / 2) / K[1, 1]  # tangent of the half field of view
     target_z = float(np.linalg.norm(rig.target - rig.centers[0]))
+    rig_from_world = np.linalg.inv(rig.world_from_rig)
+    centers = rig.centers @ rig_from_world[:3, :3].T + rig_from_world[:3, 3]
     objects: list[tuple[str, o3d.geometry.TriangleMesh]] = []
 
     wall_z = rng.uniform(max(target_z + 90, 760.0), 880.0)
     wall_normal = _tilted(rng, np.array([0.0, 0.0, -1.0]), 32.0)
-    objects.append(
-        ("wall", _quad(np.array([0, 0, wall_z]), wall_normal, 3000.0, rng.uniform(0, np.pi)))
-    )
+    at = _clear_plane(np.array([0.0, 0.0, wall_z]), wall_normal, centers)
+    objects.append(("wall", _quad(at, wall_normal, 3000.0, rng.uniform(0, np.pi))))
     if rng.random() < 0.6:
         floor_y = rng.uniform(0.45, 0.8) * half_h * target_z
         normal = _tilted(rng, np.array([0.0, -1.0, 0.0]), 12.0)
-        objects.append(
-            (
-                "floor",
-                _quad(
-                    np.array([0.0, floor_y, wall_z - 300]), normal, 2500.0, rng.uniform(0, np.pi)
-                ),
-            )
-        )
+        at = _clear_plane(np.array([0.0, floor_y, wall_z - 300]), normal, centers)
+        objects.append(("floor", _quad(at, normal, 2500.0, rng.uniform(0, np.pi))))
     if rng.random() < 0.3:
         side = rng.choice([-1.0, 1.0])
         x = side * rng.uniform(0.5, 0.85) * half_w * target_z
         normal = _tilted(rng, np.array([-side, 0.0, -0.3]), 15.0)
-        objects.append(
-            ("wall", _quad(np.array([x, 0.0, wall_z - 150]), normal, 2000.0, rng.uniform(0, np.pi)))
-        )
+        at = _clear_plane(np.array([x, 0.0, wall_z - 150]), normal, centers)
+        objects.append(("wall", _quad(at, normal, 2000.0, rng.uniform(0, np.pi))))
     near, far = 470.0, wall_z - 70.0
     for _ in range(rng.integers(1, 6)):
         extent = rng.uniform(40.0, 150.0, size=3)
         z = rng.uniform(near + extent.max(), far)
         box = o3d.geometry.TriangleMesh.create_box(*extent)
         box.translate(-extent / 2)
-        objects.append(
-            ("box", _place(box, random_rotation(rng), _frustum_point(rng, z, half_w, half_h)))
-        )
+        at = _frustum_point(rng, z, half_w, half_h)
+        R_box = random_rotation(rng)
+        if _clear_of_cameras(at, float(np.linalg.norm(extent)) / 2, centers):
+            objects.append(("box", _place(box, R_box, at)))
     for _ in range(rng.integers(0, 4)):
         radius = rng.uniform(25.0, 70.0)
         z = rng.uniform(near + radius, far)
         sphere = o3d.geometry.TriangleMesh.create_sphere(radius, resolution=40)
-        objects.append(
-            ("sphere", _place(sphere, np.eye(3), _frustum_point(rng, z, half_w, half_h)))
-        )
+        at = _frustum_point(rng, z, half_w, half_h)
+        if _clear_of_cameras(at, radius, centers):
+            objects.append(("sphere", _place(sphere, np.eye(3), at)))
     for _ in range(rng.integers(0, 3)):
         radius = rng.uniform(6.0, 15.0)
         z = rng.uniform(near + 40, far)
@@ -136,7 +158,8 @@ def random_scene(
         R = rotation(np.array([0.0, 0.0, 1.0]), np.deg2rad(rng.uniform(-25, 25))) @ R
         at = _frustum_point(rng, z, half_w, half_h)
         at[1] = 0.0
-        objects.append(("pole", _place(pole, R, at)))
+        if _clear_of_cameras(at, radius, centers, axis=R @ np.array([0.0, 0.0, 1.0])):
+            objects.append(("pole", _place(pole, R, at)))
 
     world = rig.world_from_rig
     scene_objects = []
