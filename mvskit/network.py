@@ -268,6 +268,8 @@ class CascadeMVSNet(nn.Module):
 
     def forward(self, batch: MVSBatch) -> MVSOutput:
         H, W = batch.image_size
+        if not batch.images.is_contiguous():  # e.g. stacked from HWC arrays
+            batch = replace(batch, images=batch.images.contiguous())
         padded = self.pad_batch(batch)
         features = self.extract_features(padded.images)
         stages: list[StageOutput] = []

@@ -56,6 +56,9 @@ class MVSSample:
             chk.check(self.mask, "MVSSample.mask", ("H", "W"))
         if self.depth_values is not None:
             chk.check(self.depth_values, "MVSSample.depth_values", ("D",))
+        # images built from HWC arrays are channels-last views; the networks' convolutions
+        # and reductions are much slower on those
+        self.images = self.images.contiguous()
 
     @property
     def num_views(self) -> int:
