@@ -4,61 +4,14 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
 
-import yaml
-
-from mvskit.cli.common import CLIError, add_command
-
-
-def add_dataset_arguments(p: argparse.ArgumentParser) -> None:
-    """``--data``, ``--kind``, ``--num-views``, ``--scans``, ``--resize``, ``--option``: the
-    dataset selection shared by the commands that read a dataset folder."""
-    p.add_argument("--data", required=True, metavar="DIR", help="dataset folder")
-    p.add_argument("--kind", default="auto", help="dataset layout (default: detect)")
-    p.add_argument("--num-views", type=int, help="views per sample, reference included")
-    p.add_argument("--scans", help="comma-separated scan names, or a list file")
-    p.add_argument("--resize", help="resolution policy, e.g. official:864x1152 (docs/data.md)")
-    p.add_argument(
-        "--option",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="any other dataset option (YAML value), e.g. interval_scale=1.06; repeatable",
-    )
-
-
-def dataset_options(args: argparse.Namespace) -> dict[str, Any]:
-    """The ``build_dataset`` options of :func:`add_dataset_arguments`' arguments."""
-    options: dict[str, Any] = {}
-    for item in args.option:
-        key, sep, text = item.partition("=")
-        if not sep or not key.strip():
-            raise CLIError(f"--option {item!r}: expected KEY=VALUE")
-        try:
-            options[key.strip()] = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise CLIError(f"--option {item!r}: value is not valid YAML: {exc}") from None
-    if args.num_views is not None:
-        options["num_views"] = args.num_views
-    if args.scans:
-        options["scans"] = args.scans.split(",") if "," in args.scans else args.scans
-    if args.resize:
-        options["resize"] = args.resize
-    return options
-
-
-def scan_pairs(dataset: Any) -> dict[str, list]:
-    """Each scan's pair-file entries, for the output's ``pair.txt``."""
-    from mvskit.io import read_pair
-
-    pairs = {}
-    for scan in getattr(dataset, "scans", []):
-        try:
-            pairs[scan] = read_pair(dataset.pair_file(scan))
-        except (AttributeError, NotImplementedError, OSError, ValueError):
-            continue
-    return pairs
+from mvskit.cli.common import (
+    CLIError,
+    add_command,
+    add_dataset_arguments,
+    dataset_options,
+    scan_pairs,
+)
 
 
 def infer(args: argparse.Namespace) -> int:
@@ -135,8 +88,3 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda when available)")
     p.add_argument("--no-previews", action="store_true", help="skip the PNG previews")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-
-
-# earlier names, kept for the commands that use them
-_options = dataset_options
-_pairs = scan_pairs

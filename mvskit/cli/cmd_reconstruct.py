@@ -8,7 +8,15 @@ import json
 from pathlib import Path
 from typing import Any
 
-from mvskit.cli.common import CLIError, add_command, add_overrides, print_table
+from mvskit.cli.common import (
+    CLIError,
+    add_command,
+    add_dataset_arguments,
+    add_overrides,
+    dataset_options,
+    print_table,
+    scan_pairs,
+)
 
 DEFAULT_FUSER = "mvskit.dynamic_dtu"
 
@@ -50,7 +58,6 @@ def reconstruct(args: argparse.Namespace) -> int:
     from torch.utils.data import DataLoader
 
     from mvskit.checkpoint import load_network
-    from mvskit.cli.cmd_infer import _options, _pairs
     from mvskit.data import build_dataset, collate
     from mvskit.evaluation.files import evaluate_dtu_file, jsonable
     from mvskit.fusion import MVSNetScene, build_fuser, fuse_to_ply
@@ -71,7 +78,7 @@ def reconstruct(args: argparse.Namespace) -> int:
             fuser.config, "confidence", "auto"
         ) in ("auto", "given", "stage_product")
         confidence = "product" if product else "last"
-    dataset = build_dataset(args.kind, args.data, **_options(args))
+    dataset = build_dataset(args.kind, args.data, **dataset_options(args))
     if len(dataset) == 0:
         raise CLIError(f"{args.data}: the dataset has no samples ({dataset!r})")
     out = Path(args.out)
@@ -82,7 +89,7 @@ def reconstruct(args: argparse.Namespace) -> int:
         loader,
         out,
         device=device,
-        pairs=_pairs(dataset),
+        pairs=scan_pairs(dataset),
         confidence=confidence,
         previews=not args.no_previews,
         progress=not args.no_progress,
@@ -146,19 +153,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "protocol). Writes OUT/reconstruct.json.",
     )
     p.add_argument("checkpoint", metavar="CHECKPOINT", help="mvskit checkpoint")
-    p.add_argument("--data", required=True, metavar="DIR", help="dataset folder")
+    add_dataset_arguments(p)
     p.add_argument("--out", required=True, metavar="OUT", help="output folder")
-    p.add_argument("--kind", default="auto", help="dataset layout (default: detect)")
-    p.add_argument("--num-views", type=int, help="views per sample, reference included")
-    p.add_argument("--scans", help="comma-separated scan names, or a list file")
-    p.add_argument("--resize", help="resolution policy, e.g. official:864x1152")
-    p.add_argument(
-        "--option",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="any other dataset option (YAML value); repeatable",
-    )
     p.add_argument(
         "--confidence",
         choices=("last", "product"),
