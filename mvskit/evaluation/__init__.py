@@ -6,6 +6,9 @@
 - :func:`thin_points`: the DTU protocol's greedy minimum-spacing thinning.
 """
 
+import importlib
+from typing import Any
+
 from mvskit.evaluation.depth import (
     DEFAULT_THRESHOLDS,
     DepthMetricsMeter,
@@ -14,9 +17,28 @@ from mvskit.evaluation.depth import (
     summarize_depth_metrics,
     threshold_key,
 )
-from mvskit.evaluation.dtu import DTUResult, DTUScanFiles, ObsMask, dtu_eval, load_plane
-from mvskit.evaluation.thinning import thin_points, thinning_order
-from mvskit.evaluation.tnt import SCENE_TAU, TnTResult, TnTSceneFiles, tnt_eval
+
+# the point-cloud evaluators need scipy and open3d: imported on first use
+_LAZY = {
+    "DTUResult": "mvskit.evaluation.dtu",
+    "DTUScanFiles": "mvskit.evaluation.dtu",
+    "ObsMask": "mvskit.evaluation.dtu",
+    "dtu_eval": "mvskit.evaluation.dtu",
+    "load_plane": "mvskit.evaluation.dtu",
+    "thin_points": "mvskit.evaluation.thinning",
+    "thinning_order": "mvskit.evaluation.thinning",
+    "SCENE_TAU": "mvskit.evaluation.tnt",
+    "TnTResult": "mvskit.evaluation.tnt",
+    "TnTSceneFiles": "mvskit.evaluation.tnt",
+    "tnt_eval": "mvskit.evaluation.tnt",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'mvskit.evaluation' has no attribute {name!r}")
+
 
 __all__ = [
     "DEFAULT_THRESHOLDS",
