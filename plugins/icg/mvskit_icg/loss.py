@@ -24,56 +24,33 @@ import torch
 from pydantic import Field
 from torch import Tensor
 
-from mvskit.config import ComponentConfig
-from mvskit.interfaces import Loss, LossOutput
-from mvskit.records import MVSBatch, MVSOutput
-from mvskit.training.targets import stage_target
+from mvskit.records import MVSBatch, StageOutput
+from mvskit.training.losses import StageLoss, StageLossConfig
+from mvskit.training.targets import StageTarget
 
 
-class HypothesisCrossEntropy(Loss):
+class HypothesisCrossEntropy(StageLoss):
     """Cross entropy of the hypothesis nearest the ground truth, summed over stages."""
 
-    class Config(ComponentConfig):
+    class Config(StageLossConfig):
         type: Literal["icg.cross_entropy"] = "icg.cross_entropy"
-        stage_weights: list[float] | float = Field(
-            default=1.0, description="weight of each stage's term (one value, or one per stage)"
-        )
-        eps: float = Field(
-            default=1e-6, gt=0, description="added to p and to the valid-pixel count"
-        )
+        eps: float = Field(1e-6, gt=0, description="added to p and to the valid-pixel count")
 
     def __init__(self, config: Config, num_stages: int) -> None:
         super().__init__(config, num_stages)
-        weights = config.stage_weights
-        if isinstance(weights, list):
-            if len(weights) != num_stages:
-                raise ValueError(
-                    f"loss.stage_weights has {len(weights)} values for a network with "
-                    f"{num_stages} stages ({weights!r})"
-                )
-            self.weights = [float(w) for w in weights]
-        else:
-            self.weights = [float(weights)] * num_stages
         self.eps = config.eps
 
-    def forward(self, output: MVSOutput, batch: MVSBatch) -> LossOutput:
-        if len(output.stages) != self.num_stages:
-            raise ValueError(
-                f"icg.cross_entropy was built for {self.num_stages} stages, "
-                f"the output has {len(output.stages)}"
-            )
-        total: Tensor | None = None
-        terms: dict[str, Tensor] = {}
-        for s, (stage, weight) in enumerate(zip(output.stages, self.weights), start=1):
-            target = stage_target(batch, stage)
-            ce = self.stage_loss(stage.prob, stage.hypotheses, target.depth, target.mask)
-            terms[f"ce/stage{s}"] = ce.detach()
-            terms[f"range_err/stage{s}"] = out_of_range_ratio(
+    def stage_term(
+        self, s: int, stage: StageOutput, target: StageTarget, batch: MVSBatch
+    ) -> tuple[Tensor, dict[str, Tensor]]:
+        ce = self.stage_loss(stage.prob, stage.hypotheses, target.depth, target.mask)
+        parts = {
+            f"ce/stage{s}": ce.detach(),
+            f"range_err/stage{s}": out_of_range_ratio(
                 stage.hypotheses.detach(), target.depth, target.mask
-            )
-            total = weight * ce if total is None else total + weight * ce
-        assert total is not None
-        return LossOutput(total=total, terms=terms)
+            ),
+        }
+        return ce, parts
 
     def stage_loss(self, prob: Tensor, hypotheses: Tensor, gt: Tensor, valid: Tensor) -> Tensor:
         """Batch mean of the per-sample masked cross entropy.

@@ -28,8 +28,8 @@ from pydantic import Field
 from torch import Tensor
 
 from mvskit.records import MVSBatch, StageOutput
+from mvskit.training.losses import StageLoss, StageLossConfig
 from mvskit.training.targets import StageTarget
-from mvskit_baselines.stage_loss import StageLoss, StageLossConfig
 
 
 def sinkhorn_plan(prob: Tensor, target: Tensor, iterations: int, eps: float) -> Tensor:

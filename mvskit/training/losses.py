@@ -1,5 +1,6 @@
-"""A loss that is a weighted sum of per-stage terms, each computed against the ground
-truth at that stage's pixels (``mvskit.training.targets``)."""
+"""Losses that are weighted sums of per-stage terms, each against the ground truth at that
+stage's pixels (``mvskit.training.targets``): the base of the ICG, MVSTER, GeoMVSNet and
+classic losses, and of third-party ones."""
 
 from __future__ import annotations
 
