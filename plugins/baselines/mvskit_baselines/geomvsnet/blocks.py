@@ -20,7 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from mvskit.nn import PlaneConv3d
+from mvskit.nn import PlaneConv3d, fold_batchnorm
 
 
 def _cat(first: Tensor | None, second: Tensor | None) -> Tensor:
@@ -66,9 +66,19 @@ class GeoBlock3d(nn.Module):
 
     def forward(self, x: Tensor, g1: Tensor | None, g2: Tensor | None, depth: int) -> Tensor:
         x = _cat(x, g1)
-        y = F.relu(self.bn1(self.conv1(x, depth)), inplace=True)
-        y = self.bn2(self.conv2(_cat(g2, y), depth))
-        return F.relu(y + self.shortcut_bn(self.shortcut_conv(x, depth)), inplace=True)
+        if self.bn1.training:
+            y = F.relu(self.bn1(self.conv1(x, depth)), inplace=True)
+            y = self.bn2(self.conv2(_cat(g2, y), depth))
+            return F.relu(y + self.shortcut_bn(self.shortcut_conv(x, depth)), inplace=True)
+        # eval: BatchNorm folded into the convolutions, the sum formed in place
+        y = F.relu(
+            self.conv1(x, depth, *fold_batchnorm(self.conv1.weight, None, self.bn1)), inplace=True
+        )
+        y = self.conv2(_cat(g2, y), depth, *fold_batchnorm(self.conv2.weight, None, self.bn2))
+        shortcut = self.shortcut_conv(
+            x, depth, *fold_batchnorm(self.shortcut_conv.weight, None, self.shortcut_bn)
+        )
+        return F.relu(y.add_(shortcut), inplace=True)
 
 
 #: Offset that marks invalid pixels in :func:`closest_pool` (normalised depths are ~[0, 1]).
