@@ -156,6 +156,16 @@ def write_report(
         "process per variant at the test image size. Δ columns compare with the "
         f"first variant (`{rows[0]['variant'] if rows else ''}`).",
         "",
+        *(
+            [
+                "With a single seed there is no spread to compare against: differences of a "
+                "few percent between briefly trained variants are within their run-to-run "
+                "variation. Add seeds (`seeds: [0, 1, 2]`) for means and standard deviations.",
+                "",
+            ]
+            if len(spec.seeds) == 1
+            else []
+        ),
         "## Variants",
         "",
     ]
