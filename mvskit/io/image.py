@@ -69,11 +69,13 @@ def read_mask(path: str | os.PathLike[str], threshold: float = 10) -> np.ndarray
     """Reads a validity mask: ``True`` where the (grey) value exceeds ``threshold``.
 
     The default threshold is DTU's rule for ``depth_visual_*.png`` (value > 10), which
-    also reads 0/255 masks exactly.
+    also reads 0/255 masks exactly. 1-bit images count as 0/255 (set pixels are valid).
     """
     path = Path(path)
     img = _open(path)
-    values = np.asarray(img.convert("L") if img.mode not in ("L", "1", "I", "I;16") else img)
+    # 16-bit masks keep their values; everything else, 1-bit included, is read as 8-bit
+    # grey (NumPy reads a 1-bit image as booleans, which no threshold above 1 would pass)
+    values = np.asarray(img.convert("L") if img.mode not in ("L", "I", "I;16") else img)
     if values.ndim != 2:
         raise DataError(path, f"expected a single-channel mask, got shape {values.shape}")
     return values > threshold

@@ -7,6 +7,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from PIL import Image
 
 from mvskit.io import (
     DataError,
@@ -154,6 +155,9 @@ def test_masks(tmp_path: Path) -> None:
     grey = np.array([[0, 10, 11, 200]], np.uint8)
     write_image(tmp_path / "v.png", grey)
     np.testing.assert_array_equal(read_mask(tmp_path / "v.png"), [[False, False, True, True]])
+    Image.fromarray(mask).convert("1").save(tmp_path / "bits.png")  # a 1-bit PNG
+    assert Image.open(tmp_path / "bits.png").mode == "1"
+    np.testing.assert_array_equal(read_mask(tmp_path / "bits.png"), mask)
 
 
 def test_list_files(tmp_path: Path) -> None:
