@@ -207,6 +207,12 @@ class MVSDataset(Dataset):
             path = Path(scans)
             if not path.is_file() and not path.is_absolute() and (self.root / path).is_file():
                 path = self.root / path
+            if not path.is_file() and isinstance(scans, str):
+                if self.scan_dir(scans).is_dir():
+                    return [scans]  # one scan name (``--scans scan1``), not a list file
+                raise MissingFileError(
+                    path, f"scans={scans!r} is neither a list file nor a scan of {self.root}"
+                )
             names = read_list(path)
         else:
             names = [str(s) for s in scans]

@@ -232,6 +232,14 @@ def test_other_layouts(synth: SynthDataset, tmp_path: Path, kind: str) -> None:
         assert cropped.images.shape[-2:] == (64, 64)
 
 
+def test_scans_by_name_or_list_file(synth: SynthDataset, tmp_path: Path) -> None:
+    one = build_dataset("mvsnet", synth.mvs, scans="scan2")  # what `--scans scan2` passes
+    assert one.scans == ["scan2"] and {e.scan for e in one.entries} == {"scan2"}
+    assert build_dataset("dtu_train", synth.dtu, scans="scan1", lights=[3]).scans == ["scan1"]
+    listed = build_dataset("mvsnet", synth.mvs, scans=synth.list_file("all"))
+    assert listed.scans == synth.scans
+
+
 def test_factory() -> None:
     assert set(dataset_kinds()) == {"mvsnet", "dtu_train", "dtu_test", "blendedmvs", "tanks"}
     with pytest.raises(ValueError, match="did you mean 'tanks'"):

@@ -106,6 +106,8 @@ def test_camera_to_world_mixup_warns(synth_copy: SynthDataset) -> None:
 def test_missing_scan_and_pair(synth_copy: SynthDataset) -> None:
     with pytest.raises(MissingFileError, match="scan7"):
         build_dataset("mvsnet", synth_copy.mvs, scans=["scan1", "scan7"])
+    with pytest.raises(MissingFileError, match="neither a list file nor a scan"):
+        build_dataset("mvsnet", synth_copy.mvs, scans="scan7")
     (synth_copy.mvs / "scan2" / "pair.txt").write_text("2\n0\n")
     problems = check_dataset(synth_copy.mvs, kind="mvsnet", scans=["scan1", "scan2"])
     assert len(problems) == 1 and "truncated pair file" in str(problems[0])
