@@ -23,7 +23,7 @@ from pydantic import ValidationError
 
 from mvskit.config.choice import _format_validation
 from mvskit.config.errors import ConfigError
-from mvskit.config.schema import Config
+from mvskit.config.schema import Config, ModelConfig
 from mvskit.registry import Registry, UnknownComponentError, get_registry
 
 Source = str | Path | Traversable
@@ -139,10 +139,8 @@ def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str,
         last = keys[-1]
         if last == "type" and node.get("type") not in (None, value):
             node.clear()
-        if isinstance(value, dict) and isinstance(node.get(last), dict):
-            node[last] = merge(node[last], value)
-        else:
-            node[last] = value
+        # through merge, so a mapping value with another ``type`` replaces the subtree
+        node[last] = merge({last: node.get(last)}, {last: value})[last]
     return out
 
 
@@ -156,13 +154,18 @@ def config_from_dict(data: dict[str, Any], *, registry: Registry | None = None) 
 
 
 def load_config(
-    source: Source | dict[str, Any],
+    source: Source | dict[str, Any] | Config | ModelConfig,
     overrides: Sequence[str] = (),
     *,
     registry: Registry | None = None,
 ) -> Config:
-    """Loads a config file, preset name or raw mapping, applying ``overrides``."""
+    """Loads a config file, preset name, raw mapping or config object, applying
+    ``overrides``."""
     registry = registry or get_registry()
+    if isinstance(source, ModelConfig):
+        source = Config(model=source)
+    if isinstance(source, Config):
+        source = dump_config(source)
     if isinstance(source, dict):
         data = copy.deepcopy(source)
         base = data.pop("base", None)

@@ -151,3 +151,25 @@ def test_network_carries_resolved_config() -> None:
     net = CascadeMVSNet.from_config("icg_mvsnet", ["model.aggregator.temperature=1.5"])
     assert net.config.model.aggregator.config(3).temperature == 1.5
     assert load_config(dump_config(net.config)) == net.config
+
+
+def test_override_with_a_mapping_of_another_type_replaces_the_subtree() -> None:
+    assert apply_overrides({"a": {"type": "x", "k": 1}}, ["a={type: y}"]) == {"a": {"type": "y"}}
+    assert apply_overrides({"a": {"type": "x", "k": 1}}, ["a={j: 2}"]) == {
+        "a": {"type": "x", "k": 1, "j": 2}
+    }
+    cfg = load_config(
+        "icg_mvsnet",
+        ["model.aggregator={type: mvskit.group_correlation, groups: [8, 8, 4, 4]}"],
+    )
+    assert cfg.model.aggregator.name == "mvskit.group_correlation"
+
+
+def test_config_objects_take_overrides() -> None:
+    cfg = load_config("icg_mvsnet")
+    for source in (cfg, cfg.model):
+        again = load_config(source, ["model.aggregator.temperature=1.5"])
+        assert again.model.aggregator.config(0).temperature == 1.5
+        assert again.model.feature == cfg.model.feature
+    net = CascadeMVSNet.from_config(cfg, ["model.head=soft_argmax"])
+    assert net.config.model.head == "soft_argmax" and net.config.loss == cfg.loss
