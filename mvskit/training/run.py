@@ -356,8 +356,11 @@ class _Run:
                     )
                     bar.update(1)
                     done = self.trainer.step >= self.total_steps
+                    # a step that ends the epoch is saved by the epoch's end, after its
+                    # validation, so that a resume from it does not validate again
+                    ends_epoch = self.epoch_step >= self.steps_per_epoch
                     every = tc.checkpoint_every
-                    if every and self.trainer.step % every == 0 and not done:
+                    if every and self.trainer.step % every == 0 and not (done or ends_epoch):
                         self.save()
                     if done:
                         break

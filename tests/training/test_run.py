@@ -91,3 +91,22 @@ def test_a_run_leaves_the_kernel_settings_as_it_found_them(tmp_path: Path) -> No
     before = torch.are_deterministic_algorithms_enabled()
     _run(tmp_path, "train.epochs=1", n=2)  # deterministic: true
     assert torch.are_deterministic_algorithms_enabled() == before
+
+
+def test_resume_at_an_epoch_end_does_not_validate_twice(tmp_path: Path) -> None:
+    """Step 3 ends epoch 1 and is a checkpoint step: the checkpoint must hold the epoch's
+    validation, or a resume from it validates again and logs the epoch twice."""
+    out = tmp_path / "run"
+    _run(out)
+    paths = RunPaths(out)
+    assert [s for s, _ in paths.step_checkpoints()] == [3]
+    assert torch.load(paths.step_checkpoint(3), weights_only=True)["validated_epoch"] == 0
+    paths.final.unlink()  # as if the run had been killed after step 3
+    _run(out, resume=True)
+    val = list(csv.DictReader(paths.val_csv.open()))
+    assert [int(r["epoch"]) for r in val] == [1, 2]
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(paths.tensorboard))
+    events.Reload()
+    assert [e.step for e in events.Scalars("val/ade")] == [3, 6]
