@@ -44,7 +44,7 @@ class LinearDepthSampler(DepthSampler):
         near, far = ctx.depth_range[:, 0], ctx.depth_range[:, 1]
         if ctx.previous is None:
             return linear_uniform(near, far, self.num, ctx.size)
-        floor = float(near.min()) * self.min_fraction
+        floor = (near * self.min_fraction).view(-1, 1, 1)  # per sample
         return linear_refine(
             ctx.previous.depth, ctx.previous.hypotheses, self.ratio, self.num, ctx.size, floor
         )

@@ -90,12 +90,13 @@ def linear_refine(
     ratio: float,
     num: int,
     size: tuple[int, int],
-    min_depth: float,
+    min_depth: float | Tensor,
 ) -> Tensor:
     """:math:`(B, D, H, W)` planes uniform in depth on ``depth +- ratio * spacing``.
 
     ``spacing`` is the previous per-pixel spacing ``h[1] - h[0]``; the window is shifted to
-    stay above ``min_depth`` and upsampled bilinearly (``align_corners=True``) to ``size``.
+    stay above ``min_depth`` (a number, or per sample :math:`(B, 1, 1)`) and upsampled
+    bilinearly (``align_corners=True``) to ``size``.
     """
     spacing = (hypotheses[:, 1] - hypotheses[:, 0]).abs()
     low = depth - ratio * spacing
