@@ -187,10 +187,8 @@ class Trainer:
         loss_sum, term_sums, n = self.backward(batch)
         lr, norm = self.apply_gradients()
         keys = sorted(term_sums)
-        packed = torch.stack(
-            [loss_sum, *(term_sums[k] for k in keys), torch.tensor(float(n), dtype=torch.float64)]
-        ).to(self.device)
-        packed = all_reduce_sum(packed)
+        count_t = torch.tensor(float(n), dtype=torch.float64, device=self.device)
+        packed = all_reduce_sum(torch.stack([loss_sum, *(term_sums[k] for k in keys), count_t]))
         count = float(packed[-1])
         values = (packed[:-1] / count).tolist()
         if norm is not None and not math.isfinite(norm):

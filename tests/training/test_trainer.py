@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 
@@ -12,13 +14,12 @@ from mvskit.training.trainer import Trainer
 from tests.training.helpers import RandomScenes
 
 
-def _trainer(*overrides: str) -> Trainer:
+def _trainer(*overrides: str, device: str = "cpu") -> Trainer:
     cfg = load_config("icg_mvsnet", ["train.batch_size=2", *overrides])
     torch.manual_seed(0)
     net = CascadeMVSNet(cfg)
-    return Trainer(
-        net, build_loss(cfg, net.num_stages), cfg.train, steps_per_epoch=10, total_steps=10
-    )
+    loss = build_loss(cfg, net.num_stages)
+    return Trainer(net, loss, cfg.train, steps_per_epoch=10, total_steps=10, device=device)
 
 
 def _grads(trainer: Trainer) -> dict[str, torch.Tensor]:
@@ -86,3 +87,12 @@ def test_validation_targets_follow_a_strided_final_stage() -> None:
     assert torch.equal(gt, batch.depth[:, ::2, ::2]) and torch.equal(mask, batch.mask[:, ::2, ::2])
     gt, _ = final_target(batch, torch.zeros(1, 8, 12))
     assert torch.equal(gt, batch.depth)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_a_step_on_cuda() -> None:
+    """The step's bookkeeping (sums over micro-batches, the sample count) stays on the
+    device: a CPU tensor among them made torch.stack fail on CUDA."""
+    t = _trainer(device="cuda")
+    result = t.train_step(concat_batches([RandomScenes(2)[i] for i in range(2)]))
+    assert result.samples == 2 and math.isfinite(result.loss)
