@@ -175,6 +175,15 @@ class TrainConfig(_Section):
                     data[key] = {"type": default, **value}
         return data
 
+    @model_validator(mode="after")
+    def _scaling_reference(self) -> TrainConfig:
+        if self.lr_scaling != "none" and self.reference_batch_size is None:
+            raise ValueError(
+                f"train.lr_scaling {self.lr_scaling!r} needs train.reference_batch_size (the "
+                "global batch the learning rate was tuned for); without it nothing is scaled"
+            )
+        return self
+
     def per_process_batch(self, world_size: int) -> int:
         """Samples each of ``world_size`` processes takes per step."""
         if self.batch_size % world_size:
@@ -200,7 +209,8 @@ class TrainConfig(_Section):
         lr = self.optimizer.lr
         if self.lr_scaling == "none":
             return lr
-        ratio = self.batch_size / (self.reference_batch_size or self.batch_size)
+        assert self.reference_batch_size is not None  # checked on construction
+        ratio = self.batch_size / self.reference_batch_size
         return lr * (ratio if self.lr_scaling == "linear" else math.sqrt(ratio))
 
 

@@ -49,6 +49,8 @@ def test_lr_scaling() -> None:
     assert TrainConfig(**base).scaled_lr() == 0.001
     assert TrainConfig(**base, lr_scaling="linear").scaled_lr() == pytest.approx(0.004)
     assert TrainConfig(**base, lr_scaling="sqrt").scaled_lr() == pytest.approx(0.002)
+    with pytest.raises(ValueError, match="lr_scaling 'linear' needs train.reference_batch_size"):
+        TrainConfig(batch_size=16, lr_scaling="linear")
 
 
 def test_data_section_checks_option_names() -> None:
