@@ -206,8 +206,18 @@ def check_contract(name: str, registry: Registry | None = None) -> None:
 def check_batch_independence(name: str, registry: Registry | None = None) -> None:
     net = tiny_network(name, registry).eval()
     batch = tiny_batch()
-    other = replace(batch, images=batch.images.clone())
+    # sample 1 gets other images, cameras and depth range; sample 0 must not notice
+    other = replace(
+        batch,
+        images=batch.images.clone(),
+        intrinsics=batch.intrinsics.clone(),
+        cam_from_world=batch.cam_from_world.clone(),
+        depth_range=batch.depth_range.clone(),
+    )
     other.images[1] = torch.rand_like(other.images[1])
+    other.intrinsics[1, :, :2, :2] *= 1.1
+    other.cam_from_world[1, :, :3, 3] += torch.tensor([5.0, -3.0, 20.0], dtype=batch.images.dtype)
+    other.depth_range[1] = torch.tensor([100.0, 2000.0], dtype=batch.images.dtype)
     with torch.no_grad():
         a, b = net(batch), net(other)
     for s, (x, y) in enumerate(zip(a.stages, b.stages)):
@@ -218,7 +228,12 @@ def check_batch_independence(name: str, registry: Registry | None = None) -> Non
             atol=1e-6,
             msg=f"{name}: stage {s + 1} sample 0 depends on sample 1",
         )
-        torch.testing.assert_close(x.depth[0], y.depth[0])
+        for what in ("hypotheses", "depth"):
+            torch.testing.assert_close(
+                getattr(x, what)[0],
+                getattr(y, what)[0],
+                msg=f"{name}: stage {s + 1} {what} of sample 0 depend on sample 1",
+            )
 
 
 def check_gradients(name: str, registry: Registry | None = None) -> None:

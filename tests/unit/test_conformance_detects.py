@@ -9,6 +9,7 @@ import torch
 
 from mvskit.components import GroupCorrelation, InverseDepthSampler
 from mvskit.config import ComponentConfig
+from mvskit.geometry.hypotheses import inverse_uniform
 from mvskit.interfaces import AggregatedCost
 from mvskit.registry import Registry, hookimpl
 from mvskit.testing import conformance
@@ -54,6 +55,22 @@ class Shuffled(InverseDepthSampler):
         return hyp[:, [1, 0, *range(2, hyp.shape[1])]]
 
 
+class BatchCoupled(InverseDepthSampler):
+    """Samples every item of the batch over the widest range of the batch."""
+
+    class Config(ComponentConfig):
+        type: Literal["broken.coupled"] = "broken.coupled"
+        num_hypotheses: int = 4
+        interval_ratio: float = 0.5
+
+    def forward(self, ctx):
+        if ctx.previous is not None:
+            return super().forward(ctx)
+        near = ctx.depth_range[:, 0].min().expand(ctx.batch_size)
+        far = ctx.depth_range[:, 1].max().expand(ctx.batch_size)
+        return inverse_uniform(near, far, self.num, ctx.size)
+
+
 @pytest.fixture
 def broken_registry() -> Registry:
     reg = Registry.from_entry_points(strict=True, disable="")
@@ -61,7 +78,7 @@ def broken_registry() -> Registry:
     class Plugin:
         @hookimpl
         def mvskit_register(self, register):
-            for cls in (OrderDependent, WrongChannels, Shuffled):
+            for cls in (OrderDependent, WrongChannels, Shuffled, BatchCoupled):
                 register.component(cls)
 
     reg.add_plugin(Plugin(), "broken")
@@ -81,3 +98,8 @@ def test_wrong_declared_channels_are_caught(broken_registry: Registry) -> None:
 def test_non_monotonic_hypotheses_are_caught(broken_registry: Registry) -> None:
     with pytest.raises(AssertionError, match="monotonic"):
         conformance.check_hypotheses("broken.shuffled", broken_registry)
+
+
+def test_batch_coupling_is_caught(broken_registry: Registry) -> None:
+    with pytest.raises(AssertionError, match="of sample 0 depend on sample 1"):
+        conformance.check_batch_independence("broken.coupled", broken_registry)
