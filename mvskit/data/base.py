@@ -346,9 +346,9 @@ class MVSDataset(Dataset):
         )
 
     # --- checking -----------------------------------------------------------------------
-    def expected_map_size(self, image_size: tuple[int, int]) -> tuple[int, int]:
+    def expected_map_size(self, image_size: tuple[int, int]) -> tuple[int, int] | None:
         """The size the layout's ground-truth files must have for an image of
-        ``image_size``."""
+        ``image_size`` (``None``: no fixed size, checked when the sample is loaded)."""
         return image_size
 
 

@@ -123,11 +123,11 @@ class _Checker:
 
     def ground_truth(self, files: ViewFiles, size: tuple[int, int]) -> None:
         want = self.ds.expected_map_size(size)
+        if want is None:
+            return
         for path, reader in ((files.depth, pfm_size), (files.mask, image_size)):
             if path is None or not path.is_file():
                 continue
-            if self.ds.kind == "dtu_train" and self.ds.depth_source == "raw":  # type: ignore[attr-defined]
-                continue  # raw maps are larger by design; checked when loading
             try:
                 got = reader(path)
             except DataError as err:

@@ -140,10 +140,10 @@ class DTUTrainDataset(MVSDataset):
             mask=folder / f"depth_visual_{view:04d}.png",
         )
 
-    def expected_map_size(self, image_size: tuple[int, int]) -> tuple[int, int]:
+    def expected_map_size(self, image_size: tuple[int, int]) -> tuple[int, int] | None:
         if self.depth_source == "low":
             return image_size[0] // 4, image_size[1] // 4
-        return image_size  # raw maps are checked after the official processing
+        return None  # raw maps are larger by design; checked after the official processing
 
     def _process(
         self, values: np.ndarray, path: Path, files: ViewFiles, size: tuple[int, int]
