@@ -26,6 +26,9 @@ from mvskit.io import DataError, MissingFileError, read_mask, read_pfm
 
 _NUMBER = re.compile(r"(\d+)(?!.*\d)")
 
+#: mask files, preferred in this order where several match a view
+MASK_SUFFIXES = (".png", ".jpg", ".pfm")
+
 
 def jsonable(value: Any) -> Any:
     """``value`` with NaN and infinite floats replaced by None (strict JSON has neither),
@@ -52,13 +55,25 @@ def file_number(path: str | os.PathLike[str]) -> int | None:
 
 
 def _indexed(folder: Path, suffixes: tuple[str, ...]) -> dict[int, Path]:
+    """The files of ``folder`` by view number. Where files of several suffixes match a
+    view, the suffix listed first wins (DTU's ``Depths_raw/<scan>`` holds the mask
+    ``depth_visual_0012.png`` next to the depth ``depth_map_0012.pfm``); two files of the
+    same suffix are an error."""
     out: dict[int, Path] = {}
+    rank = {s: i for i, s in enumerate(suffixes)}
     for p in sorted(folder.iterdir()):
         n = file_number(p)
-        if p.is_file() and p.suffix.lower() in suffixes and n is not None:
-            if n in out:
-                raise DataError(p, f"view {n} matches two files: {out[n].name} and {p.name}")
-            out[n] = p
+        suffix = p.suffix.lower()
+        if not p.is_file() or suffix not in rank or n is None:
+            continue
+        known = out.get(n)
+        if known is not None:
+            mine, theirs = rank[suffix], rank[known.suffix.lower()]
+            if mine == theirs:
+                raise DataError(p, f"view {n} matches two files: {known.name} and {p.name}")
+            if mine > theirs:
+                continue
+        out[n] = p
     return out
 
 
@@ -70,13 +85,19 @@ def depth_pairs(
     if pred.is_file():
         if not gt.is_file():
             raise MissingFileError(gt, "ground-truth depth file not found")
+        view = file_number(pred) or 0
         m = Path(mask) if mask is not None else None
-        return [(file_number(pred) or 0, pred, gt, m)]
+        if m is not None and m.is_dir():
+            found = _indexed(m, MASK_SUFFIXES).get(view)
+            if found is None:
+                raise MissingFileError(m, f"no mask for view {view}")
+            m = found
+        return [(view, pred, gt, m)]
     for folder, what in ((pred, "predictions"), (gt, "ground truth")):
         if not folder.is_dir():
             raise MissingFileError(folder, f"{what}: no such file or folder")
     preds, gts = _indexed(pred, (".pfm",)), _indexed(gt, (".pfm",))
-    masks = _indexed(Path(mask), (".png", ".jpg", ".pfm")) if mask is not None else {}
+    masks = _indexed(Path(mask), MASK_SUFFIXES) if mask is not None else {}
     common = sorted(set(preds) & set(gts))
     if not common:
         raise DataError(pred, f"no view number is shared by the .pfm files here and in {gt}")
