@@ -13,7 +13,7 @@ official DTU setting). The far end depends on the rule:
 - ``"half"``: ``[min, min + interval * (num_depth - 0.5)]`` (GeoMVSNet's DTU test loader).
 - ``"full"``: ``[min, min + interval * num_depth]`` (the official training loaders).
 - ``"file"``: ``[min, last value of the line]`` (Tanks and Temples, BlendedMVS, and files
-  written with ``DEPTH_MAX``).
+  written with ``DEPTH_MAX``); a three-value line ends with ``NUM_DEPTH`` and is refused.
 
 Every rule multiplies by the augmentation scale (1 when off) last, as the training loaders
 do.
@@ -64,6 +64,14 @@ def depth_hypotheses(
     depth_min = cam.depth_min
     values = None
     if rule == "file":
+        if len(cam.depth_line) == 3:  # the last value is NUM_DEPTH, not a depth
+            raise DataError(
+                cam.path,
+                "depth rule 'file' reads the far end from the last value of the depth line, "
+                "but this line is 'DEPTH_MIN DEPTH_INTERVAL NUM_DEPTH' without DEPTH_MAX "
+                "(choose depth_end 'arange', 'half' or 'full')",
+                cam.depth_line_no or None,
+            )
         rng = np.array([depth_min * scale, cam.depth_line[-1] * scale], dtype=np.float32)
     else:
         interval = depth_interval(cam, num_depth, interval_scale)

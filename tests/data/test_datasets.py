@@ -159,6 +159,9 @@ def test_depth_rules(tmp_path: Path) -> None:
         425 + 2.5 * 191, rel=1e-6
     )
     assert float(depth_hypotheses(four, "file")[0][1]) == 900.0
+    three = read_cam(write_cam(tmp_path / "c.txt", K, np.eye(4), 0.5, 0.01, 192))
+    with pytest.raises(DataError, match=r"c\.txt:12: depth rule 'file'.*NUM_DEPTH"):
+        depth_hypotheses(three, "file")  # would read NUM_DEPTH (192) as the far end
     tanks = Camera(
         K.astype(np.float32),
         np.eye(4, dtype=np.float32),
