@@ -9,7 +9,7 @@ set:                              # overrides applied to every variant
 variants:                         # the first one is the reference of the deltas
   icg: []
   without_ivf: [model.feature.type=mvskit.fpn]
-  without_cva: [model.aggregator.type=mvskit.group_correlation]
+  without_cva: [model.aggregator.type=mvskit.group_correlation, "model.aggregator.groups=[8,8,4,4]"]
 seeds: [0]
 fuser: {type: mvskit.dynamic_dtu}  # optional: fuse and score point clouds
 bench: {repeats: 3}               # forward time and memory at the test image size

@@ -97,3 +97,24 @@ def test_markdown_table_deltas() -> None:
     ]
     table = markdown_table(rows)
     assert "| b | 8.00 ± 0.50 | -20.0 % |" in table
+
+
+def test_shipped_variants_change_only_the_swapped_component() -> None:
+    """Settings both components have keep the base's values: a type change must not reset
+    them to the new component's defaults (e.g. groups 8 at every stage)."""
+    from importlib import resources
+
+    from mvskit.config import dump_config
+
+    path = resources.files("mvskit") / "comparisons" / "icg_modules.yaml"
+    spec = ComparisonSpec.load(Path(str(path)))
+    first = dump_config(spec.variant_config(next(iter(spec.variants)), 0))
+    for variant in spec.variants:
+        mine = dump_config(spec.variant_config(variant, 0))
+        for key in spec.differences(variant):
+            if key.endswith(".type"):
+                continue
+            a, b = first, mine
+            for part in key.split("."):
+                a, b = (a or {}).get(part), (b or {}).get(part)
+            assert a is None or b is None, f"{variant} changes {key}: {a} -> {b}"
