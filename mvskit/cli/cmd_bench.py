@@ -8,6 +8,7 @@ from dataclasses import asdict
 
 from mvskit.bench import format_results, run_isolated
 from mvskit.cli.common import CLIError, add_command, add_overrides
+from mvskit.utils.atomic import atomic_write_text
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -20,8 +21,27 @@ def parse_size(text: str) -> tuple[int, int]:
     return h, w
 
 
+def _is_checkpoint(config: str) -> bool:
+    return config.endswith((".ckpt", ".pth", ".pt"))
+
+
 def bench(args: argparse.Namespace) -> int:
     size = parse_size(args.size)
+    for flag, value, least in (
+        ("--views", args.views, 2),
+        ("--batch", args.batch, 1),
+        ("--repeats", args.repeats, 1),
+        ("--warmup", args.warmup, 0),
+        *(("--threads", t, 1) for t in args.threads),
+    ):
+        if value < least:
+            raise CLIError(f"{flag} {value}: must be at least {least}")
+    checkpoints = [c for c in args.configs if _is_checkpoint(c)]
+    if args.overrides and checkpoints:
+        raise CLIError(
+            f"--set applies to configs, not to the checkpoint(s) {', '.join(checkpoints)}, "
+            f"which are measured as stored"
+        )
     results = []
     for config in args.configs:
         for threads in args.threads:
@@ -35,7 +55,7 @@ def bench(args: argparse.Namespace) -> int:
                 "repeats": args.repeats,
                 "overrides": args.overrides,
             }
-            spec["checkpoint" if config.endswith((".ckpt", ".pth", ".pt")) else "config"] = config
+            spec["checkpoint" if _is_checkpoint(config) else "config"] = config
             results.append(run_isolated(spec))
     print(
         f"forward at {size[0]}x{size[1]}, V={args.views}, B={args.batch}, eval, "
@@ -43,8 +63,7 @@ def bench(args: argparse.Namespace) -> int:
     )
     print(format_results(results, baseline=0 if len(results) > 1 else None))
     if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump([asdict(r) for r in results], fh, indent=2)
+        atomic_write_text(args.json, json.dumps([asdict(r) for r in results], indent=2) + "\n")
     return 0
 
 

@@ -111,3 +111,12 @@ def test_bench_reports_time_memory_parameters(tmp_path: Path) -> None:
     data = json.loads(report.read_text())
     assert data[0]["parameters"] == 1471054 and data[0]["threads"] == 1
     assert data[0]["peak_rss_mib"] > data[0]["rss_before_mib"] > 0
+
+
+def test_bench_refuses_what_it_cannot_measure(tmp_path: Path) -> None:
+    proc = run("bench", "net.ckpt", "--set", "model.head=soft_argmax", ok=False)
+    assert proc.returncode == 2 and "--set applies to configs" in proc.stderr
+    proc = run("bench", "icg_mvsnet", "--repeats", "0", ok=False)
+    assert proc.returncode == 2 and "--repeats 0: must be at least 1" in proc.stderr
+    proc = run("bench", "icg_mvsnet", "--views", "1", ok=False)
+    assert proc.returncode == 2 and "--views 1: must be at least 2" in proc.stderr
