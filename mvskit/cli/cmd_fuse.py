@@ -46,9 +46,19 @@ def fuse(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     overrides = [*args.overrides, *(["full_masks=true"] if args.masks else [])]
     fuser = build_fuser(spec, overrides, device=_device(args.device))
+    # every scene's files are checked before any is fused
+    loaded = [MVSNetScene(s, pair_file=args.pair) for s in scenes]
+    if to_folder:
+        seen: dict[str, Path] = {}
+        for scene_dir, scene in zip(scenes, loaded):
+            if scene.name in seen:
+                raise CLIError(
+                    f"{seen[scene.name]} and {scene_dir} would both be written to "
+                    f"{out / (scene.name + '.ply')}; fuse them into different --out folders"
+                )
+            seen[scene.name] = scene_dir
     reports = []
-    for scene_dir in scenes:
-        scene = MVSNetScene(scene_dir, pair_file=args.pair)
+    for scene_dir, scene in zip(scenes, loaded):
         target = out / f"{scene.name}.ply" if to_folder else out
         masks = scene_dir / "mask" if args.masks else None
         report = fuse_to_ply(fuser, scene, target, progress=not args.no_progress, masks_dir=masks)

@@ -77,7 +77,8 @@ class MVSNetScene(Sequence[FusionView]):
 
     @property
     def name(self) -> str:
-        return self.folder.name
+        """The scene folder's name (of the resolved path for ``.``)."""
+        return self.folder.name or self.folder.resolve().name
 
     def paths(self, view: int) -> dict[str, Path]:
         stem = f"{view:08d}"

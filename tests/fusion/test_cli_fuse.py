@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 
+from mvskit.cli import main
 from mvskit.fusion import DynamicDTUFuser
 from mvskit.fusion.scene import MVSNetScene
 from mvskit.fusion.synthetic import SyntheticScene, write_mvsnet_scene
@@ -86,6 +87,29 @@ def test_fuse_several_scenes_into_a_folder(folder: Path, tmp_path: Path) -> None
     )
     assert res.returncode == 0, res.stderr
     assert sorted(p.name for p in (tmp_path / "plys").iterdir()) == ["scan7.ply", "scan8.ply"]
+
+
+def test_scenes_of_one_name_are_not_fused_into_one_file(
+    folder: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    other = tmp_path / "elsewhere" / folder.name
+    shutil.copytree(folder, other)
+    code = main(["fuse", str(folder), str(other), "--out", str(tmp_path / "plys"), "--no-progress"])
+    assert code == 2 and "would both be written to" in capsys.readouterr().err
+    assert not (tmp_path / "plys").exists()
+    # every scene is checked before the first is fused
+    (other / "cams" / "00000001_cam.txt").unlink()
+    renamed = other.rename(tmp_path / "elsewhere" / "scan9")
+    code = main(["fuse", str(folder), str(renamed), "--out", str(tmp_path / "plys")])
+    assert code == 2 and "00000001_cam.txt" in capsys.readouterr().err
+    assert not (tmp_path / "plys").exists()
+
+
+def test_the_current_folder_is_named_after_itself(
+    folder: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(folder)
+    assert MVSNetScene(".").name == folder.name
 
 
 def test_fuse_errors_are_clear(folder: Path, tmp_path: Path) -> None:
