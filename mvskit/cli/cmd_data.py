@@ -6,26 +6,17 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from mvskit.cli.common import CLIError, add_command
+from mvskit.cli.common import CLIError, add_command, dataset_options
 
 
 def _options(args: argparse.Namespace) -> dict[str, Any]:
-    options: dict[str, Any] = {}
-    if args.num_views is not None:
-        options["num_views"] = None if args.num_views == 0 else args.num_views
+    options = dataset_options(args)
+    if args.num_views == 0:
+        options["num_views"] = None
     if args.interval_scale is not None:
         options["interval_scale"] = args.interval_scale
     if args.depth_end is not None:
         options["depth_end"] = args.depth_end
-    if args.resize is not None:
-        options["resize"] = args.resize
-    for item in args.options:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise CLIError(f"--option expects KEY=VALUE, got {item!r}")
-        options[key.strip()] = yaml.safe_load(value)
     return options
 
 
@@ -95,6 +86,7 @@ def _common(p: argparse.ArgumentParser) -> None:
         help="layout: auto (default), mvsnet, dtu_train, dtu_test, blendedmvs, tanks",
     )
     p.add_argument("--num-views", type=int, help="views per sample (0: every listed source)")
+    p.add_argument("--scans", help="comma-separated scan names, one scan name, or a list file")
     p.add_argument("--interval-scale", type=float, help="depth interval scale")
     p.add_argument(
         "--depth-end",
@@ -104,7 +96,6 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resize", help="resolution policy, e.g. official:864x1152")
     p.add_argument(
         "--option",
-        dest="options",
         action="append",
         default=[],
         metavar="KEY=VALUE",

@@ -123,3 +123,11 @@ def test_cli_check(synth_copy: SynthDataset, capsys: pytest.CaptureFixture[str])
     out = capsys.readouterr().out
     assert str(bad["missing image"].with_suffix(".jpg").name) in out or "00000003" in out
     assert "errors" in out and str(bad["inverted range"]) in out
+
+
+def test_cli_dataset_options(synth: SynthDataset, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["data", "info", str(synth.mvs), "--scans", "scan2", "--num-views", "0"]) == 0
+    out = capsys.readouterr().out
+    assert "mvsnet layout, 1 scans, 5 samples" in out and "first sample: scan2" in out
+    assert main(["data", "check", str(synth.mvs), "--option", "num_views=["]) == 2
+    assert "--option 'num_views=[': value is not valid YAML" in capsys.readouterr().err
