@@ -25,10 +25,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--out", default="demo_out", help="output folder (default demo_out/)")
     parser.add_argument("--scenes", type=int, default=10, help="synthetic scenes (20%% held out)")
-    parser.add_argument("--size", default="64x128", help="image size HxW (multiples of 64 "
-                        "avoid padding)")
-    parser.add_argument("--views", type=int, default=3, help="views per sample (reference "
-                        "and its best sources)")
+    parser.add_argument(
+        "--size", default="64x128", help="image size HxW (multiples of 64 avoid padding)"
+    )
+    parser.add_argument(
+        "--views", type=int, default=3, help="views per sample (reference and its best sources)"
+    )
     parser.add_argument("--steps", type=int, default=None, help="training steps per variant")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     parser.add_argument("--quiet", action="store_true")
@@ -36,6 +38,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from mvskit.compare import ComparisonData, ComparisonSpec, run_comparison
     from mvskit.synth import generate
+    from mvskit.utils.atomic import atomic_write_text
 
     torch.set_num_threads(args.threads)
     out = Path(args.out)
@@ -56,11 +59,10 @@ def main(argv: list[str] | None = None) -> int:
     spec_file = resources.files("mvskit") / "comparisons" / "icg_modules.yaml"
     local = out / "icg_modules.yaml"
     if not local.is_file():
-        out.mkdir(parents=True, exist_ok=True)
-        local.write_text(spec_file.read_text(encoding="utf-8"), encoding="utf-8")
+        atomic_write_text(local, spec_file.read_text(encoding="utf-8"))
     spec = ComparisonSpec.load(local)
     if args.steps is not None:
-        spec = spec.model_copy(update={"set": [*spec.set, f"train.max_steps={args.steps}"]})
+        spec = spec.updated(set=[*spec.set, f"train.max_steps={args.steps}"])
     data = ComparisonData.from_synthetic(data_dir, views=args.views)
     print(f"comparing {', '.join(spec.variants)} on {data.description}")
     result = run_comparison(spec, data, out / "comparison", progress=not args.quiet)

@@ -12,9 +12,9 @@ def compare(args: argparse.Namespace) -> int:
 
     spec = ComparisonSpec.load(args.spec)
     if args.set:
-        spec = spec.model_copy(update={"set": [*spec.set, *args.set]})
+        spec = spec.updated(set=[*spec.set, *args.set])
     if args.seeds:
-        spec = spec.model_copy(update={"seeds": args.seeds})
+        spec = spec.updated(seeds=args.seeds)
     data = ComparisonData.from_synthetic(args.data, views=args.views)
     result = run_comparison(spec, data, args.out, progress=not args.quiet)
     print()

@@ -103,6 +103,16 @@ class ComparisonSpec(BaseModel):
         spec.source = path
         return spec
 
+    def updated(self, **changes: Any) -> ComparisonSpec:
+        """A copy with ``changes`` applied and validated again (``model_copy`` does not
+        validate)."""
+        try:
+            spec = type(self).model_validate({**self.model_dump(), **changes})
+        except ValidationError as exc:
+            raise ConfigError(f"{self.source or self.name}: {_format_validation(exc)}") from None
+        spec.source = self.source
+        return spec
+
     def _base_source(self) -> str:
         if self.source is not None:
             candidate = self.source.parent / self.base

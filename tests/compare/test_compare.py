@@ -118,3 +118,11 @@ def test_shipped_variants_change_only_the_swapped_component() -> None:
             for part in key.split("."):
                 a, b = (a or {}).get(part), (b or {}).get(part)
             assert a is None or b is None, f"{variant} changes {key}: {a} -> {b}"
+
+
+def test_updated_spec_is_validated(tmp_path: Path) -> None:
+    spec = _spec(tmp_path)
+    again = spec.updated(seeds=[3, 4])
+    assert again.seeds == [3, 4] and again.source == spec.source
+    with pytest.raises(ConfigError, match="seeds must be a non-empty list of distinct"):
+        spec.updated(seeds=[0, 0])
