@@ -56,6 +56,13 @@ def eval_dtu(args: argparse.Namespace) -> int:
         raise CLIError("give either --gt FILE (one cloud) or --gt-root DIR (DTU SampleSet layout)")
     if args.gt and len(args.pred) > 1:
         raise CLIError("--gt names one ground truth; give one prediction with it")
+    if args.scan is not None and len(args.pred) > 1:
+        raise CLIError("--scan names one scan; give one prediction with it")
+    if args.gt_root and (args.obs_mask or args.plane):
+        raise CLIError(
+            "--obs-mask and --plane go with --gt; with --gt-root the scan's own ObsMask "
+            "files are used"
+        )
     options = {
         "downsample": args.downsample,
         "max_dist": args.max_dist,
@@ -107,6 +114,8 @@ def eval_tnt(args: argparse.Namespace) -> int:
     from mvskit.evaluation import tnt
     from mvskit.io.ply import read_ply
 
+    if args.transform and args.traj:
+        raise CLIError("give either --transform (a known 4x4) or --traj (to align), not both")
     files = tnt.TnTSceneFiles.find(args.scene_dir)
     tau = args.threshold if args.threshold is not None else tnt.SCENE_TAU.get(files.scene)
     if tau is None:

@@ -92,3 +92,30 @@ def test_eval_tnt(tmp_path: Path) -> None:
     assert "F-score" in res.stdout
     res = run_cli("eval", "tnt", str(tmp_path / "recon.ply"), "--scene-dir", str(tmp_path / "X"))
     assert res.returncode == 2 and "X.ply" in res.stderr
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["b.ply", "--gt-root", "root", "--scan", "1"], "--scan names one scan"),
+        (["--gt-root", "root", "--obs-mask", "ObsMask1_10.mat"], "go with --gt"),
+        (["--gt-root", "root", "--plane", "Plane1.mat"], "go with --gt"),
+    ],
+)
+def test_eval_dtu_refuses_options_it_would_ignore(
+    extra: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from mvskit.cli import main
+
+    assert main(["eval", "dtu", "a.ply", *extra]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_eval_tnt_refuses_a_transform_and_a_trajectory(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from mvskit.cli import main
+
+    args = ["eval", "tnt", "r.ply", "--scene-dir", "Barn", "--transform", "T.txt", "--traj", "t"]
+    assert main(args) == 2
+    assert "not both" in capsys.readouterr().err
