@@ -8,7 +8,7 @@ version, cause) and skipped, and the others still load. Environment variables:
 - ``MVSKIT_DISABLE_PLUGINS=1`` (or ``all``): load only core's built-in components;
   ``MVSKIT_DISABLE_PLUGINS=icg,baselines``: skip those entry points (or distributions).
 
-Duplicate component names are always an error, naming both distributions.
+Duplicate component (and preset) names are always an error, naming both distributions.
 """
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ class Registry:
         self.plugins: list[PluginInfo] = []
         self.disabled: list[PluginInfo] = []
         self._components: dict[str, ComponentEntry] = {}
-        self._preset_dirs: list[tuple[Traversable | Path, PluginInfo]] = []
+        self._presets: dict[str, tuple[Traversable | Path, PluginInfo]] = {}
         self._converters: dict[str, ConverterEntry] = {}
 
     # ------------------------------------------------------------------ loading
@@ -99,9 +99,11 @@ class Registry:
         return info
 
     def _register(self, obj: Any, info: PluginInfo) -> None:
-        before_components = set(self._components)
-        before_presets = len(self._preset_dirs)
-        before_converters = set(self._converters)
+        before = {
+            "components": set(self._components),
+            "presets": set(self._presets),
+            "converters": set(self._converters),
+        }
         try:
             self.pm.register(obj, name=info.name)
             self.pm.check_pending()
@@ -113,16 +115,16 @@ class Registry:
             register = Register(self, info)
             for impl in impls:
                 impl.function(register=register)
-        except DuplicateComponentError:
-            raise
         except Exception as exc:
-            for key in set(self._components) - before_components:
-                del self._components[key]
-            for key in set(self._converters) - before_converters:
-                del self._converters[key]
-            del self._preset_dirs[before_presets:]
+            # roll back whatever the plugin registered before it failed
+            for what, keys in before.items():
+                table = getattr(self, f"_{what}")
+                for key in set(table) - keys:
+                    del table[key]
             with contextlib.suppress(Exception):
                 self.pm.unregister(obj)
+            if isinstance(exc, DuplicateComponentError):
+                raise  # always a hard error
             self._fail(info, "registration failed", exc)
             return
         self.plugins.append(info)
@@ -168,14 +170,8 @@ class Registry:
         raise UnknownComponentError(self._explain(problem, name, same_kind))
 
     def presets(self) -> dict[str, tuple[Traversable | Path, PluginInfo]]:
-        found: dict[str, tuple[Traversable | Path, PluginInfo]] = {}
-        for directory, plugin in self._preset_dirs:
-            if not directory.is_dir():
-                continue
-            for item in sorted(directory.iterdir(), key=lambda p: p.name):
-                if item.name.endswith((".yaml", ".yml")):
-                    found.setdefault(item.name.rsplit(".", 1)[0], (item, plugin))
-        return found
+        """Preset name -> (file, plugin that registered it)."""
+        return dict(self._presets)
 
     def preset(self, name: str) -> Traversable | Path:
         presets = self.presets()

@@ -112,8 +112,23 @@ class Register:
         return cls
 
     def presets(self, directory: Traversable | Path) -> None:
-        """Registers a directory of ``<name>.yaml`` preset configs."""
-        self._registry._preset_dirs.append((directory, self.plugin))
+        """Registers the ``<name>.yaml`` (or ``.yml``) preset configs of a directory (none
+        if it does not exist)."""
+        if not directory.is_dir():
+            return
+        known = self._registry._presets
+        for item in sorted(directory.iterdir(), key=lambda p: p.name):
+            if not item.name.endswith((".yaml", ".yml")):
+                continue
+            name = item.name.rsplit(".", 1)[0]
+            if name in known:
+                path, owner = known[name]
+                raise DuplicateComponentError(
+                    f"preset {name!r} is registered twice: by {owner.distribution} "
+                    f"{owner.version} ({path}) and by {self.plugin.distribution} "
+                    f"{self.plugin.version} ({item})"
+                )
+            known[name] = (item, self.plugin)
 
     def converter(
         self, name: str, fn: Callable[[dict[str, Any]], Any], description: str = ""

@@ -211,3 +211,37 @@ def test_misspelled_hook_is_a_load_failure() -> None:
     with pytest.warns(RuntimeWarning, match="mvskit_regster"):
         reg.add_plugin(Typo(), "typo")
     assert reg.failed_plugins and reg.failed_plugins[0].name == "typo"
+
+
+def test_duplicate_preset_names_hard_error(tmp_path) -> None:
+    (tmp_path / "icg_mvsnet.yaml").write_text("model: {}\n")
+    reg = Registry.from_entry_points(strict=True, disable="")
+
+    class Shadowing:
+        @hookimpl
+        def mvskit_register(self, register):
+            register.presets(tmp_path)
+
+    with pytest.raises(DuplicateComponentError, match="preset 'icg_mvsnet'") as err:
+        reg.add_plugin(Shadowing(), "shadow", distribution="copycat-dist")
+    assert "mvskit-icg" in str(err.value) and "copycat-dist" in str(err.value)
+    assert reg.presets()["icg_mvsnet"][1].distribution == "mvskit-icg"
+
+
+def test_duplicate_rolls_back_the_plugins_other_registrations() -> None:
+    reg = Registry.from_entry_points(strict=True, disable="")
+
+    class Copy(GroupCorrelation):
+        class Config(ComponentConfig):
+            type: Literal["icg.cva"] = "icg.cva"
+
+    class HalfDuplicate:
+        @hookimpl
+        def mvskit_register(self, register):
+            register.component(Better)
+            register.component(Copy)
+
+    with pytest.raises(DuplicateComponentError):
+        reg.add_plugin(HalfDuplicate(), "half")
+    assert "thirdparty.better" not in {e.name for e in reg.components()}
+    assert "half" not in {p.name for p in reg.plugins} and reg.pm.get_plugin("half") is None
