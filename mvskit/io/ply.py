@@ -54,6 +54,11 @@ def _as_arrays(xyz: object, rgb: object | None) -> tuple[np.ndarray, np.ndarray 
         if c.dtype != np.uint8:
             if c.size and (c.min() < 0 or c.max() > 255):
                 raise ValueError("colours: expected values in 0..255 (uint8)")
+            if c.dtype.kind == "f" and not np.array_equal(c, np.round(c)):
+                raise ValueError(
+                    "colours: expected integers 0..255 (uint8), got fractional values "
+                    "(colours in [0, 1] need scaling by 255)"
+                )
             c = c.astype(np.uint8)
     return p, c
 

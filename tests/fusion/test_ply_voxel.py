@@ -63,6 +63,10 @@ def test_bad_input_is_named(tmp_path: Path) -> None:
         write_ply(tmp_path / "x.ply", np.zeros((4, 2)))
     with pytest.raises(ValueError, match="colours"):
         write_ply(tmp_path / "x.ply", np.zeros((4, 3)), np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="scaling by 255"):
+        write_ply(tmp_path / "x.ply", np.zeros((2, 3)), np.full((2, 3), 0.7))
+    write_ply(tmp_path / "f.ply", np.zeros((2, 3)), np.full((2, 3), 200.0))
+    assert read_ply(tmp_path / "f.ply").rgb.tolist() == [[200] * 3] * 2
     (tmp_path / "bad.ply").write_text("not a ply\n")
     with pytest.raises(DataError, match="bad.ply"):
         read_ply(tmp_path / "bad.ply")
