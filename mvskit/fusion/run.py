@@ -30,7 +30,9 @@ class FusionReport:
         views: reference views fused.
         seconds: wall time.
         per_view: one entry per reference view: ``view`` (name or index), ``points``,
-            ``photo``, ``geo`` and ``final`` (fractions of pixels passing each mask).
+            ``photo``, ``geo`` and ``final`` (fractions of pixels passing each mask; the
+            geometric test runs only on photometric passes unless the fuser has
+            ``full_masks``, so ``geo`` then counts pixels passing both).
         fuser: the fuser's resolved config.
     """
 
