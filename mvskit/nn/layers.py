@@ -129,7 +129,8 @@ class PlaneConv3d(nn.Conv3d):
         w = self.weight if weight is None else weight
         b = self.bias if weight is None else bias
         if w.shape[2] == 1:
-            if w.shape[0] == 1 and w.shape[-2:] == (1, 1) and stride == (1, 1):
+            pointwise = w.shape[-2:] == (1, 1) and stride == (1, 1) and padding == (0, 0)
+            if w.shape[0] == 1 and pointwise:
                 # one output channel: a weighted channel sum (oneDNN is slow at this shape)
                 N, C, H, W = x.shape
                 if x.is_contiguous(memory_format=torch.channels_last):
