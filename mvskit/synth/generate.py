@@ -17,8 +17,9 @@ Output (``OUT``)::
     dtu/Depths/scan<k>_train/depth_map_<view:04d>.pfm at 1/4 of the images
     points/scan<k>.ply                 ground-truth cloud: every view's surface points
 
-Every scan shares one rig (as DTU's scans do); scenes differ. Scan ``k`` depends only on
-``seed`` and ``k``. The whole folder is written atomically.
+Every scan shares one rig (as DTU's scans do); scenes differ. Scan ``k``'s scene, images,
+depth maps and cameras depend only on ``seed`` and ``k``; the pair files and the DTU
+cameras are computed over all scans. The whole folder is written atomically.
 """
 
 from __future__ import annotations
@@ -182,9 +183,12 @@ def generate(
     test_light = min(TEST_LIGHT, lights - 1)
     bar = tqdm(total=scenes * views, desc="synth", unit="view", disable=not progress)
     with atomic_folder(out, overwrite=overwrite) as tmp:
-        rendered: dict[str, list[_View]] = {}
+        # Each scan is written as soon as it is rendered; only its depth ranges and its
+        # share of the pair scores are kept, so memory does not grow with the scene count.
+        # pair.txt and the DTU layout's shared cameras need every scan and come last.
         objects: dict[str, list[str]] = {}
         ranges: dict[str, list[tuple[float, float]]] = {}
+        counts: dict[str, int] = {}
         total_scores = np.zeros((views, views))
         for k, name in enumerate(names):
             rng = np.random.default_rng([seed, k])
@@ -202,23 +206,22 @@ def generate(
                     raise RuntimeError(f"{name}: view {v} sees no surface (generator bug)")
             pts, vis = _tracks(rig, frames, step=max(1, min(H, W) // 16))
             total_scores += view_scores(rig.centers, pts, vis)
-            rendered[name] = frames
             objects[name] = [o.kind for o in scene.objects]
             ranges[name] = [
                 (float(f.depth[f.depth > 0].min()), float(f.depth.max())) for f in frames
             ]
+            _write_mvs_scan(tmp / "mvs" / name, rig, frames, ranges[name], test_light, image_format)
+            _write_dtu_scan(tmp / "dtu", name, rig, frames)
+            counts[name] = _write_cloud(
+                tmp / "points" / f"{name}.ply", frames, test_light, voxel=footprint / 2
+            )
         bar.close()
         pairs = select_sources(total_scores, max_sources=min(10, views - 1))
         if any(not p.sources for p in pairs):
             raise RuntimeError("a view shares no surface with any other (generator bug)")
-        _write_mvs(tmp / "mvs", rig, names, rendered, ranges, pairs, test_light, image_format)
-        _write_dtu(tmp / "dtu", rig, names, rendered, ranges, pairs)
-        counts = {
-            n: _write_cloud(
-                tmp / "points" / f"{n}.ply", rendered[n], test_light, voxel=footprint / 2
-            )
-            for n in names
-        }
+        for name in names:
+            write_pair(tmp / "mvs" / name / "pair.txt", pairs)
+        _write_dtu_cameras(tmp / "dtu", rig, names, ranges, pairs)
         n_val = max(1, round(0.2 * scenes)) if scenes > 1 else 0
         write_list(tmp / "lists" / "all.txt", names)
         write_list(tmp / "lists" / "train.txt", names[: scenes - n_val] or names)
@@ -250,40 +253,55 @@ def generate(
     return SynthDataset(out, out / "mvs", out / "dtu", names, rig)
 
 
-def _write_mvs(
-    root: Path,
+def _write_mvs_scan(
+    scan: Path,
     rig: Rig,
-    names: list[str],
-    rendered: dict[str, list[_View]],
-    ranges: dict[str, list[tuple[float, float]]],
-    pairs: list[ViewPair],
+    frames: list[_View],
+    ranges: list[tuple[float, float]],
     light: int,
     image_format: str,
 ) -> None:
-    for name in names:
-        scan = root / name
-        for v, frame in enumerate(rendered[name]):
-            stem = f"{v:08d}"
-            write_image(scan / "images" / f"{stem}.{image_format}", frame.images[light])
-            write_cam(
-                scan / "cams" / f"{stem}_cam.txt",
-                rig.K[v],
-                rig.cam_from_world[v],
-                *_depth_line(*ranges[name][v]),
+    """One scan of the MVSNet test layout, without its pair.txt."""
+    for v, frame in enumerate(frames):
+        stem = f"{v:08d}"
+        write_image(scan / "images" / f"{stem}.{image_format}", frame.images[light])
+        write_cam(
+            scan / "cams" / f"{stem}_cam.txt",
+            rig.K[v],
+            rig.cam_from_world[v],
+            *_depth_line(*ranges[v]),
+        )
+        write_pfm(scan / "depths" / f"{stem}.pfm", frame.depth)
+        write_mask(scan / "masks" / f"{stem}.png", frame.depth > 0)
+
+
+def _write_dtu_scan(root: Path, name: str, rig: Rig, frames: list[_View]) -> None:
+    """One scan's images and depth maps in the DTU training layout."""
+    H, W = rig.size
+    for v, frame in enumerate(frames):
+        for light, image in enumerate(frame.images):
+            write_image(
+                root / "Rectified" / f"{name}_train" / f"rect_{v + 1:03d}_{light}_r5000.png",
+                image,
             )
-            write_pfm(scan / "depths" / f"{stem}.pfm", frame.depth)
-            write_mask(scan / "masks" / f"{stem}.png", frame.depth > 0)
-        write_pair(scan / "pair.txt", pairs)
+        raw = root / "Depths_raw" / name
+        write_pfm(raw / f"depth_map_{v:04d}.pfm", frame.raw)
+        write_mask(raw / f"depth_visual_{v:04d}.png", frame.raw > 0)
+        low = root / "Depths" / f"{name}_train"
+        quarter = frame.depth[::4, ::4][: H // 4, : W // 4]
+        write_pfm(low / f"depth_map_{v:04d}.pfm", quarter)
+        write_mask(low / f"depth_visual_{v:04d}.png", quarter > 0)
 
 
-def _write_dtu(
+def _write_dtu_cameras(
     root: Path,
     rig: Rig,
     names: list[str],
-    rendered: dict[str, list[_View]],
     ranges: dict[str, list[tuple[float, float]]],
     pairs: list[ViewPair],
 ) -> None:
+    """The DTU layout's pair.txt and cameras, shared by every scan (their depth ranges
+    cover all of them)."""
     write_pair(root / "Cameras" / "pair.txt", pairs)
     for v in range(rig.num_views):
         lo = min(ranges[n][v][0] for n in names)
@@ -296,18 +314,3 @@ def _write_dtu(
             rig.cam_from_world[v],
             *_depth_line(lo, hi),
         )
-    H, W = rig.size
-    for name in names:
-        for v, frame in enumerate(rendered[name]):
-            for light, image in enumerate(frame.images):
-                write_image(
-                    root / "Rectified" / f"{name}_train" / f"rect_{v + 1:03d}_{light}_r5000.png",
-                    image,
-                )
-            raw = root / "Depths_raw" / name
-            write_pfm(raw / f"depth_map_{v:04d}.pfm", frame.raw)
-            write_mask(raw / f"depth_visual_{v:04d}.png", frame.raw > 0)
-            low = root / "Depths" / f"{name}_train"
-            quarter = frame.depth[::4, ::4][: H // 4, : W // 4]
-            write_pfm(low / f"depth_map_{v:04d}.pfm", quarter)
-            write_mask(low / f"depth_visual_{v:04d}.png", quarter > 0)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import hashlib
+import shutil
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -139,6 +141,25 @@ def test_deterministic_and_seeded(tmp_path: Path) -> None:
     assert da == db
     key = "mvs/scan1/images/00000000.png"
     assert da[key] != dc[key]
+
+
+def test_memory_does_not_grow_with_the_number_of_scenes(tmp_path: Path) -> None:
+    """Each scan is written once rendered: eight scenes peak about as high as one (NumPy
+    allocations, traced; keeping every scan's frames until the end doubled it here)."""
+
+    def peak(scenes: int) -> int:
+        out = tmp_path / f"s{scenes}"
+        tracemalloc.start()
+        try:
+            generate(out, scenes=scenes, views=3, size=(48, 64), lights=3, progress=False)
+            return tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+            shutil.rmtree(out, ignore_errors=True)
+
+    peak(1)  # one-time allocations (imports, caches) out of the way
+    one, eight = peak(1), peak(8)
+    assert eight < 1.3 * one, (one, eight)
 
 
 def test_refuses_existing_output_and_bad_arguments(tmp_path: Path) -> None:
