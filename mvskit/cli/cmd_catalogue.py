@@ -7,10 +7,12 @@ import sys
 from pathlib import Path
 
 from mvskit.catalogue import catalogue_text, write_catalogue
-from mvskit.cli.common import add_command
+from mvskit.cli.common import CLIError, add_command
 
 
 def catalogue(args: argparse.Namespace) -> int:
+    if args.check and args.path is None:
+        raise CLIError("--check needs the PATH of the catalogue to check")
     if args.path is None:
         sys.stdout.write(catalogue_text())
         return 0

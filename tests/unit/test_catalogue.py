@@ -32,3 +32,4 @@ def test_check_mode_reports_staleness(tmp_path: Path, capsys) -> None:
     assert main(["catalogue", str(stale), "--check"]) == 1
     assert main(["catalogue", str(stale)]) == 0
     assert main(["catalogue", str(stale), "--check"]) == 0
+    assert main(["catalogue", "--check"]) == 2  # nothing to check
