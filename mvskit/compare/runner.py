@@ -28,7 +28,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 import yaml
 
 from mvskit.bench import run_isolated
@@ -321,7 +320,6 @@ def run_comparison(
     atomic_write_text(
         out / "spec.yaml", yaml.safe_dump(spec.model_dump(mode="json"), sort_keys=False)
     )
-    torch.set_num_threads(max(1, torch.get_num_threads()))
     runs = [
         run_one(spec, v, seed, data, out, progress=progress, log=log)
         for v in spec.variants
