@@ -34,12 +34,13 @@ echo "[setup] creating environment in $venv"
 pip=("$venv/bin/python" -m pip install --disable-pip-version-check -q)
 # Pin torch and torchvision together: timm needs torchvision, and an unpinned
 # request lets pip wander to another (multi-gigabyte) build.
-"${pip[@]}" "torch==2.14.1" "torchvision==0.29.1" 2>&1 | grep -v 'is ignored' || true
-"${pip[@]}" -e ".[dev]" -e plugins/icg -e plugins/baselines 2>&1 | grep -v 'is ignored' || true
+# (the braces keep grep's "nothing left" status from hiding a pip failure)
+"${pip[@]}" "torch==2.14.1" "torchvision==0.29.1" 2>&1 | { grep -v 'is ignored' || true; }
+"${pip[@]}" -e ".[dev]" -e plugins/icg -e plugins/baselines 2>&1 | { grep -v 'is ignored' || true; }
 # triton is torch.compile's GPU code generator, which mvskit does not use; the ICG plugin's
 # timm import would load it through torchvision (~80 MB resident per process, 0.9 GB disk).
 "$venv/bin/python" -m pip uninstall -y -q triton 2>/dev/null || true
-"$venv/bin/python" -c "import mvskit, mvskit_icg, mvskit_baselines, open3d, timm" \
+"$venv/bin/python" -c "import mvskit, mvskit_icg, mvskit_baselines, open3d, timm, pytest, hypothesis" \
   || { echo "[setup] environment check failed" >&2; exit 1; }
 echo "$want" > "$venv/.mvskit-stamp"
 echo "[setup] done"
