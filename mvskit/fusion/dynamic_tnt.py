@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, SerializerFunctionWrapHandler, model_serializer, model_validator
 from torch import Tensor
 
 from mvskit.fusion.dynamic import DynamicFuser, DynamicSettings
@@ -46,6 +46,19 @@ class DynamicTnTFuser(DynamicFuser):
                 )
             defaults = {"start_level": 2, "dist_base": 1 / 4, "rel_diff_base": 1 / 1300}
             return {**defaults, **data}
+
+        @model_serializer(mode="wrap")
+        def _leave_scene_values_to_the_scene(
+            self, handler: SerializerFunctionWrapHandler
+        ) -> dict[str, Any]:
+            # a dump names the scene and only the settings that differ from its preset, so
+            # that loading it, or loading it with another scene, takes that scene's values
+            data = handler(self)
+            if self.scene is not None:
+                for key, value in scene_settings(self.scene).items():
+                    if key in data and data[key] == value:
+                        del data[key]
+            return data
 
     config: Config
     schedule = "linear"

@@ -33,7 +33,8 @@ class FusionReport:
             ``photo``, ``geo`` and ``final`` (fractions of pixels passing each mask; the
             geometric test runs only on photometric passes unless the fuser has
             ``full_masks``, so ``geo`` then counts pixels passing both).
-        fuser: the fuser's resolved config.
+        fuser: the fuser's config as a config file holds it (a Tanks and Temples
+            ``scene`` stands for its preset values).
     """
 
     ply: Path

@@ -134,3 +134,17 @@ def test_bad_views_are_named(scene: SyntheticScene) -> None:
         fuser.fuse_reference(views, 0)
     with pytest.raises(ConfigError, match="end_level"):
         build_fuser("mvskit.dynamic_dtu", ["start_level=5", "end_level=3"])
+
+
+def test_a_dumped_tnt_config_takes_the_values_of_a_new_scene() -> None:
+    """A stored config (a run's, a checkpoint's) with another scene set on top uses that
+    scene's preset, keeping only the settings given next to the first scene."""
+    stored = build_fuser({"type": "mvskit.dynamic_tnt", "scene": "Horse", "conf": 0.3})
+    dumped = stored.config.model_dump(mode="json")
+    assert "dist_base" not in dumped and dumped["conf"] == 0.3
+    assert DynamicTnTFuser.Config.model_validate(dumped) == stored.config
+    family = build_fuser(dumped, ["scene=Family"]).config
+    assert (family.start_level, family.dist_base, family.rel_diff_base) == (2, 1 / 8, 1 / 1500)
+    assert family.conf == 0.3
+    lighthouse = build_fuser(dumped, ["scene=Lighthouse"]).config
+    assert lighthouse.confidence == "last_stage" and lighthouse.start_level == 3
