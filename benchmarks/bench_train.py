@@ -13,7 +13,8 @@ ground-truth plane). Rows:
   training scripts (zero_grad, forward, loss, backward, step, schedule step), to show what
   the trainer adds; its steps alternate with the trainer's in the same process;
 - ``--end-to-end``: also ``mvskit.training.train`` on a rendered synthetic dataset of the
-  same size (data loading, logging and checkpointing included), from its CSV log.
+  same size: the wall time between logged steps (data loading, logging and the progress
+  bar included), from its CSV log.
 
 Prints samples/s (median step), the ratio to the first row, and the ratio to the official
 ICG-MVSNet training loop's throughput on the reference machine (``--official``, 0.84
@@ -149,14 +150,32 @@ def end_to_end(spec: dict) -> dict:
             ],
         )
         with (Path(tmp) / "run" / "train_log.csv").open() as f:
-            rows = list(csv.DictReader(f))[spec["warmup"] :]
-    median = statistics.median(spec["batch"] / float(r["samples_per_s"]) for r in rows)
+            rows = list(csv.DictReader(f))
+    median = statistics.median(wall_step_seconds(rows, spec["batch"])[spec["warmup"] :])
     return {
         "label": spec["label"],
         "threads": torch.get_num_threads(),
         "median_step_s": median,
         "samples_per_s": spec["batch"] / median,
     }
+
+
+def wall_step_seconds(rows: list[dict], batch: int) -> list[float]:
+    """Wall time between consecutive steps of a run logged at every step, from its CSV.
+
+    ``samples_per_s`` times the optimiser step alone; ``epoch_samples_per_s`` is the
+    epoch's samples over the time since the epoch's loader started, so its differences
+    include reading the data, logging and the progress bar."""
+    out: list[float] = []
+    epoch, done, elapsed = None, 0, 0.0
+    for row in rows:
+        if row["epoch"] != epoch:
+            epoch, done, elapsed = row["epoch"], 0, 0.0
+        done += batch
+        now = done / float(row["epoch_samples_per_s"])
+        out.append(now - elapsed)
+        elapsed = now
+    return out
 
 
 def run_isolated(spec: dict) -> list[dict]:
