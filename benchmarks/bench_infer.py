@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -53,11 +52,25 @@ def _checkpoint(config: str, path: Path) -> None:
     save_network(CascadeMVSNet(load_config(config)), path, meta={"benchmark": "random weights"})
 
 
+def _run_measured(cmd: list[str], env: dict[str, str]) -> tuple[int, str, str, int]:
+    """``(exit status, stdout, stderr, peak RSS in KiB)`` of ``cmd``: the peak of that child
+    alone (``os.wait4``), not the largest of every child so far as ``RUSAGE_CHILDREN`` (an
+    earlier reference-structure child would otherwise stand in for a smaller infer peak).
+    Linux starts a child's peak at the spawning process's own peak (about 0.65 GiB here,
+    with torch imported and one network built), below every peak this measures."""
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+        proc = subprocess.Popen(cmd, stdout=out, stderr=err, text=True, env=env)
+        _, status, usage = os.wait4(proc.pid, 0)
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        out.seek(0)
+        err.seek(0)
+        return proc.returncode, out.read(), err.read(), usage.ru_maxrss
+
+
 def _infer(ckpt: Path, data: Path, out: Path, views: int, threads: int) -> dict:
     env = dict(os.environ, OMP_NUM_THREADS=str(threads))
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     start = time.perf_counter()
-    proc = subprocess.run(
+    code, stdout, stderr, peak_kib = _run_measured(
         [
             _script("mvskit"),
             "infer",
@@ -72,27 +85,21 @@ def _infer(ckpt: Path, data: Path, out: Path, views: int, threads: int) -> dict:
             "0",
             "--no-progress",
         ],
-        capture_output=True,
-        text=True,
-        env=env,
-        check=False,
+        env,
     )
     wall = time.perf_counter() - start
-    if proc.returncode != 0:
-        raise RuntimeError(f"mvskit infer failed:\n{proc.stderr[-4000:]}")
-    peak_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    if peak_kib <= before:
-        print("note: another child had a higher peak; the infer peak is at most that")
+    if code != 0:
+        raise RuntimeError(f"mvskit infer failed:\n{stderr[-4000:]}")
     views_written = next(
-        int(line.split()[1]) for line in proc.stdout.splitlines() if line.startswith("wrote ")
+        int(line.split()[1]) for line in stdout.splitlines() if line.startswith("wrote ")
     )
-    loop_s = float(proc.stdout.split(" in ", 1)[1].split(" s ", 1)[0])
+    loop_s = float(stdout.split(" in ", 1)[1].split(" s ", 1)[0])
     return {
         "peak_mib": peak_kib / 1024,
         "wall_s": wall,
         "per_view_s": loop_s / views_written,
         "views": views_written,
-        "printed": proc.stdout.strip().splitlines()[-2:],
+        "printed": stdout.strip().splitlines()[-2:],
     }
 
 
@@ -128,7 +135,6 @@ def main() -> int:
         ckpt = tmp_path / "model.ckpt"
         _checkpoint(args.config, ckpt)
         for threads in args.threads:
-            # the command first: RUSAGE_CHILDREN keeps the largest child peak so far
             infer = _infer(ckpt, data / "mvs", tmp_path / f"out{threads}", args.views, threads)
             rows = []
             if args.config.startswith("icg"):
