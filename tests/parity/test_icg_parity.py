@@ -191,13 +191,14 @@ def test_intermediates(fx: Fixture) -> None:
         pytest.skip("fixture has no intermediates.pt")
     net, mid = fx.network, fx.intermediates
     captured: dict[str, torch.Tensor] = {}
+    gates: dict[str, list[torch.Tensor]] = {}
     hooks = []
     B, V = fx.batch.batch_size, fx.batch.num_views
     for i, block in enumerate(net.feature.fpn.lateral):
         for part in ("conv_h", "conv_w"):
-
+            # large images go through the pyramid in several batches: keep every call
             def hook(_m, _inp, out, name=f"ivf{i + 1}.ref.{part}_logits"):
-                captured.setdefault(name, out.view(B, V, *out.shape[1:])[:, 0].clone())
+                gates.setdefault(name, []).append(out.clone())
 
             hooks.append(getattr(block, part).register_forward_hook(hook))
     for s, agg in enumerate(net.aggregators):
@@ -219,6 +220,9 @@ def test_intermediates(fx: Fixture) -> None:
     finally:
         for h in hooks:
             h.remove()
+    for name, outs in gates.items():  # the first B V images: extract_features' pass
+        first = torch.cat(outs)[: B * V]
+        captured[name] = first.view(B, V, *first.shape[1:])[:, 0]
     for s, key in enumerate(fx.keys):
         for view, tag in ((0, "ref"), (1, "src1")):
             name = f"fpn.{tag}.{key}"
