@@ -74,6 +74,16 @@ class Registry:
             metadata.entry_points(group=hookspecs.ENTRY_POINT_GROUP),
             key=lambda ep: (_dist_name(ep) != CORE_DISTRIBUTION, ep.name),
         )
+        if not disable_all:
+            known = {ep.name for ep in eps} | {_dist_name(ep) for ep in eps}
+            unknown = sorted(disabled_names - known)
+            if unknown:
+                warnings.warn(
+                    f"{DISABLE_ENV} names no installed plugin: {', '.join(unknown)} "
+                    f"(entry points: {', '.join(sorted(ep.name for ep in eps))})",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
         for ep in eps:
             dist, version = _dist_name(ep), _dist_version(ep)
             info = PluginInfo(name=ep.name, value=ep.value, distribution=dist, version=version)

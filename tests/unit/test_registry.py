@@ -245,3 +245,9 @@ def test_duplicate_rolls_back_the_plugins_other_registrations() -> None:
         reg.add_plugin(HalfDuplicate(), "half")
     assert "thirdparty.better" not in {e.name for e in reg.components()}
     assert "half" not in {p.name for p in reg.plugins} and reg.pm.get_plugin("half") is None
+
+
+def test_disabling_an_unknown_plugin_warns() -> None:
+    with pytest.warns(RuntimeWarning, match="names no installed plugin: icgg"):
+        reg = Registry.from_entry_points(strict=True, disable="icgg")
+    assert "icg" in {p.name for p in reg.loaded_plugins}
