@@ -159,6 +159,7 @@ class KeyMap:
     def apply(self, state_dict: Mapping[str, Any]) -> tuple[dict[str, Any], list[str]]:
         """``(mapped state dict, notices)``."""
         out: dict[str, Any] = {}
+        origin: dict[str, str] = {}
         dropped: dict[str, list[str]] = {}
         for key, value in state_dict.items():
             new = self.map_key(key)
@@ -167,8 +168,11 @@ class KeyMap:
                 dropped.setdefault(why, []).append(key)
                 continue
             if new in out:
-                raise CheckpointError(f"two official keys map to {new!r}")
+                raise CheckpointError(
+                    f"official keys {origin[new]!r} and {key!r} both map to {new!r}"
+                )
             out[new] = value
+            origin[new] = key
         notices = [
             f"dropped {len(keys)} keys ({why}), e.g. {keys[0]}" for why, keys in dropped.items()
         ]

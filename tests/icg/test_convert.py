@@ -79,3 +79,11 @@ def test_shape_mismatch_is_reported(tmp_path: Path) -> None:
 def test_official_checkpoint_cannot_be_loaded_as_mvskit(tmp_path: Path) -> None:
     with pytest.raises(CheckpointError, match="mvskit convert --from"):
         mvskit.load_network(fixture_dir("icg_mvsnet") / "checkpoint.pth")
+
+
+def test_key_map_collisions_name_both_keys() -> None:
+    from mvskit.checkpoint import KeyMap
+
+    table = KeyMap(rules=[(r"a\.(x|y)", "b")])
+    with pytest.raises(CheckpointError, match=r"official keys 'a.x' and 'module.a.y' both map"):
+        table.apply({"a.x": torch.zeros(1), "module.a.y": torch.zeros(1)})
