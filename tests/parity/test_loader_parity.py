@@ -27,6 +27,9 @@ from tests.parity.conftest import fixture_dir, reference_root
 KNOWN = ["icg_mvsnet", "icg_mvsnet_trained", "mvster", "geomvsnet"]
 #: the official loaders' default size limits (H, W) when a fixture records none
 DEFAULT_MAX = {"mvsnet": (864, 1152), "dtu_test": (1200, 1600)}
+#: interval scales the official scripts pass; a scale derived from a fixture must be one of
+#: them, or the derivation would absorb a wrong interval rule and the test could not fail
+OFFICIAL_INTERVAL_SCALES = (1.0, 1.06)
 
 
 def _names() -> list[str]:
@@ -83,6 +86,10 @@ def test_loader_reproduces_official_inputs(name: str) -> None:
     ).cam
     interval_scale = float(
         settings.get("interval_scale") or _derive_interval_scale(kind, inputs, cam_path)
+    )
+    assert interval_scale in OFFICIAL_INTERVAL_SCALES, (
+        f"{name}: the depth values imply an interval scale of {interval_scale}, not one the "
+        f"official scripts use {OFFICIAL_INTERVAL_SCALES}: the interval rule is off"
     )
     num_values = inputs["depth_values"].shape[1]
     dataset = build_dataset(
