@@ -23,16 +23,20 @@ from benchmarks.icg_reference import build_mvskit, build_reference  # noqa: E402
 from mvskit.bench import bench_batch, format_results, run_isolated  # noqa: E402
 
 
-def check(size: tuple[int, int], views: int) -> None:
+def check(size: tuple[int, int], views: int, config: str) -> bool:
+    """Whether both structures choose the same depth at every pixel of every stage."""
     batch = bench_batch(size, views)
-    ours, ref = build_mvskit(), build_reference()
+    ours, ref = build_mvskit(config), build_reference(config)
     ref.net.load_state_dict(ours.state_dict())
     with torch.inference_mode():
         a, b = ours(batch), ref(batch)
+    ok = True
     for s, (x, y) in enumerate(zip(a.stages, b)):
         same = (x.depth == y.depth).float().mean().item()
         err = (x.prob - y.prob).abs().max().item()
         print(f"check stage {s + 1}: depth equal on {same:.2%} of pixels, max prob diff {err:.2e}")
+        ok = ok and same == 1.0
+    return ok
 
 
 def main() -> int:
@@ -45,8 +49,9 @@ def main() -> int:
     parser.add_argument("--check", action="store_true")
     args = parser.parse_args()
     h, w = (int(v) for v in args.size.split("x"))
-    if args.check:
-        check((128, 192), args.views)
+    if args.check and not check((128, 192), args.views, args.config):
+        print("check failed: the two structures choose different depths", file=sys.stderr)
+        return 1
     for threads in args.threads:
         results = []
         for label, builder in (
