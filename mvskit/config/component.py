@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import types
 import typing
 from typing import Any, ClassVar
 
@@ -46,12 +47,8 @@ class ComponentConfig(BaseModel):
     def is_sequence_field(cls, name: str) -> bool:
         """Whether a field's own type is a list or tuple (so a list value is not per-stage)."""
         annotation: Any = cls.model_fields[name].annotation
-        candidates = (
-            typing.get_args(annotation)
-            if typing.get_origin(annotation)
-            in (typing.Union, getattr(__import__("types"), "UnionType", None))
-            else (annotation,)
-        )
+        union = typing.get_origin(annotation) in (typing.Union, types.UnionType)
+        candidates = typing.get_args(annotation) if union else (annotation,)
         for cand in candidates:
             origin = typing.get_origin(cand) or cand
             if origin in (list, tuple):
