@@ -17,10 +17,6 @@ def _minus_one(template: str):
     return lambda m: template.format(int(m[1]) - 1, *m.groups()[1:])
 
 
-def _plus_zero(template: str):
-    return lambda m: template.format(int(m[1]), *m.groups()[1:])
-
-
 KEY_MAP = KeyMap(
     rules=[
         # feature pyramid
@@ -35,7 +31,7 @@ KEY_MAP = KeyMap(
         # aggregator index k; conv0_{k-1}c / conv0_{k-1}f are its coarse and fine branches.
         (
             r"cross_view_net\.upsample([1-3])\.((?:conv|bn)\..+)",
-            _plus_zero("aggregators.{}.upsample.{}"),
+            r"aggregators.\1.upsample.\2",
         ),
         (
             r"cross_view_net\.conv0_([0-2])c\.([01]\.(?:conv|bn)\..+)",
@@ -45,7 +41,7 @@ KEY_MAP = KeyMap(
             r"cross_view_net\.conv0_([0-2])f\.([01]\.(?:conv|bn)\..+)",
             lambda m: f"aggregators.{int(m[1]) + 1}.fine.{m[2]}",
         ),
-        (r"cross_view_net\.output([1-3])\.(weight|bias)", _plus_zero("aggregators.{}.output.{}")),
+        (r"cross_view_net\.output([1-3])\.(weight|bias)", r"aggregators.\1.output.\2"),
         # reg2d per stage
         (
             r"reg\.([0-9]+)\.(conv(?:0|1|2|3|4|5|6))\.((?:conv|bn)\..+)",
