@@ -72,12 +72,15 @@ def _locate(ref: Source, relative_to: Path | None, registry: Registry) -> Path |
     for path in candidates:
         if path.is_file():
             return path
-    looks_like_path = any(c in ref for c in "/\\") or ref.endswith((".yaml", ".yml"))
+    missing = f"config file {ref!r} does not exist (looked for {', '.join(map(str, candidates))})"
+    if any(c in ref for c in "/\\"):  # a path, never a preset: do not fall back to one
+        raise ConfigError(missing)
+    looks_like_file = ref.endswith((".yaml", ".yml"))
     try:
-        return registry.preset(Path(ref).stem if looks_like_path else ref)
+        return registry.preset(Path(ref).stem if looks_like_file else ref)
     except UnknownComponentError as exc:
-        if looks_like_path:
-            raise ConfigError(f"config file {ref!r} does not exist") from None
+        if looks_like_file:
+            raise ConfigError(missing) from None
         raise ConfigError(f"{ref!r} is neither a config file nor a preset: {exc}") from None
 
 

@@ -173,3 +173,11 @@ def test_config_objects_take_overrides() -> None:
         assert again.model.feature == cfg.model.feature
     net = CascadeMVSNet.from_config(cfg, ["model.head=soft_argmax"])
     assert net.config.model.head == "soft_argmax" and net.config.loss == cfg.loss
+
+
+def test_missing_base_path_does_not_fall_back_to_a_preset(tmp_path: Path) -> None:
+    leaf = _write(tmp_path / "leaf.yaml", {"base": "configs/icg_mvsnet.yaml"})
+    with pytest.raises(ConfigError, match=r"'configs/icg_mvsnet.yaml' does not exist"):
+        load_config(str(leaf))
+    bare = _write(tmp_path / "bare.yaml", {"base": "icg_mvsnet.yaml"})  # a preset's file name
+    assert load_config(str(bare)).model.feature.name == "icg.ivf_fpn"
