@@ -83,6 +83,11 @@ class DTUTrainDataset(MVSDataset):
             raise ValueError(f"depth_source must be 'raw' or 'low', got {depth_source!r}")
         if resolution not in ("mid", "raw"):
             raise ValueError(f"resolution must be 'mid' or 'raw', got {resolution!r}")
+        if resolution == "raw" and depth_source == "low":
+            raise ValueError(
+                "depth_source='low' (Depths/, at 1/4 of the 640x512 images) cannot serve "
+                "resolution='raw' (1280x1024 crops of Rectified_raw/); use depth_source='raw'"
+            )
         self.light_list = list(lights) if lights is not None else None
         self.depth_source = depth_source
         self.resolution = resolution
@@ -145,6 +150,11 @@ class DTUTrainDataset(MVSDataset):
             return image_size[0] // 4, image_size[1] // 4
         return None  # raw maps are larger by design; checked after the official processing
 
+    def _target_size(self, image_size: tuple[int, int]) -> tuple[int, int]:
+        """The size of the image the network gets (and of its ground truth) for a stored
+        image of ``image_size``: the raw images are cropped to :data:`RAW_CROP`."""
+        return RAW_CROP if self.resolution == "raw" else image_size
+
     def _process(
         self, values: np.ndarray, path: Path, files: ViewFiles, size: tuple[int, int]
     ) -> np.ndarray:
@@ -156,14 +166,15 @@ class DTUTrainDataset(MVSDataset):
         if self.resolution == "mid":
             values = cv2.resize(values, (w // 2, h // 2), interpolation=cv2.INTER_NEAREST)
             h, w = values.shape[:2]
-        if h < size[0] or w < size[1]:
+        th, tw = self._target_size(size)
+        if h < th or w < tw:
             raise DataError(
                 path,
                 f"mismatched map size: {values.shape[0]}x{values.shape[1]} after the official "
-                f"processing is smaller than the image {files.image} ({size[0]}x{size[1]})",
+                f"processing is smaller than the image {files.image} ({th}x{tw})",
             )
-        top, left = (h - size[0]) // 2, (w - size[1]) // 2
-        return np.ascontiguousarray(values[top : top + size[0], left : left + size[1]])
+        top, left = (h - th) // 2, (w - tw) // 2
+        return np.ascontiguousarray(values[top : top + th, left : left + tw])
 
     def read_ground_truth(
         self,
@@ -183,7 +194,7 @@ class DTUTrainDataset(MVSDataset):
             valid = read_mask(files.mask).astype(np.float32)
             mask = self._process(valid, files.mask, files, image_size) > 0.5
         else:
-            mask = np.ones(image_size, dtype=bool)
+            mask = np.ones(self._target_size(image_size), dtype=bool)
         return depth, mask & np.isfinite(depth) & (depth > 0)
 
     def prepare(

@@ -22,7 +22,15 @@ from mvskit.data import (
     official_size,
 )
 from mvskit.geometry.camera import scale_intrinsics
-from mvskit.io import Camera, DataError, read_cam, write_cam, write_image, write_pair
+from mvskit.io import (
+    Camera,
+    DataError,
+    read_cam,
+    write_cam,
+    write_image,
+    write_pair,
+    write_pfm,
+)
 from mvskit.synth import SynthDataset
 
 
@@ -241,6 +249,34 @@ def test_scans_by_name_or_list_file(synth: SynthDataset, tmp_path: Path) -> None
     assert build_dataset("dtu_train", synth.dtu, scans="scan1", lights=[3]).scans == ["scan1"]
     listed = build_dataset("mvsnet", synth.mvs, scans=synth.list_file("all"))
     assert listed.scans == synth.scans
+
+
+def test_dtu_raw_resolution_crops_the_ground_truth_like_the_images(tmp_path: Path) -> None:
+    """``resolution="raw"``: 1600x1200 images and depth, both centre-cropped to 1280x1024
+    (the depth used to keep the stored size, so no sample with ground truth loaded)."""
+    K = np.array([[361.5, 0, 82.0], [0, 361.5, 66.0], [0, 0, 1]])  # at 1/4 of 640x512
+    ys, xs = np.mgrid[0:1200, 0:1600]
+    depth = (500 + xs + 2 * ys).astype(np.float32)  # every pixel tells where it came from
+    for v in range(2):
+        E = np.eye(4)
+        E[0, 3] = -10.0 * v
+        write_cam(tmp_path / "Cameras" / "train" / f"{v:08d}_cam.txt", K, E, 425.0, 2.5)
+        name = f"rect_{v + 1:03d}_3_r5000.png"
+        write_image(
+            tmp_path / "Rectified" / "scan1_train" / name, np.zeros((512, 640, 3), np.uint8)
+        )
+        write_image(
+            tmp_path / "Rectified_raw" / "scan1" / name, np.zeros((1200, 1600, 3), np.uint8)
+        )
+        write_pfm(tmp_path / "Depths_raw" / "scan1" / f"depth_map_{v:04d}.pfm", depth)
+    write_pair(tmp_path / "Cameras" / "pair.txt", [(0, [1]), (1, [0])])
+    sample = build_dataset("dtu_train", tmp_path, num_views=2, resolution="raw")[0]
+    assert sample.images.shape == (2, 3, 1024, 1280) and sample.depth.shape == (1024, 1280)
+    assert torch.equal(sample.depth, torch.from_numpy(depth[88 : 88 + 1024, 160 : 160 + 1280]))
+    assert sample.mask.all()
+    torch.testing.assert_close(sample.intrinsics[0], torch.from_numpy(K * [[8], [8], [1]]).float())
+    with pytest.raises(ValueError, match="depth_source='low'"):
+        build_dataset("dtu_train", tmp_path, resolution="raw", depth_source="low")
 
 
 def test_factory() -> None:
