@@ -13,7 +13,7 @@ Output folder::
 
 A finished ``<variant>/seed<k>/result.json`` is reused when the comparison is run again
 into the same folder (``resume``), so an interrupted comparison continues where it
-stopped.
+stopped; one made by another resolved config of that run is refused, not reused.
 """
 
 from __future__ import annotations
@@ -33,7 +33,8 @@ import yaml
 from mvskit.bench import run_isolated
 from mvskit.checkpoint import load_network
 from mvskit.compare.data import ComparisonData
-from mvskit.compare.spec import ComparisonSpec
+from mvskit.compare.spec import ComparisonSpec, _diff
+from mvskit.config import ConfigError, dump_config
 from mvskit.data import collate
 from mvskit.utils.atomic import atomic_write_text
 
@@ -186,10 +187,18 @@ def run_one(
     label = untrained_label(variant) if untrained else variant
     folder = out / label / f"seed{seed}"
     cached = folder / "result.json"
-    if cached.is_file():
-        log(f"[{label} seed {seed}] reusing {cached}")
-        return RunResult.from_dict(json.loads(cached.read_text(encoding="utf-8")))
     config = spec.variant_config(variant, seed)
+    resolved = dump_config(config)
+    if cached.is_file():
+        stored = json.loads(cached.read_text(encoding="utf-8"))
+        changed = _diff(stored.get("config", resolved), resolved)
+        if changed:
+            raise ConfigError(
+                f"{cached} was produced by another config of {label} (it differs in "
+                f"{', '.join(changed)}): run into another --out folder, or delete {folder}"
+            )
+        log(f"[{label} seed {seed}] reusing {cached}")
+        return RunResult.from_dict(stored)
     metrics: dict[str, float] = {}
     curve: list[tuple[int, float]] = []
     if untrained:
@@ -250,7 +259,7 @@ def run_one(
             )
         )
     result = RunResult(label, seed, metrics, curve)
-    atomic_write_text(cached, json.dumps(result.to_dict(), indent=2))
+    atomic_write_text(cached, json.dumps({**result.to_dict(), "config": resolved}, indent=2))
     return result
 
 

@@ -126,3 +126,16 @@ def test_updated_spec_is_validated(tmp_path: Path) -> None:
     assert again.seeds == [3, 4] and again.source == spec.source
     with pytest.raises(ConfigError, match="seeds must be a non-empty list of distinct"):
         spec.updated(seeds=[0, 0])
+
+
+def test_results_of_another_config_are_not_reused(synth: Path, tmp_path: Path) -> None:
+    from mvskit.compare.runner import run_one
+
+    data = ComparisonData.from_synthetic(synth)
+    spec = _spec(tmp_path)
+    kwargs = {"progress": False, "log": lambda m: None, "untrained": True}
+    first = run_one(spec, "icg", 0, data, tmp_path / "out", **kwargs)
+    assert run_one(spec, "icg", 0, data, tmp_path / "out", **kwargs) == first
+    edited = spec.updated(set=[*spec.set, "model.head=soft_argmax"])
+    with pytest.raises(ConfigError, match=r"another config of icg_untrained .*model.head"):
+        run_one(edited, "icg", 0, data, tmp_path / "out", **kwargs)
