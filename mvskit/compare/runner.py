@@ -348,8 +348,8 @@ def run_comparison(
             ckpt = out / variant / f"seed{spec.seeds[0]}" / "run" / "model.ckpt"
             log(f"[{variant}] forward benchmark at {size[0]}x{size[1]}, V={views}")
             prof = _profile(spec, ckpt, size, views)
-            for r in runs:
-                if r.variant == variant:
+            for r in runs:  # measured on the first seed's network only
+                if r.variant == variant and r.seed == spec.seeds[0]:
                     r.metrics.update(prof)
     rows = aggregate(spec, runs)
     report = write_report(spec, data, runs, rows, out)

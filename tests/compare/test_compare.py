@@ -139,3 +139,16 @@ def test_results_of_another_config_are_not_reused(synth: Path, tmp_path: Path) -
     edited = spec.updated(set=[*spec.set, "model.head=soft_argmax"])
     with pytest.raises(ConfigError, match=r"another config of icg_untrained .*model.head"):
         run_one(edited, "icg", 0, data, tmp_path / "out", **kwargs)
+
+
+@pytest.mark.slow
+def test_forward_benchmark_has_no_spread_over_seeds(synth: Path, tmp_path: Path) -> None:
+    spec = _spec(
+        tmp_path, variants={"icg": []}, seeds=[0, 1], untrained=False, bench={"repeats": 1}
+    )
+    data = ComparisonData.from_synthetic(synth)
+    result = run_comparison(spec, data, tmp_path / "out", progress=False, log=lambda m: None)
+    (row,) = result.rows
+    assert row["forward_seconds"] > 0 and "forward_seconds_std" not in row
+    assert "test_ade_std" in row  # what was measured per seed still has its spread
+    assert ["forward_seconds" in r.metrics for r in result.runs] == [True, False]
