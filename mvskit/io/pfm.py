@@ -27,13 +27,11 @@ def _next_line(data: bytes, start: int, path: Path, line: int) -> tuple[str, int
         raise DataError(path, "malformed PFM header (not ASCII)", line) from None
 
 
-def decode_pfm(data: bytes, path: str | os.PathLike[str] = "<pfm>") -> np.ndarray:
-    """Decodes PFM bytes; see :func:`read_pfm`."""
-    path = Path(path)
+def _kind_and_size(data: bytes, path: Path) -> tuple[int, int, int, int]:
+    """``(channels, width, height, offset of line 3)`` from the first two header lines."""
     kind, pos = _next_line(data, 0, path, 1)
     if kind not in ("Pf", "PF"):
         raise DataError(path, f"not a PFM file: first line is {kind!r}, expected 'Pf' or 'PF'", 1)
-    channels = 3 if kind == "PF" else 1
     dims, pos = _next_line(data, pos, path, 2)
     try:
         width, height = (int(v) for v in dims.split())
@@ -41,6 +39,13 @@ def decode_pfm(data: bytes, path: str | os.PathLike[str] = "<pfm>") -> np.ndarra
         raise DataError(path, f"expected 'WIDTH HEIGHT', got {dims!r}", 2) from None
     if width <= 0 or height <= 0:
         raise DataError(path, f"image size {width}x{height} must be positive", 2)
+    return (3 if kind == "PF" else 1), width, height, pos
+
+
+def decode_pfm(data: bytes, path: str | os.PathLike[str] = "<pfm>") -> np.ndarray:
+    """Decodes PFM bytes; see :func:`read_pfm`."""
+    path = Path(path)
+    channels, width, height, pos = _kind_and_size(data, path)
     scale_text, pos = _next_line(data, pos, path, 3)
     try:
         scale = float(scale_text)
@@ -83,14 +88,7 @@ def pfm_size(path: str | os.PathLike[str]) -> tuple[int, int]:
         raise MissingFileError(path, "PFM file not found")
     with path.open("rb") as f:
         head = f.read(256)
-    kind, pos = _next_line(head, 0, path, 1)
-    if kind not in ("Pf", "PF"):
-        raise DataError(path, f"not a PFM file: first line is {kind!r}, expected 'Pf' or 'PF'", 1)
-    dims, _ = _next_line(head, pos, path, 2)
-    try:
-        width, height = (int(v) for v in dims.split())
-    except ValueError:
-        raise DataError(path, f"expected 'WIDTH HEIGHT', got {dims!r}", 2) from None
+    _, width, height, _ = _kind_and_size(head, path)
     return height, width
 
 

@@ -95,6 +95,7 @@ def test_pfm_big_endian(tmp_path: Path) -> None:
 BAD_PFMS = {
     "magic": (b"P6\n3 2\n-1\n" + bytes(24), "not a PFM"),
     "size": (b"Pf\n3 x\n-1\n" + bytes(24), "WIDTH HEIGHT"),
+    "zero size": (b"Pf\n0 2\n-1\n", "must be positive"),
     "scale": (b"Pf\n3 2\n0\n" + bytes(24), "non-zero"),
     "truncated": (b"Pf\n3 2\n-1\n" + bytes(20), "truncated PFM data"),
     "no header": (b"Pf", "header"),
@@ -109,6 +110,9 @@ def test_bad_pfm(tmp_path: Path, case: str) -> None:
     with pytest.raises(DataError) as err:
         read_pfm(path)
     assert str(path) in str(err.value) and fragment in str(err.value)
+    if case in ("magic", "size", "zero size", "no header"):  # the first two header lines
+        with pytest.raises(DataError, match=fragment):
+            pfm_size(path)
 
 
 def test_pfm_rejects_bad_arrays(tmp_path: Path) -> None:
