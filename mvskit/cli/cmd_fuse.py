@@ -41,6 +41,8 @@ def fuse(args: argparse.Namespace) -> int:
         raise CLIError(f"--out {out}: expected a .ply file (or a folder for several scenes)")
     if args.pair and len(scenes) > 1:
         raise CLIError("--pair names one pair file; give one scene with it")
+    if args.config and args.fuser:
+        raise CLIError("give either --fuser NAME or --config FILE (its fusion: section), not both")
     spec = args.config if args.config else (args.fuser or DEFAULT_FUSER)
     if args.threads:
         torch.set_num_threads(args.threads)

@@ -67,6 +67,8 @@ def reconstruct(args: argparse.Namespace) -> int:
 
     if not Path(args.data).is_dir():
         raise CLIError(f"--data {args.data}: not a folder")
+    if args.config and args.fuser:
+        raise CLIError("give either --fuser NAME or --config FILE (its fusion: section), not both")
     device = resolve_device(args.device, DistInfo())
     network = load_network(args.checkpoint, map_location=device)
     stored = getattr(network.config, "fusion", None)

@@ -105,6 +105,18 @@ def test_scenes_of_one_name_are_not_fused_into_one_file(
     assert not (tmp_path / "plys").exists()
 
 
+def test_a_fuser_name_and_a_config_file_are_not_both_taken(
+    folder: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    config = tmp_path / "fusion.yaml"
+    config.write_text("fusion: {type: mvskit.pcd}\n")
+    both = ["--fuser", "mvskit.dynamic_dtu", "--config", str(config)]
+    code = main(["fuse", str(folder), "--out", str(tmp_path / "c.ply"), *both])
+    assert code == 2 and "not both" in capsys.readouterr().err
+    code = main(["reconstruct", "net.ckpt", "--data", str(folder), "--out", str(tmp_path), *both])
+    assert code == 2 and "not both" in capsys.readouterr().err
+
+
 def test_the_current_folder_is_named_after_itself(
     folder: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
