@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mvskit.colmap.model import qvec_to_rotmat
+
 
 @dataclass(frozen=True)
 class Rig:
@@ -58,14 +60,7 @@ def rotation(axis: np.ndarray, angle: float) -> np.ndarray:
 
 def random_rotation(rng: np.random.Generator) -> np.ndarray:
     """A uniformly distributed rotation (normalised Gaussian quaternion)."""
-    w, x, y, z = (q := rng.normal(size=4)) / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    return qvec_to_rotmat(rng.normal(size=4))
 
 
 def look_at(center: np.ndarray, target: np.ndarray, down: np.ndarray, roll: float = 0.0):
