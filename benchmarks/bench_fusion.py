@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from mvskit.fusion import DynamicDTUFuser  # noqa: E402
-from mvskit.fusion.loop import loop_fuse_view  # noqa: E402
+from mvskit.fusion.loop import REMAP_MODE, loop_fuse_view  # noqa: E402
 from mvskit.fusion.run import fuse_to_ply  # noqa: E402
 from mvskit.fusion.synthetic import synthetic_scene  # noqa: E402
 
@@ -56,7 +56,9 @@ def main() -> int:
         f"scene: {args.views} views of {H}x{W}, {len(views[0].sources)} sources per view "
         f"(built in {time.perf_counter() - t0:.1f} s)"
     )
-    cfg = DynamicDTUFuser.Config(precision=args.precision, chunk_pixels=args.chunk)
+    cfg = DynamicDTUFuser.Config(
+        precision=args.precision, chunk_pixels=args.chunk, remap=REMAP_MODE
+    )  # the installed OpenCV's numerics, which the loop uses
     fuser = DynamicDTUFuser(cfg, device=args.device)
     refs = list(range(min(args.refs, len(views))))
     fuser.fuse_reference(views, refs[0])  # warm-up (allocator, kernels)

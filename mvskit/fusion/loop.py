@@ -5,6 +5,9 @@ is tested against, and the baseline its benchmark compares with: one source view
 time over full images, every level a separate mask, with the official scripts' numerics
 (float32 camera algebra, float64 application, float32 casts, ``cv2.remap``).
 
+Its sampling is the installed OpenCV's, so it matches the vectorised fusion run with
+``remap`` set to :data:`REMAP_MODE`.
+
 Convention: see :mod:`mvskit.fusion.consistency`.
 """
 
@@ -17,6 +20,10 @@ import cv2
 import numpy as np
 
 from mvskit.fusion.consistency import ConsistencyLevels
+from mvskit.fusion.remap import RemapMode
+
+#: the ``remap`` numerics of the installed OpenCV (4.x quantises positions to 1/32 px)
+REMAP_MODE: RemapMode = "opencv5" if int(cv2.__version__.split(".")[0]) >= 5 else "opencv4"
 
 
 @dataclass

@@ -15,7 +15,7 @@ from mvskit.fusion import (
     check_consistency,
     dynamic_levels,
 )
-from mvskit.fusion.loop import loop_fuse_view
+from mvskit.fusion.loop import REMAP_MODE, loop_fuse_view
 from mvskit.fusion.synthetic import synthetic_scene
 
 
@@ -54,6 +54,7 @@ def test_vectorised_equals_per_source_loop(make, rig) -> None:
     V, H, W, S, seed = rig
     views = synthetic_scene(V, H, W, num_sources=S, seed=seed).views
     fuser = make()
+    fuser.config = fuser.config.model_copy(update={"remap": REMAP_MODE})  # the loop's cv2
     for ref in range(V):
         got = fuser.fuse_reference(views, ref)
         want = _loop(fuser, views, ref)

@@ -1,4 +1,5 @@
-"""OpenCV remap semantics: bit-exact against cv2.remap (OpenCV 5), 1/32 px for OpenCV 4."""
+"""OpenCV remap semantics: bit-exact against the installed cv2.remap (OpenCV 5 exact
+weights, OpenCV 4 positions at 1/32 px)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from mvskit.fusion.loop import REMAP_MODE
 from mvskit.fusion.remap import PaddedImages, _fma, remap_bilinear
 
 
@@ -25,7 +27,8 @@ def test_matches_cv2_remap_to_the_bit(shape: tuple[int, int, int]) -> None:
     img = (rng.random(shape) * 600 + 400).astype(np.float32)
     img[0, 0, 0] = 0.0  # a zero tap among the values
     x, y = _positions(rng, S, H, W, 4000)
-    got = remap_bilinear(torch.from_numpy(img), torch.from_numpy(x), torch.from_numpy(y)).numpy()
+    t = torch.from_numpy
+    got = remap_bilinear(t(img), t(x), t(y), REMAP_MODE).numpy()
     want = np.stack(
         [
             cv2.remap(
