@@ -112,32 +112,22 @@ def _pairs(test_root: Path, scans: list[str]) -> dict[str, Any]:
 
 
 def _score_clouds(
-    spec: ComparisonSpec,
-    config_fuser: Any,
+    fuser_spec: Any,
     infer_dir: Path,
     out_dir: Path,
     clouds: dict[str, Path],
     log: Log,
 ) -> dict[str, float]:
-    """Fuses each test scan and scores it against its ground-truth cloud (DTU protocol
-    without observation masks: 0.2-unit thinning, distances of 20 and more dropped)."""
-    from mvskit.config.choice import ComponentChoice
+    """Fuses each test scan with ``fuser_spec`` (anything :func:`build_fuser` takes) and
+    scores it against its ground-truth cloud (DTU protocol without observation masks:
+    0.2-unit thinning, distances of 20 and more dropped)."""
     from mvskit.evaluation.dtu import dtu_eval
+    from mvskit.fusion.build import build_fuser
     from mvskit.fusion.run import fuse_to_ply
     from mvskit.fusion.scene import MVSNetScene
-    from mvskit.interfaces.component import ComponentKind
     from mvskit.io import read_ply
-    from mvskit.registry import get_registry
 
-    registry = get_registry()
-    choice = (
-        config_fuser
-        if config_fuser is not None
-        else ComponentChoice.parse(
-            spec.fuser, ComponentKind.FUSER, where="fuser", registry=registry
-        )
-    )
-    fuser = registry.get(ComponentKind.FUSER, choice.name).cls(choice.config())
+    fuser = build_fuser(fuser_spec)
     scores: dict[str, list[float]] = {
         "accuracy": [],
         "completeness": [],
@@ -248,16 +238,7 @@ def run_one(
     fuser = spec.fuser if spec.fuser is not None else config.fusion
     if fuser is not None and data.clouds:
         log(f"[{label} seed {seed}] fusing and scoring {len(data.clouds)} point clouds")
-        metrics.update(
-            _score_clouds(
-                spec,
-                config.fusion if spec.fuser is None else None,
-                folder / "test",
-                folder / "clouds",
-                data.clouds,
-                log,
-            )
-        )
+        metrics.update(_score_clouds(fuser, folder / "test", folder / "clouds", data.clouds, log))
     result = RunResult(label, seed, metrics, curve)
     atomic_write_text(cached, json.dumps({**result.to_dict(), "config": resolved}, indent=2))
     return result
@@ -326,6 +307,10 @@ def run_comparison(
     out.mkdir(parents=True, exist_ok=True)
     for variant in spec.variants:  # fail fast: every config resolves before any training
         spec.variant_config(variant, spec.seeds[0])
+    if spec.fuser is not None:
+        from mvskit.fusion.build import build_fuser
+
+        build_fuser(spec.fuser)
     atomic_write_text(
         out / "spec.yaml", yaml.safe_dump(spec.model_dump(mode="json"), sort_keys=False)
     )

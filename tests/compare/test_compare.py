@@ -152,3 +152,20 @@ def test_forward_benchmark_has_no_spread_over_seeds(synth: Path, tmp_path: Path)
     assert row["forward_seconds"] > 0 and "forward_seconds_std" not in row
     assert "test_ade_std" in row  # what was measured per seed still has its spread
     assert ["forward_seconds" in r.metrics for r in result.runs] == [True, False]
+
+
+def test_point_clouds_are_fused_and_scored(synth: Path, tmp_path: Path) -> None:
+    from mvskit.compare.runner import run_one
+
+    data = ComparisonData.from_synthetic(synth)
+    assert data.clouds
+    spec = _spec(tmp_path, fuser={"type": "mvskit.dynamic_dtu", "conf": 0.0})
+    seen: list[str] = []
+    result = run_one(
+        spec, "icg", 0, data, tmp_path / "out", progress=False, log=seen.append, untrained=True
+    )
+    plys = sorted(
+        p.name for p in (tmp_path / "out" / "icg_untrained" / "seed0" / "clouds").iterdir()
+    )
+    assert plys == sorted(f"{s}.ply" for s in data.clouds)
+    assert "cloud_points" in result.metrics or any("kept no points" in m for m in seen)
