@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import Any
+from typing import Any, cast
 
 import torch
 import torch.nn.functional as F
@@ -24,7 +24,7 @@ from mvskit.geometry.camera import scale_intrinsics
 from mvskit.geometry.heads import HEADS, upsample_confidence
 from mvskit.geometry.warping import plane_sweep
 from mvskit.interfaces import CostAggregator, DepthSampler, FeatureExtractor, Regularizer
-from mvskit.interfaces.component import ComponentKind
+from mvskit.interfaces.component import Component, ComponentKind
 from mvskit.records import (
     MVSBatch,
     MVSOutput,
@@ -255,7 +255,8 @@ class CascadeMVSNet(nn.Module):
             cost=shared,
             logits=logits,
         )
-        for comp in (self.samplers[stage], self.aggregators[stage], self.regularizers[stage]):
+        components = (self.samplers[stage], self.aggregators[stage], self.regularizers[stage])
+        for comp in cast("tuple[Component, ...]", components):
             if comp.provides:
                 extras = comp.stage_extras(out, ctx)
                 if set(extras) != set(comp.provides):

@@ -327,7 +327,7 @@ def run_comparison(
         ]
     if spec.bench.enabled and len(data.test):
         sample = data.test[0]
-        size = spec.bench.size or tuple(int(x) for x in sample.images.shape[-2:])
+        size = spec.bench.size or (int(sample.images.shape[-2]), int(sample.images.shape[-1]))
         views = spec.bench.views or int(sample.images.shape[0])
         for variant in spec.variants:
             ckpt = out / variant / f"seed{spec.seeds[0]}" / "run" / "model.ckpt"

@@ -81,10 +81,11 @@ class FPN4(nn.Module):
             (c2, c1, c0),
         ):
             top = F.interpolate(top, scale_factor=2.0, mode="bilinear", align_corners=True)
+            accumulate = getattr(lateral, "accumulate", None)
             if torch.is_grad_enabled():
                 top = top + lateral(inner(skip))
-            elif hasattr(lateral, "accumulate"):
-                top = lateral.accumulate(top, inner, skip)
+            elif accumulate is not None:
+                top = accumulate(top, inner, skip)
             else:
                 top.add_(lateral(inner(skip)))
             outs.append(out(top))

@@ -12,7 +12,7 @@ BatchNorm over the plane-major layout is :class:`torch.nn.BatchNorm2d`, whose st
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import torch
 import torch.nn.functional as F
@@ -80,8 +80,9 @@ class DeconvBnReLU2d(nn.Module):
             return F.relu(self.bn(self.conv(x)), inplace=True)
         c = self.conv
         weight, bias = fold_batchnorm(c.weight, None, self.bn, out_dim=1)
+        padding = cast("tuple[int, int]", c.padding)  # never a string for transposed convs
         return F.relu(
-            F.conv_transpose2d(x, weight, bias, c.stride, c.padding, c.output_padding),
+            F.conv_transpose2d(x, weight, bias, c.stride, padding, c.output_padding),
             inplace=True,
         )
 
