@@ -67,6 +67,15 @@ class ComponentChoice:
                 settings then give one value per stage.
         """
         if isinstance(raw, ComponentChoice):
+            if raw.kind != kind:
+                raise ConfigError(
+                    f"{where}: expected a {kind.value}, got the {raw.kind.value} {raw.name}"
+                )
+            if num_stages is not None and raw.staged and len(raw.stages) != num_stages:
+                raise ConfigError(
+                    f"{where}: {raw.name} is configured for {len(raw.stages)} stages, "
+                    f"the network has {num_stages}"
+                )
             return raw
         if isinstance(raw, str):
             raw = {"type": raw}

@@ -181,3 +181,15 @@ def test_missing_base_path_does_not_fall_back_to_a_preset(tmp_path: Path) -> Non
         load_config(str(leaf))
     bare = _write(tmp_path / "bare.yaml", {"base": "icg_mvsnet.yaml"})  # a preset's file name
     assert load_config(str(bare)).model.feature.name == "icg.ivf_fpn"
+
+
+def test_validated_choices_must_fit_their_slot() -> None:
+    from mvskit.config import ModelConfig
+
+    model = load_config("icg_mvsnet").model
+    slots = {k: getattr(model, k) for k in ("feature", "sampler", "aggregator", "regularizer")}
+    assert ModelConfig(num_stages=4, **slots) == model
+    with pytest.raises(ConfigError, match="configured for 4 stages, the network has 3"):
+        ModelConfig(num_stages=3, **slots)
+    with pytest.raises(ConfigError, match="expected a depth_sampler, got the cost_aggregator"):
+        ModelConfig(num_stages=4, **{**slots, "sampler": model.aggregator})
