@@ -127,6 +127,13 @@ class MVSDataset(Dataset):
         self.color_jitter: tuple[float, float] | None = (
             (float(color_jitter[0]), float(color_jitter[1])) if color_jitter is not None else None
         )
+        # checked here, not when a loader worker first draws from them mid-run
+        if self.scale_range is not None and not 0 < self.scale_range[0] <= self.scale_range[1]:
+            raise ValueError(f"scale_range must satisfy 0 < lo <= hi, got {scale_range!r}")
+        if self.color_jitter is not None and min(self.color_jitter) < 0:
+            raise ValueError(
+                f"color_jitter (brightness, contrast) must not be negative, got {color_jitter!r}"
+            )
         self.ground_truth = ground_truth
         if size_mismatch not in ("error", "resize"):
             raise ValueError(f"size_mismatch must be 'error' or 'resize', got {size_mismatch!r}")

@@ -101,6 +101,10 @@ def test_augmentations_are_off_by_default_and_consistent(synth: SynthDataset) ->
     b = build_dataset("dtu_train", synth.dtu, lights=[3], color_jitter=(0.5, 0.5))[0]
     assert torch.equal(a.images, b.images) and not torch.equal(a.images, plain.images)
     assert torch.equal(a.intrinsics, plain.intrinsics) and torch.equal(a.depth, plain.depth)
+    with pytest.raises(ValueError, match="scale_range must satisfy 0 < lo <= hi"):
+        build_dataset("dtu_train", synth.dtu, scale_range=(1.25, 0.8))  # before any sample
+    with pytest.raises(ValueError, match="color_jitter .* must not be negative"):
+        build_dataset("dtu_train", synth.dtu, color_jitter=(-0.5, 0.5))
 
 
 def test_official_resize_rule_and_intrinsics() -> None:
