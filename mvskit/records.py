@@ -98,8 +98,11 @@ class MVSBatch:
         return MVSBatch(**values)
 
     def select_views(self, order: list[int]) -> MVSBatch:
-        """Returns the batch with its views reordered or subset (``order[0]`` becomes the
-        reference)."""
+        """Returns the batch with its sources reordered or subset: ``order`` lists view
+        indices and starts with the reference, 0 (``depth_range``, ``depth`` and ``mask``
+        describe the reference, so another view cannot take its place)."""
+        if not order or order[0] != 0:
+            raise ValueError(f"select_views: order must start with view 0, got {order}")
         idx = torch.as_tensor(order, device=self.images.device)
         return replace(
             self,
@@ -233,7 +236,8 @@ class MVSOutput:
 
     Attributes:
         stages: the stage outputs, coarse to fine.
-        depth: :math:`(B, H, W)` final depth (the last stage, cropped to the input size).
+        depth: final depth, the last stage's: :math:`(B, H, W)` (cropped to the input size)
+            when the finest stage has stride 1, as every shipped extractor's does.
         confidence: :math:`(B, H, W)` final confidence, upsampled to the input size.
     """
 
