@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from importlib import resources
-
 from mvskit import components, fusion
 from mvskit.registry import Register, hookimpl
 
@@ -19,4 +17,3 @@ def mvskit_register(register: Register) -> None:
         *fusion.FUSERS,
     ):
         register.component(cls)
-    register.presets(resources.files("mvskit") / "presets")

@@ -18,6 +18,8 @@ from pathlib import Path
 
 import torch
 
+from mvskit.cli.common import size_type
+
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
@@ -26,7 +28,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="demo_out", help="output folder (default demo_out/)")
     parser.add_argument("--scenes", type=int, default=10, help="synthetic scenes (20%% held out)")
     parser.add_argument(
-        "--size", default="64x128", help="image size HxW (multiples of 64 avoid padding)"
+        "--size",
+        default=(64, 128),
+        type=size_type(8),
+        metavar="HxW",
+        help="image size HxW (default 64x128; multiples of 64 avoid padding)",
     )
     parser.add_argument(
         "--views", type=int, default=3, help="views per sample (reference and its best sources)"
@@ -44,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     start = time.perf_counter()
     data_dir = out / "data"
-    h, w = (int(v) for v in args.size.lower().split("x"))
+    h, w = args.size
     if not (data_dir / "synth.json").is_file():
         print(f"rendering {args.scenes} synthetic scenes at {h}x{w} into {data_dir}")
         generate(

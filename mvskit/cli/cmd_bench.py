@@ -7,18 +7,8 @@ import json
 from dataclasses import asdict
 
 from mvskit.bench import format_results, run_isolated
-from mvskit.cli.common import CLIError, add_command, add_overrides
+from mvskit.cli.common import CLIError, add_command, add_overrides, size_type
 from mvskit.utils.atomic import atomic_write_text
-
-
-def parse_size(text: str) -> tuple[int, int]:
-    try:
-        h, w = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise CLIError(f"--size {text!r}: expected HxW, e.g. 512x640") from None
-    if h <= 0 or w <= 0:
-        raise CLIError(f"--size {text!r}: sizes must be positive")
-    return h, w
 
 
 def _is_checkpoint(config: str) -> bool:
@@ -26,7 +16,7 @@ def _is_checkpoint(config: str) -> bool:
 
 
 def bench(args: argparse.Namespace) -> int:
-    size = parse_size(args.size)
+    size = args.size
     for flag, value, least in (
         ("--views", args.views, 2),
         ("--batch", args.batch, 1),
@@ -75,7 +65,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="CONFIG",
         help="preset, config file or mvskit checkpoint; several are compared",
     )
-    p.add_argument("--size", default="512x640", help="input size HxW (default 512x640)")
+    p.add_argument(
+        "--size",
+        default=(512, 640),
+        type=size_type(),
+        metavar="HxW",
+        help="input size HxW (default 512x640)",
+    )
     p.add_argument("--views", type=int, default=5)
     p.add_argument("--batch", type=int, default=1)
     p.add_argument(

@@ -4,18 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from mvskit.cli.common import CLIError, add_command
+from mvskit.cli.common import CLIError, add_command, size_type
 
-
-def parse_size(text: str) -> tuple[int, int]:
-    """``HxW`` -> ``(H, W)``."""
-    try:
-        h, w = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected HxW such as 64x80, got {text!r}") from None
-    if h < 8 or w < 8:
-        raise argparse.ArgumentTypeError(f"the size must be at least 8x8, got {text!r}")
-    return h, w
+parse_size = size_type(8)
 
 
 def synth(args: argparse.Namespace) -> int:

@@ -124,3 +124,22 @@ def scan_pairs(dataset: Any) -> dict[str, list]:
         except (AttributeError, NotImplementedError, OSError, ValueError):
             continue
     return pairs
+
+
+def size_type(minimum: int = 1) -> Callable[[str], tuple[int, int]]:
+    """An argparse ``type`` parsing ``HxW`` into ``(H, W)``, each at least ``minimum``."""
+
+    def parse(text: str) -> tuple[int, int]:
+        try:
+            h, w = (int(v) for v in text.lower().split("x"))
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected HxW such as 512x640, got {text!r}"
+            ) from None
+        if h < minimum or w < minimum:
+            raise argparse.ArgumentTypeError(
+                f"the size must be at least {minimum}x{minimum}, got {text!r}"
+            )
+        return h, w
+
+    return parse

@@ -10,6 +10,7 @@ from pathlib import Path
 from torch import Tensor
 
 from mvskit import MVSBatch
+from mvskit.records import StageOutput
 
 
 def stage_keys(proj_matrices: dict[str, Tensor]) -> list[str]:
@@ -72,3 +73,34 @@ def near_tie(prob: Tensor, margin: float) -> Tensor:
     """Pixels :math:`(B, h, w)` whose top-1 and top-2 probabilities differ by < margin."""
     top = prob.topk(2, dim=1).values
     return (top[:, 0] - top[:, 1]) < margin
+
+
+BUFFER_SUFFIXES = ("running_mean", "running_var", "num_batches_tracked")
+
+
+def parameter_count(state: dict[str, Tensor], drop_prefixes: tuple[str, ...] = ()) -> int:
+    """Parameters of an official state dict: every entry but BatchNorm buffers (and keys
+    under ``drop_prefixes``)."""
+    return sum(
+        v.numel()
+        for k, v in state.items()
+        if not k.endswith(BUFFER_SUFFIXES) and not k.startswith(drop_prefixes)
+    )
+
+
+def teacher_output(
+    outputs: dict, keys: list[str], s: int, cost_key: str | None = None
+) -> StageOutput | None:
+    """Stage ``s - 1``'s official outputs as the ``previous`` an mvskit stage sees (``None``
+    at the first stage). ``cost_key`` names the shared cost volume, if the model has one."""
+    if s == 0:
+        return None
+    ref = outputs[keys[s - 1]]
+    prob = ref["attn_weight"]
+    return StageOutput(
+        depth=ref["depth"],
+        confidence=prob.max(1).values,
+        prob=prob,
+        hypotheses=ref["hypo_depth"],
+        cost=ref[cost_key] if cost_key is not None else None,
+    )

@@ -34,7 +34,7 @@ from mvskit.geometry.hypotheses import inverse_bounds
 from mvskit.geometry.warping import plane_sweep
 from mvskit.records import StageOutput
 from tests.parity.conftest import fixture_dir
-from tests.parity.official import batch_from_official, near_tie
+from tests.parity.official import batch_from_official, near_tie, parameter_count
 
 FIXTURES = ["geomvsnet"]
 DEPTH_LIKE = ("depth", "depth_hypo", "inverse_min_depth", "inverse_max_depth", "depth_filtered")
@@ -277,12 +277,7 @@ def test_unused_official_weights_change_nothing(fx: Fixture) -> None:
 
 
 def test_parameter_count(fx: Fixture) -> None:
-    official = sum(
-        v.numel()
-        for k, v in fx.state.items()
-        if not k.endswith(("running_mean", "running_var", "num_batches_tracked"))
-    )
-    assert sum(p.numel() for p in fx.network.parameters()) == official
+    assert sum(p.numel() for p in fx.network.parameters()) == parameter_count(fx.state)
 
 
 def test_key_map_covers_the_manifest(fx: Fixture) -> None:

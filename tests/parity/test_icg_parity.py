@@ -26,8 +26,10 @@ from tests.parity.conftest import fixture_dir
 from tests.parity.official import (
     batch_from_official,
     near_tie,
+    parameter_count,
     readme_tolerances,
     stage_keys,
+    teacher_output,
 )
 
 FIXTURES = ["icg_mvsnet", "icg_mvsnet_trained"]
@@ -145,17 +147,7 @@ def test_end_to_end(fx: Fixture) -> None:
 
 def _teacher(fx: Fixture, s: int) -> StageOutput | None:
     """The previous stage's official outputs as an mvskit StageOutput."""
-    if s == 0:
-        return None
-    ref = fx.outputs[fx.keys[s - 1]]
-    prob = ref["attn_weight"]
-    return StageOutput(
-        depth=ref["depth"],
-        confidence=prob.max(1).values,
-        prob=prob,
-        hypotheses=ref["hypo_depth"],
-        cost=ref["coarse_cost"],
-    )
+    return teacher_output(fx.outputs, fx.keys, s, cost_key="coarse_cost")
 
 
 @pytest.mark.parametrize("stage", [0, 1, 2, 3])
@@ -249,9 +241,4 @@ def _close(name: str, mine: torch.Tensor, ref: torch.Tensor) -> None:
 
 
 def test_parameter_count(fx: Fixture) -> None:
-    official = sum(
-        v.numel()
-        for k, v in fx.state.items()
-        if not k.endswith(("running_mean", "running_var", "num_batches_tracked"))
-    )
-    assert sum(p.numel() for p in fx.network.parameters()) == official
+    assert sum(p.numel() for p in fx.network.parameters()) == parameter_count(fx.state)

@@ -33,7 +33,13 @@ from mvskit.geometry import upsample_confidence
 from mvskit.geometry.hypotheses import inverse_bounds
 from mvskit.records import StageOutput
 from tests.parity.conftest import fixture_dir
-from tests.parity.official import batch_from_official, near_tie, stage_keys
+from tests.parity.official import (
+    batch_from_official,
+    near_tie,
+    parameter_count,
+    stage_keys,
+    teacher_output,
+)
 
 FIXTURES = ["mvster", "mvster/stress"]
 PROB_KEYS = ("attn_weight", "photometric_confidence")
@@ -141,13 +147,7 @@ def test_end_to_end(fx: Fixture) -> None:
 
 
 def _teacher(fx: Fixture, s: int) -> StageOutput | None:
-    if s == 0:
-        return None
-    ref = fx.outputs[fx.keys[s - 1]]
-    prob = ref["attn_weight"]
-    return StageOutput(
-        depth=ref["depth"], confidence=prob.max(1).values, prob=prob, hypotheses=ref["hypo_depth"]
-    )
+    return teacher_output(fx.outputs, fx.keys, s)
 
 
 def _run_stage(fx: Fixture, stage: int) -> StageOutput:
@@ -224,12 +224,7 @@ def test_intermediates(fx: Fixture) -> None:
 
 
 def test_parameter_count(fx: Fixture) -> None:
-    official = sum(
-        v.numel()
-        for k, v in fx.state.items()
-        if not k.endswith(("running_mean", "running_var", "num_batches_tracked"))
-        and not k.startswith("mono_depth_decoder.")
-    )
+    official = parameter_count(fx.state, drop_prefixes=("mono_depth_decoder.",))
     assert sum(p.numel() for p in fx.network.parameters()) == official
 
 
