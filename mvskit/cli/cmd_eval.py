@@ -103,7 +103,7 @@ def eval_dtu(args: argparse.Namespace) -> int:
     mean["overall"] = (mean["accuracy"] + mean["completeness"]) / 2
     if len(results) > 1:
         rows.append(
-            ("mean", *(f"{mean[k]:.4f}" for k in ("accuracy", "completeness", "overall")), "", "")
+            ("mean", *(f"{mean[k]:.4f}" for k in ("accuracy", "completeness", "overall")), "", "")  # type: ignore[arg-type]
         )
     print_table(rows, ("scan", "acc (mm)", "comp (mm)", "overall (mm)", "thinned", "in mask"))
     _write_json(args.json, {"scans": results, "mean": mean})

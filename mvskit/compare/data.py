@@ -4,12 +4,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
-
-from torch.utils.data import Dataset
+from typing import Any, Protocol
 
 from mvskit.data import build_dataset
 from mvskit.io import read_list
+
+
+class SampleSet(Protocol):
+    """A map-style dataset: ``len`` and indexing (every ``mvskit.data`` dataset)."""
+
+    def __len__(self) -> int: ...
+
+    def __getitem__(self, index: int) -> Any: ...
 
 
 @dataclass
@@ -26,8 +32,8 @@ class ComparisonData:
         description: where the data came from (for the report).
     """
 
-    train: Dataset
-    test: Dataset
+    train: SampleSet
+    test: SampleSet
     test_root: Path
     clouds: dict[str, Path] = field(default_factory=dict)
     description: str = ""

@@ -25,10 +25,11 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import yaml
+from torch.utils.data import Dataset
 
 from mvskit.bench import run_isolated
 from mvskit.checkpoint import load_network
@@ -204,9 +205,9 @@ def run_one(
         start = time.perf_counter()
         trained = train(
             config,
-            data.train,
+            cast(Dataset, data.train),
             folder / "run",
-            val_set=data.test,
+            val_set=cast(Dataset, data.test),
             collate=collate,
             resume=True,
             device="cpu",

@@ -129,7 +129,7 @@ def load_crop(path: str | os.PathLike[str]) -> Any:
         raise DataError(path, f"not JSON ({exc})") from None
     if data.get("class_name") != "SelectionPolygonVolume":
         raise DataError(path, "expected an open3d SelectionPolygonVolume (class_name)")
-    return o3d.visualization.read_selection_polygon_volume(str(path))
+    return o3d.visualization.read_selection_polygon_volume(str(path))  # type: ignore[arg-type]
 
 
 def trajectory_alignment(

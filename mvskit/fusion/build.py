@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import torch
 
@@ -46,5 +46,5 @@ def build_fuser(
         raw = dict(spec)
     raw = apply_overrides(raw, overrides)
     choice = ComponentChoice.parse(raw, ComponentKind.FUSER, where="fusion", registry=registry)
-    cls = registry.get(ComponentKind.FUSER, choice.name).cls
+    cls = cast("type[Fuser]", registry.get(ComponentKind.FUSER, choice.name).cls)
     return cls(choice.config(), device=device)

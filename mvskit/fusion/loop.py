@@ -40,8 +40,8 @@ class LoopResult:
 
 def _reproject(depth_ref, K_ref, E_ref, depth_src, K_src, E_src, zero_z):
     H, W = depth_ref.shape
-    x, y = np.meshgrid(np.arange(W), np.arange(H))
-    x, y = x.reshape(-1), y.reshape(-1)
+    gx, gy = np.meshgrid(np.arange(W), np.arange(H))
+    x, y = gx.reshape(-1), gy.reshape(-1)
     pix = np.vstack((x, y, np.ones_like(x)))
     pts_ref = np.linalg.inv(K_ref) @ (pix * depth_ref.reshape(-1))
     pts_src = (E_src @ np.linalg.inv(E_ref)) @ np.vstack((pts_ref, np.ones_like(x)))

@@ -90,9 +90,9 @@ class MVSNetScene(Sequence[FusionView]):
 
     def check_files(self) -> None:
         """Raises :class:`MissingFileError` listing every missing file (up to ten)."""
-        missing = []
+        missing: list[Path | None] = []
         for v in self.ids:
-            missing += [p for p in self.paths(v).values() if not p.is_file()]
+            missing += [p for p in self.paths(v).values() if p is not None and not p.is_file()]
             try:
                 find_image(self.folder / "images", f"{v:08d}")
             except MissingFileError as exc:
