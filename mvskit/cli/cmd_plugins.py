@@ -47,23 +47,31 @@ def plugins(args: argparse.Namespace) -> int:
     return 1 if reg.failed_plugins else 0
 
 
+def _defaults(schema: dict) -> dict:
+    """Setting name -> default value (``None`` where a setting has no default)."""
+    props = schema.get("properties", {})
+    return {k: v.get("default") for k, v in props.items() if k != "type"}
+
+
 def components(args: argparse.Namespace) -> int:
     reg = get_registry()
     entries = reg.components(args.kind)
     if args.json or args.schema:
-        print_json(
-            [
-                {
-                    "name": e.name,
-                    "kind": e.kind.value,
-                    "distribution": e.plugin.distribution,
-                    "version": e.plugin.version,
-                    "summary": e.summary,
-                    "schema": e.schema(),
-                }
-                for e in entries
-            ]
-        )
+        rows = []
+        for e in entries:
+            schema = e.schema()
+            row = {
+                "name": e.name,
+                "kind": e.kind.value,
+                "distribution": e.plugin.distribution,
+                "version": e.plugin.version,
+                "summary": e.summary,
+                "settings": _defaults(schema),
+            }
+            if args.schema:
+                row["schema"] = schema
+            rows.append(row)
+        print_json(rows)
         return 0
     print_table(
         [
@@ -75,10 +83,7 @@ def components(args: argparse.Namespace) -> int:
     if entries:
         print()
         for e in entries:
-            props = e.schema().get("properties", {})
-            settings = ", ".join(
-                f"{k}={json.dumps(v.get('default'))}" for k, v in props.items() if k != "type"
-            )
+            settings = ", ".join(f"{k}={json.dumps(v)}" for k, v in _defaults(e.schema()).items())
             print(f"{e.name}: {settings or '(no settings)'}")
     return 0
 
@@ -93,5 +98,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "list registered components with their distribution and config schema",
     )
     c.add_argument("--kind", choices=[k.value for k in ComponentKind], help="only this kind")
-    c.add_argument("--json", action="store_true", help="machine-readable output")
-    c.add_argument("--schema", action="store_true", help="include full JSON schemas (JSON)")
+    c.add_argument(
+        "--json", action="store_true", help="machine-readable output (settings with defaults)"
+    )
+    c.add_argument(
+        "--schema", action="store_true", help="JSON output including each full config JSON schema"
+    )

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -38,6 +40,13 @@ def run_command(args: argparse.Namespace) -> int:
     except USER_ERRORS as exc:
         print(f"mvskit {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # the reader went away (``mvskit components --json | head``): stop quietly, and keep
+        # the interpreter from reporting the same error again when it flushes stdout at exit
+        with contextlib.suppress(OSError, ValueError):
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        return 141
 
 
 def add_command(

@@ -44,13 +44,31 @@ def test_plugins_lists_distributions_and_versions() -> None:
     assert {p["distribution"] for p in data} >= {"mvskit", "mvskit-icg", "mvskit-baselines"}
 
 
+def test_closed_pipe_ends_output_quietly() -> None:
+    """``mvskit components --schema | head -1``: no traceback when the reader leaves."""
+    proc = subprocess.Popen(
+        [MVSKIT, "components", "--schema"], stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # before the child has imported torch, so its first write fails
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141
+    assert "Traceback" not in err and "BrokenPipe" not in err, err
+
+
 def test_components_by_kind_with_schema() -> None:
     out = run("components", "--kind", "cost_aggregator").stdout
     assert "icg.cva" in out and "mvskit-icg" in out and "mvskit.reg2d" not in out
     data = json.loads(run("components", "--json").stdout)
     cva = next(c for c in data if c["name"] == "icg.cva")
     assert cva["distribution"] == "mvskit-icg"
+    assert "share_branches" in cva["settings"] and "schema" not in cva
+    full = json.loads(run("components", "--kind", "cost_aggregator", "--schema").stdout)
+    cva = next(c for c in full if c["name"] == "icg.cva")
     assert "share_branches" in cva["schema"]["properties"]
+    assert cva["settings"]["share_branches"] == cva["schema"]["properties"]["share_branches"].get(
+        "default"
+    )
 
 
 def test_config_show_resolves_overrides(tmp_path: Path) -> None:

@@ -52,8 +52,11 @@ def _code_blocks(page: str, lang: str) -> list[str]:
 
 def test_plugin_example_registers_and_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """The plugin of docs/plugins.md, written out file by file, registers and assembles."""
-    blocks = {b.splitlines()[0].strip("# ").strip(): b for b in _code_blocks("plugins.md", "python")
-              if b.startswith("# myplugin/")}
+    blocks = {
+        b.splitlines()[0].strip("# ").strip(): b
+        for b in _code_blocks("plugins.md", "python")
+        if b.startswith("# myplugin/")
+    }
     assert {"myplugin/attention.py", "myplugin/plugin.py"} <= set(blocks)
     pkg = tmp_path / "myplugin"
     (pkg / "presets").mkdir(parents=True)
@@ -68,8 +71,13 @@ def test_plugin_example_registers_and_runs(tmp_path: Path, monkeypatch: pytest.M
     reg.add_plugin(plugin, "myplugin", distribution="mvskit-myplugin")
     entry = reg.get("cost_aggregator", "myplugin.sharp")
     assert entry.plugin.distribution == "mvskit-myplugin"
-    net = mvskit.build_network({"base": "icg_mvsnet", "model": {"aggregator": {
-        "type": "myplugin.sharp", "groups": [8, 8, 4, 4]}}}, registry=reg).eval()
+    net = mvskit.build_network(
+        {
+            "base": "icg_mvsnet",
+            "model": {"aggregator": {"type": "myplugin.sharp", "groups": [8, 8, 4, 4]}},
+        },
+        registry=reg,
+    ).eval()
     with torch.inference_mode():
         out = net(tiny_batch(batch_size=1))
     assert torch.isfinite(out.depth).all()
