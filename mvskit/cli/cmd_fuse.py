@@ -59,11 +59,15 @@ def fuse(args: argparse.Namespace) -> int:
                     f"{out / (scene.name + '.ply')}; fuse them into different --out folders"
                 )
             seen[scene.name] = scene_dir
+    # and a fuser whose settings depend on the scene (scene: auto) knows each one
+    fusers = [fuser.for_scene(scene.name) for scene in loaded]
     reports = []
-    for scene_dir, scene in zip(scenes, loaded):
+    for scene_dir, scene, scene_fuser in zip(scenes, loaded, fusers):
         target = out / f"{scene.name}.ply" if to_folder else out
         masks = scene_dir / "mask" if args.masks else None
-        report = fuse_to_ply(fuser, scene, target, progress=not args.no_progress, masks_dir=masks)
+        report = fuse_to_ply(
+            scene_fuser, scene, target, progress=not args.no_progress, masks_dir=masks
+        )
         reports.append((scene.name, report))
         print(
             f"{scene.name}: {report.points} points from {report.views} views in "
@@ -94,7 +98,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Read SCENE/{depth_est,confidence}/%%08d.pfm, cams/%%08d_cam.txt, "
         "images/%%08d.jpg and pair.txt (what `mvskit infer` writes) and fuse every "
         "reference view with a registered fuser into a binary PLY, written atomically. "
-        "Fusers: mvskit.dynamic_dtu (default), mvskit.dynamic_tnt (--set scene=Horse), "
+        "Fusers: mvskit.dynamic_dtu (default), mvskit.dynamic_tnt (--set scene=Horse, or "
+        "scene=auto for the scene of each folder's name), "
         "mvskit.pcd; see docs/fusion.md.",
     )
     p.add_argument("scene", nargs="+", metavar="SCENE", help="scene folder(s)")

@@ -83,6 +83,8 @@ def reconstruct(args: argparse.Namespace) -> int:
     dataset = build_dataset(args.kind, args.data, **dataset_options(args))
     if len(dataset) == 0:
         raise CLIError(f"{args.data}: the dataset has no samples ({dataset!r})")
+    for scan in getattr(dataset, "scans", ()):
+        fuser.for_scene(scan)  # a scene-dependent fuser refuses unknown scenes before inference
     out = Path(args.out)
     print(f"dataset: {dataset!r}")
     loader = DataLoader(dataset, batch_size=1, num_workers=args.num_workers, collate_fn=collate)

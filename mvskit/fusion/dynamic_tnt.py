@@ -7,9 +7,13 @@ from typing import Any, Literal
 from pydantic import Field, SerializerFunctionWrapHandler, model_serializer, model_validator
 from torch import Tensor
 
+from mvskit.fusion.consistency import ConsistencyLevels
 from mvskit.fusion.dynamic import DynamicFuser, DynamicSettings
-from mvskit.fusion.tnt_scenes import scene_settings
+from mvskit.fusion.tnt_scenes import SCENES, match_scene, scene_settings
 from mvskit.interfaces.fuser import FusionView
+
+#: ``scene`` value that takes the scene from each fused folder's name
+AUTO = "auto"
 
 
 class DynamicTnTFuser(DynamicFuser):
@@ -17,14 +21,19 @@ class DynamicTnTFuser(DynamicFuser):
 
     Levels ``start..10`` with ``i * dist_base`` pixels and ``i * rel_diff_base`` relative
     depth; no high-confidence override. ``scene`` selects the official per-scene values
-    (intermediate and advanced sets); settings given next to it override them. Without a
-    scene, ``conf`` must be given and the other levels default to D2HC-RMVSNet's 2..10,
-    1/4 px and 1/1300.
+    (intermediate and advanced sets); settings given next to it override them.
+    ``scene: auto`` takes the scene from the name of each scene folder fused (matched
+    case-insensitively; see :meth:`for_scene`). Without a scene, ``conf`` must be given and
+    the other levels default to D2HC-RMVSNet's 2..10, 1/4 px and 1/1300.
     """
 
     class Config(DynamicSettings):
         type: Literal["mvskit.dynamic_tnt"] = "mvskit.dynamic_tnt"
-        scene: str | None = Field(None, description="official per-scene preset, e.g. Horse")
+        scene: str | None = Field(
+            None,
+            description="official per-scene preset, e.g. Horse; auto: from each scene "
+            "folder's name",
+        )
         confidence: Literal["auto", "given", "stage_product", "last_stage"] = Field(
             "auto",
             description="what is thresholded: the product of the stage confidences "
@@ -38,6 +47,8 @@ class DynamicTnTFuser(DynamicFuser):
             if not isinstance(data, dict):
                 return data
             scene = data.get("scene")
+            if scene == AUTO:
+                return data
             if scene is not None:
                 return {**scene_settings(scene), **data}
             if "conf" not in data:
@@ -54,6 +65,9 @@ class DynamicTnTFuser(DynamicFuser):
             # a dump names the scene and only the settings that differ from its preset, so
             # that loading it, or loading it with another scene, takes that scene's values
             data = handler(self)
+            if self.scene == AUTO:
+                # only what was given next to auto: the rest comes from each scene's preset
+                return {k: v for k, v in data.items() if k in self.model_fields_set or k == "type"}
             if self.scene is not None:
                 for key, value in scene_settings(self.scene).items():
                     if key in data and data[key] == value:
@@ -62,6 +76,30 @@ class DynamicTnTFuser(DynamicFuser):
 
     config: Config
     schedule = "linear"
+
+    def for_scene(self, name: str) -> DynamicTnTFuser:
+        """With ``scene: auto``, a fuser with the official settings of the scene ``name``
+        (settings given next to ``auto`` still override them); otherwise this fuser."""
+        if self.config.scene != AUTO:
+            return self
+        scene = match_scene(name)
+        if scene is None:
+            raise ValueError(
+                f"mvskit.dynamic_tnt with scene: auto: scene folder {name!r} is not a Tanks "
+                f"and Temples scene (known: {', '.join(SCENES)}); name the scene "
+                f"(scene=Horse) or give conf, start_level, dist_base and rel_diff_base"
+            )
+        given = self.config.model_dump(include=self.config.model_fields_set)
+        config = type(self.config).model_validate({**given, "scene": scene})
+        return type(self)(config, device=self.device)
+
+    def levels(self, num_sources: int) -> ConsistencyLevels:
+        if self.config.scene == AUTO:
+            raise ValueError(
+                "mvskit.dynamic_tnt with scene: auto has no settings until it knows the "
+                "scene: call for_scene(name) first (fuse_to_ply and the CLI do)"
+            )
+        return super().levels(num_sources)
 
     def confidence(self, view: FusionView, where: str) -> Tensor:
         mode = self.config.confidence

@@ -63,16 +63,23 @@ def fuse_to_ply(
     refs: Sequence[int] | None = None,
     progress: bool = True,
     masks_dir: str | os.PathLike[str] | None = None,
+    scene: str | None = None,
 ) -> FusionReport:
     """Fuses ``views`` with ``fuser`` into the PLY file ``out``.
 
     Args:
         refs: the reference views to fuse (default: every view with sources, in order).
+        scene: the scene's name, for fusers whose settings depend on it (see
+            :meth:`~mvskit.interfaces.fuser.Fuser.for_scene`); default: ``views.name``
+            where ``views`` has one (an :class:`~mvskit.fusion.scene.MVSNetScene` does).
         progress: show a progress bar.
         masks_dir: also write each view's ``<name>_photo.png``, ``<name>_geo.png`` and
             ``<name>_final.png`` masks there (as the official scripts do).
     """
     start = time.perf_counter()
+    scene = scene if scene is not None else getattr(views, "name", None)
+    if scene is not None:
+        fuser = fuser.for_scene(scene)
     voxel = getattr(fuser.config, "voxel_size", None)
     grid = VoxelGrid(voxel) if voxel else None
     per_view: list[dict[str, Any]] = []

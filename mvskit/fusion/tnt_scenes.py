@@ -34,6 +34,12 @@ ADVANCED: dict[str, tuple[int, float, float, float, str]] = {
 SCENES: dict[str, tuple[int, float, float, float, str]] = {**INTERMEDIATE, **ADVANCED}
 
 
+def match_scene(name: str) -> str | None:
+    """The official scene a folder name stands for (case-insensitive), or None."""
+    by_lower = {s.lower(): s for s in SCENES}
+    return by_lower.get(name.strip().lower())
+
+
 def scene_settings(scene: str) -> dict[str, Any]:
     """The fuser settings of a scene, as config keys."""
     if scene not in SCENES:

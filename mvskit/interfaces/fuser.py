@@ -147,6 +147,14 @@ class Fuser(Component, ABC):
         self.device = torch.device(device)
         return self
 
+    def for_scene(self, name: str) -> Fuser:
+        """The fuser to use on the scene called ``name`` (a scene folder's name).
+
+        This fuser itself, unless its settings depend on the scene (the Tanks and Temples
+        fuser with ``scene: auto`` answers a copy with that scene's official values).
+        """
+        return self
+
     @abstractmethod
     def fuse_reference(self, views: Sequence[FusionView], ref: int) -> ViewFusion:
         """Fuses reference view ``views[ref]`` against its ``sources``."""

@@ -148,3 +148,26 @@ def test_scene_loader_checks_files(folder: Path, tmp_path: Path) -> None:
     (copy / "cams" / "00000001_cam.txt").unlink()
     with pytest.raises(MissingFileError, match="00000001_cam.txt"):
         MVSNetScene(copy)
+
+
+def test_fuse_auto_scene_checks_every_folder_name_first(folder: Path, tmp_path: Path) -> None:
+    """With ``scene=auto`` a folder that is no Tanks and Temples scene stops the command
+    before any scene is fused; named folders fuse with their own presets."""
+    horse = tmp_path / "Horse"
+    family = tmp_path / "family"
+    shutil.copytree(folder, horse)
+    shutil.copytree(folder, family)
+    out = tmp_path / "plys"
+    common = ["--fuser", "mvskit.dynamic_tnt", "--set", "scene=auto", "--no-progress"]
+    res = run_cli("fuse", str(horse), str(folder), "--out", str(out), *common)
+    assert res.returncode == 2 and "'scan7' is not a Tanks and Temples scene" in res.stderr
+    assert not out.exists() or not any(out.iterdir())
+    report = tmp_path / "report.json"
+    res = run_cli(
+        "fuse", str(horse), str(family), "--out", str(out), *common, "--json", str(report)
+    )
+    assert res.returncode == 0, res.stderr
+    scenes = {s["scene"]: s for s in json.loads(report.read_text())["scenes"]}
+    assert scenes["Horse"]["fuser"]["scene"] == "Horse"
+    assert scenes["family"]["fuser"]["scene"] == "Family"
+    assert (out / "Horse.ply").is_file() and (out / "family.ply").is_file()

@@ -3,15 +3,20 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
 from mvskit.config import ConfigError, config_from_dict, dump_config
 from mvskit.fusion import DynamicDTUFuser, DynamicTnTFuser, PcdFuser, voxel_downsample
 from mvskit.fusion.build import build_fuser
-from mvskit.fusion.synthetic import SyntheticScene
+from mvskit.fusion.run import fuse_to_ply
+from mvskit.fusion.scene import MVSNetScene
+from mvskit.fusion.synthetic import SyntheticScene, write_mvsnet_scene
 from mvskit.interfaces import ComponentKind
+from mvskit.io.ply import read_ply
 from mvskit.registry import Registry
 
 
@@ -148,3 +153,27 @@ def test_a_dumped_tnt_config_takes_the_values_of_a_new_scene() -> None:
     assert family.conf == 0.3
     lighthouse = build_fuser(dumped, ["scene=Lighthouse"]).config
     assert lighthouse.confidence == "last_stage" and lighthouse.start_level == 3
+
+
+def test_auto_scene_takes_each_folder_names_preset(scene: SyntheticScene, tmp_path: Path) -> None:
+    """``scene: auto`` fuses a folder called ``horse`` with Horse's values (given settings
+    still win), gives the same cloud as naming the scene, and refuses an unknown name."""
+    auto = build_fuser("mvskit.dynamic_tnt", ["scene=auto", "end_level=9", "threads=1"])
+    dumped = auto.config.model_dump(mode="json")
+    assert dumped == {"type": "mvskit.dynamic_tnt", "scene": "auto", "end_level": 9, "threads": 1}
+    assert DynamicTnTFuser.Config.model_validate(dumped) == auto.config
+    horse = auto.for_scene("horse").config
+    assert (horse.scene, horse.conf, horse.dist_base, horse.end_level) == ("Horse", 0.2, 0.5, 9)
+    assert auto.for_scene("Lighthouse").config.confidence == "last_stage"
+    named = build_fuser("mvskit.dynamic_tnt", ["scene=Horse", "end_level=9", "threads=1"])
+    assert named.for_scene("anything") is named
+
+    folder = write_mvsnet_scene(scene, tmp_path / "Horse")
+    a = fuse_to_ply(auto, MVSNetScene(folder), tmp_path / "auto.ply", progress=False)
+    b = fuse_to_ply(named, MVSNetScene(folder), tmp_path / "named.ply", progress=False)
+    assert a.points == b.points > 0 and a.fuser == b.fuser
+    assert np.array_equal(read_ply(a.ply).xyz, read_ply(b.ply).xyz)
+    with pytest.raises(ValueError, match=r"scene folder 'scan1' is not a Tanks"):
+        auto.for_scene("scan1")
+    with pytest.raises(ValueError, match="for_scene"):
+        auto.fuse(MVSNetScene(folder))  # no name to go by
