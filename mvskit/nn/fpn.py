@@ -68,6 +68,12 @@ class FPN4(nn.Module):
         self.strides = [8, 4, 2, 1]
 
     def forward(self, images: Tensor) -> list[Tensor]:
+        # in eval mode the convolutions run in channels-last memory order (oneDNN's faster
+        # layout on CPU, about 1.4x here) and the outputs are handed on in the default order;
+        # training keeps the default order, whose BatchNorm statistics follow the official
+        # summation order
+        if not self.training:
+            images = images.contiguous(memory_format=torch.channels_last)
         c0 = self.conv0(images)
         c1 = self.conv1(c0)
         c2 = self.conv2(c1)
@@ -89,4 +95,4 @@ class FPN4(nn.Module):
             else:
                 top.add_(lateral(inner(skip)))
             outs.append(out(top))
-        return outs
+        return [o.contiguous() for o in outs] if not self.training else outs

@@ -12,6 +12,7 @@ BatchNorm over the plane-major layout is :class:`torch.nn.BatchNorm2d`, whose st
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any, cast
 
 import torch
@@ -23,7 +24,8 @@ def to_plane_major(volume: Tensor) -> Tensor:
     """:math:`(B, C, D, h, w)` -> :math:`(B D, C, h, w)`, in channels-last memory order
     (on CPU, oneDNN's convolutions run about twice as fast on it at these widths)."""
     B, C, D, H, W = volume.shape
-    planes = volume.permute(0, 2, 3, 4, 1).reshape(B * D, H, W, C)
+    # (contiguous: with B = 1 the reshape is a view that keeps the volume's own strides)
+    planes = volume.permute(0, 2, 3, 4, 1).reshape(B * D, H, W, C).contiguous()
     return planes.permute(0, 3, 1, 2)
 
 
@@ -31,6 +33,29 @@ def from_plane_major(planes: Tensor, depth: int) -> Tensor:
     """:math:`(B D, C, h, w)` -> :math:`(B, C, D, h, w)`."""
     BD, C, H, W = planes.shape
     return planes.reshape(BD // depth, depth, C, H, W).permute(0, 2, 1, 3, 4)
+
+
+def cat_channels(parts: Sequence[Tensor]) -> Tensor:
+    """``torch.cat(parts, dim=1)`` of :math:`(N, C_i, h, w)` maps, in channels-last memory
+    order when any part with more than one channel is (``torch.cat`` falls back to the
+    default order when a one-channel map, whose order is ambiguous, joins in)."""
+    if len(parts) == 1:
+        return parts[0]
+    wide = [p for p in parts if p.shape[1] > 1]
+    if not any(p.is_contiguous(memory_format=torch.channels_last) for p in wide):
+        return torch.cat(list(parts), dim=1)
+    N, _, H, W = parts[0].shape
+    out = torch.empty(
+        (N, sum(p.shape[1] for p in parts), H, W),
+        dtype=parts[0].dtype,
+        device=parts[0].device,
+        memory_format=torch.channels_last,
+    )
+    start = 0
+    for p in parts:
+        out[:, start : start + p.shape[1]] = p
+        start += p.shape[1]
+    return out
 
 
 class ConvBnReLU2d(nn.Module):
@@ -253,6 +278,7 @@ __all__ = [
     "PlaneConv3d",
     "PlaneConvBnReLU3d",
     "PlaneDeconvBnReLU3d",
+    "cat_channels",
     "fold_batchnorm",
     "from_plane_major",
     "grouped_mean",

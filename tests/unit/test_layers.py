@@ -10,6 +10,7 @@ from mvskit.nn import (
     PlaneConv3d,
     PlaneConvBnReLU3d,
     PlaneDeconvBnReLU3d,
+    cat_channels,
     from_plane_major,
     to_plane_major,
 )
@@ -82,3 +83,25 @@ def test_deconv_bn_relu_equals_conv_transpose3d(train: bool) -> None:
     )
     got = from_plane_major(block(to_plane_major(x)), D)
     torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("batch", [1, 2])
+def test_plane_major_layout_is_channels_last(batch: int) -> None:
+    """Also for one volume, where the reshape alone would keep the volume's strides."""
+    x = torch.randn(batch, C, D, H, W)
+    planes = to_plane_major(x)
+    assert planes.is_contiguous(memory_format=torch.channels_last)
+    assert torch.equal(from_plane_major(planes, D), x)
+
+
+def test_cat_channels_keeps_channels_last_with_one_channel_maps() -> None:
+    wide = torch.randn(3, 5, 4, 6).contiguous(memory_format=torch.channels_last)
+    geo = torch.randn(3, 1, 4, 6)
+    for parts in ((wide, geo), (geo, wide), (geo, wide, geo)):
+        got = cat_channels(parts)
+        assert torch.equal(got, torch.cat(parts, dim=1))
+        assert got.is_contiguous(memory_format=torch.channels_last)
+    plain = torch.randn(3, 5, 4, 6)
+    got = cat_channels((plain, geo))
+    assert torch.equal(got, torch.cat((plain, geo), dim=1)) and got.is_contiguous()
+    assert cat_channels((plain,)) is plain

@@ -16,16 +16,14 @@ conv. Convolutions have no bias.
 
 from __future__ import annotations
 
-import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from mvskit.nn import PlaneConv3d, fold_batchnorm
+from mvskit.nn import PlaneConv3d, cat_channels, fold_batchnorm
 
 
 def _cat(first: Tensor | None, second: Tensor | None) -> Tensor:
-    parts = [t for t in (first, second) if t is not None]
-    return parts[0] if len(parts) == 1 else torch.cat(parts, dim=1)
+    return cat_channels([t for t in (first, second) if t is not None])
 
 
 class GeoBlock2d(nn.Module):
