@@ -1,0 +1,113 @@
+"""MVSTER and GeoMVSNet forward: mvskit's networks against the same weights run in the
+official implementations' op structure (see ``baselines_reference.py``), side by side, each
+in a fresh process.
+
+    .venv/bin/python benchmarks/bench_baselines_forward.py --size 512x640 --views 5 --threads 1 2
+
+Prints per config and thread count the time (warm-up, then median of repeats; wall and
+process CPU), peak RSS, parameters and the ratios mvskit / reference-structure.
+``--check`` first verifies on a small input that both choose the same depths, with batch
+norms calibrated on that input (:func:`~benchmarks.baselines_reference.calibrate`) so that
+the probability volumes are decisive.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from benchmarks.baselines_reference import (  # noqa: E402
+    CONFIGS,
+    build_mvskit,
+    build_reference,
+    calibrate,
+)
+from mvskit.bench import bench_batch, format_results, run_isolated  # noqa: E402
+
+#: Least fraction of pixels with the same depth at stages after the first (the first must
+#: agree everywhere): a later stage may flip a few near-tie pixels, whose windows then
+#: differ in the stages after it.
+MIN_EQUAL = 0.995
+
+
+def compare(size: tuple[int, int], views: int, config: str) -> list[tuple[float, float]]:
+    """Per stage, the fraction of pixels where both structures choose the same depth and
+    the largest probability difference."""
+    batch = bench_batch(size, views)
+    ours, ref = build_mvskit(config), build_reference(config)
+    calibrate(ours, batch)
+    ref.net.load_state_dict(ours.state_dict())
+    with torch.inference_mode():
+        a, b = ours(batch), ref(batch)
+    return [
+        ((x.depth == y.depth).float().mean().item(), (x.prob - y.prob).abs().max().item())
+        for x, y in zip(a.stages, b, strict=True)
+    ]
+
+
+def check(size: tuple[int, int], views: int, config: str) -> bool:
+    """Whether both structures choose the same depths (stage 1 everywhere, later stages on
+    at least :data:`MIN_EQUAL` of the pixels)."""
+    ok = True
+    for s, (same, err) in enumerate(compare(size, views, config)):
+        print(
+            f"check {config} stage {s + 1}: depth equal on {same:.2%} of pixels, "
+            f"max prob diff {err:.2e}"
+        )
+        ok = ok and same >= (1.0 if s == 0 else MIN_EQUAL)
+    return ok
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--config", nargs="+", choices=CONFIGS, default=list(CONFIGS))
+    parser.add_argument("--size", default="512x640")
+    parser.add_argument("--views", type=int, default=5)
+    parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--check", action="store_true")
+    args = parser.parse_args()
+    h, w = (int(v) for v in args.size.split("x"))
+    if args.check:
+        failed = [c for c in args.config if not check((128, 192), args.views, c)]
+        if failed:
+            print(
+                f"check failed ({', '.join(failed)}): the two structures choose different depths",
+                file=sys.stderr,
+            )
+            return 1
+    for config in args.config:
+        for threads in args.threads:
+            results = []
+            for label, builder in (
+                ("reference-structure", "benchmarks.baselines_reference:build_reference"),
+                ("mvskit", "benchmarks.baselines_reference:build_mvskit"),
+            ):
+                results.append(
+                    run_isolated(
+                        {
+                            "label": label,
+                            "threads": threads,
+                            "size": (h, w),
+                            "views": args.views,
+                            "batch": 1,
+                            "warmup": 1,
+                            "repeats": args.repeats,
+                            "builder": builder,
+                            "builder_args": {"config": config},
+                        }
+                    )
+                )
+            print(f"\n{config} forward, {h}x{w}, V={args.views}, {threads} thread(s)")
+            print(format_results(results, baseline=0), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
