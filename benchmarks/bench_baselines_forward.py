@@ -28,7 +28,8 @@ from benchmarks.baselines_reference import (  # noqa: E402
     build_reference,
     calibrate,
 )
-from mvskit.bench import bench_batch, format_results, run_isolated  # noqa: E402
+from benchmarks.side_by_side import run_pair  # noqa: E402
+from mvskit.bench import bench_batch  # noqa: E402
 
 #: Least fraction of pixels with the same depth at stages after the first (the first must
 #: agree everywhere): a later stage may flip a few near-tie pixels, whose windows then
@@ -84,28 +85,9 @@ def main() -> int:
             return 1
     for config in args.config:
         for threads in args.threads:
-            results = []
-            for label, builder in (
-                ("reference-structure", "benchmarks.baselines_reference:build_reference"),
-                ("mvskit", "benchmarks.baselines_reference:build_mvskit"),
-            ):
-                results.append(
-                    run_isolated(
-                        {
-                            "label": label,
-                            "threads": threads,
-                            "size": (h, w),
-                            "views": args.views,
-                            "batch": 1,
-                            "warmup": 1,
-                            "repeats": args.repeats,
-                            "builder": builder,
-                            "builder_args": {"config": config},
-                        }
-                    )
-                )
-            print(f"\n{config} forward, {h}x{w}, V={args.views}, {threads} thread(s)")
-            print(format_results(results, baseline=0), flush=True)
+            run_pair(
+                "benchmarks.baselines_reference", config, (h, w), args.views, threads, args.repeats
+            )
     return 0
 
 

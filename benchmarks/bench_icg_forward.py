@@ -20,7 +20,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.icg_reference import build_mvskit, build_reference  # noqa: E402
-from mvskit.bench import bench_batch, format_results, run_isolated  # noqa: E402
+from benchmarks.side_by_side import run_pair  # noqa: E402
+from mvskit.bench import bench_batch  # noqa: E402
 
 
 def check(size: tuple[int, int], views: int, config: str) -> bool:
@@ -53,28 +54,7 @@ def main() -> int:
         print("check failed: the two structures choose different depths", file=sys.stderr)
         return 1
     for threads in args.threads:
-        results = []
-        for label, builder in (
-            ("reference-structure", "benchmarks.icg_reference:build_reference"),
-            ("mvskit", "benchmarks.icg_reference:build_mvskit"),
-        ):
-            results.append(
-                run_isolated(
-                    {
-                        "label": label,
-                        "threads": threads,
-                        "size": (h, w),
-                        "views": args.views,
-                        "batch": 1,
-                        "warmup": 1,
-                        "repeats": args.repeats,
-                        "builder": builder,
-                        "builder_args": {"config": args.config},
-                    }
-                )
-            )
-        print(f"\n{args.config} forward, {h}x{w}, V={args.views}, {threads} thread(s)")
-        print(format_results(results, baseline=0))
+        run_pair("benchmarks.icg_reference", args.config, (h, w), args.views, threads, args.repeats)
     return 0
 
 

@@ -1,0 +1,36 @@
+"""Measuring mvskit's network and a reference structure with the same weights, each in a
+fresh process, and printing the two side by side (ratios mvskit / reference-structure)."""
+
+from __future__ import annotations
+
+from mvskit.bench import BenchResult, format_results, run_isolated
+
+
+def run_pair(
+    module: str, config: str, size: tuple[int, int], views: int, threads: int, repeats: int
+) -> list[BenchResult]:
+    """Benchmarks ``module:build_reference`` then ``module:build_mvskit`` (``config``) and
+    prints their table; returns both results."""
+    results = [
+        run_isolated(
+            {
+                "label": label,
+                "threads": threads,
+                "size": size,
+                "views": views,
+                "batch": 1,
+                "warmup": 1,
+                "repeats": repeats,
+                "builder": f"{module}:{builder}",
+                "builder_args": {"config": config},
+            }
+        )
+        for label, builder in (
+            ("reference-structure", "build_reference"),
+            ("mvskit", "build_mvskit"),
+        )
+    ]
+    h, w = size
+    print(f"\n{config} forward, {h}x{w}, V={views}, {threads} thread(s)")
+    print(format_results(results, baseline=0), flush=True)
+    return results
