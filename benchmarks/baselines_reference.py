@@ -43,8 +43,8 @@ from benchmarks.icg_reference import (
 )
 from mvskit.geometry.camera import projection_matrix, scale_intrinsics
 from mvskit.geometry.heads import winner_take_all
+from mvskit.kernel.records import MVSBatch, StageOutput
 from mvskit.network import CascadeMVSNet, build_network
-from mvskit.records import MVSBatch, StageOutput
 
 CONFIGS = ("mvster", "geomvsnet")
 

@@ -29,7 +29,7 @@ from benchmarks.baselines_reference import (  # noqa: E402
     calibrate,
 )
 from benchmarks.side_by_side import run_pair  # noqa: E402
-from mvskit.bench import bench_batch  # noqa: E402
+from mvskit.profiling.forward import bench_batch  # noqa: E402
 
 #: Least fraction of pixels with the same depth at stages after the first (the first must
 #: agree everywhere): a later stage may flip a few near-tie pixels, whose windows then

@@ -21,7 +21,7 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks.icg_reference import build_mvskit, build_reference  # noqa: E402
 from benchmarks.side_by_side import run_pair  # noqa: E402
-from mvskit.bench import bench_batch  # noqa: E402
+from mvskit.profiling.forward import bench_batch  # noqa: E402
 
 
 def check(size: tuple[int, int], views: int, config: str) -> bool:

@@ -13,7 +13,7 @@ process with the given thread count:
   size (``ru_maxrss`` of the finished process); time is per view.
 - ``reference-structure``: one forward pass of the same weights in the official
   implementation's op structure (``benchmarks/icg_reference.py``, ICG configs only);
-- ``mvskit-forward``: one forward pass of mvskit's network (``mvskit.bench``).
+- ``mvskit-forward``: one forward pass of mvskit's network (``mvskit.profiling.forward``).
 
 Prints peak RSS, time and ratios to the reference structure; the core target for
 ICG-MVSNet is a peak at most 0.8x the official one (1.75-1.85 GiB on the reference
@@ -33,7 +33,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from mvskit.bench import run_isolated  # noqa: E402
+from mvskit.profiling.forward import run_isolated  # noqa: E402
 
 OFFICIAL_PEAK_GIB = (1.75, 1.85)
 

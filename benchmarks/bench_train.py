@@ -41,7 +41,7 @@ OFFICIAL_SAMPLES_PER_S = 0.84
 def _batch(size: tuple[int, int], views: int, batch: int):
     import torch
 
-    from mvskit.bench import bench_batch
+    from mvskit.profiling.forward import bench_batch
 
     b = bench_batch(size, views, batch)
     H, W = size

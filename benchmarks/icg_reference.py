@@ -20,8 +20,8 @@ from torch import Tensor, nn
 
 from mvskit.geometry.camera import projection_matrix, scale_intrinsics
 from mvskit.geometry.heads import upsample_confidence, winner_take_all
+from mvskit.kernel.records import MVSBatch, StageOutput
 from mvskit.network import CascadeMVSNet, build_network
-from mvskit.records import MVSBatch, StageOutput
 
 
 def homo_warping(src: Tensor, src_proj: Tensor, ref_proj: Tensor, depth: Tensor) -> Tensor:

@@ -3,7 +3,7 @@ fresh process, and printing the two side by side (ratios mvskit / reference-stru
 
 from __future__ import annotations
 
-from mvskit.bench import BenchResult, format_results, run_isolated
+from mvskit.profiling.forward import BenchResult, format_results, run_isolated
 
 
 def run_pair(

@@ -1,15 +1,13 @@
 """mvskit: a modular plugin framework for learning-based cascade multi-view stereo.
 
 The public API: records (:class:`MVSBatch`, :class:`StageContext`, :class:`StageOutput`,
-:class:`MVSOutput`), the component interfaces (:mod:`mvskit.interfaces`), configs
+:class:`MVSOutput`), the component interfaces (:mod:`mvskit.kernel.interfaces`), configs
 (:func:`load_config`), assembly (:func:`build_network`) and checkpoints
 (:func:`load_network`).
 """
 
-from mvskit.checkpoint import CheckpointError, convert_checkpoint, load_network, save_network
-from mvskit.config import Config, ConfigError, ModelConfig, load_config
-from mvskit.network import AssemblyError, CascadeMVSNet, build_network
-from mvskit.records import (
+from mvskit.kernel.config import Config, ConfigError, ModelConfig, load_config
+from mvskit.kernel.records import (
     CostSpec,
     FeatureInfo,
     MVSBatch,
@@ -18,7 +16,14 @@ from mvskit.records import (
     StageOutput,
     StageSpec,
 )
-from mvskit.registry import get_registry
+from mvskit.kernel.registry import get_registry
+from mvskit.network import AssemblyError, CascadeMVSNet, build_network
+from mvskit.network.checkpoint import (
+    CheckpointError,
+    convert_checkpoint,
+    load_network,
+    save_network,
+)
 
 __version__ = "0.1.0"
 

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from mvskit import components, fusion
-from mvskit.registry import Register, hookimpl
+from mvskit.data.factory import DATASETS
+from mvskit.kernel.registry import Register, hookimpl
 
 
 @hookimpl
@@ -17,3 +18,5 @@ def mvskit_register(register: Register) -> None:
         *fusion.FUSERS,
     ):
         register.component(cls)
+    for dataset in DATASETS:
+        register.dataset(dataset)

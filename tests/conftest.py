@@ -9,7 +9,7 @@ import pytest
 import torch
 from hypothesis import HealthCheck, settings
 
-from mvskit.registry import Registry, use_registry
+from mvskit.kernel.registry import Registry, use_registry
 
 settings.register_profile(
     "ci",

@@ -6,8 +6,8 @@ import argparse
 import json
 from dataclasses import asdict
 
-from mvskit.bench import format_results, run_isolated
 from mvskit.cli.common import CLIError, add_command, add_overrides, size_type
+from mvskit.profiling.forward import format_results, run_isolated
 from mvskit.utils.atomic import atomic_write_text
 
 

@@ -6,8 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from mvskit.catalogue import catalogue_text, write_catalogue
 from mvskit.cli.common import CLIError, add_command
+from mvskit.kernel.registry.catalogue import catalogue_text, write_catalogue
 
 
 def catalogue(args: argparse.Namespace) -> int:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 
 from mvskit.cli.common import add_command, add_overrides, print_table
-from mvskit.config import config_to_yaml, load_config
-from mvskit.registry import get_registry
+from mvskit.kernel.config import config_to_yaml, load_config
+from mvskit.kernel.registry import get_registry
 
 
 def show(args: argparse.Namespace) -> int:

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from mvskit.checkpoint import convert_checkpoint
 from mvskit.cli.common import CLIError, add_command, add_overrides, print_table
-from mvskit.registry import get_registry
+from mvskit.kernel.registry import get_registry
+from mvskit.network.checkpoint import convert_checkpoint
 
 
 def convert(args: argparse.Namespace) -> int:

@@ -18,9 +18,9 @@ def infer(args: argparse.Namespace) -> int:
     import torch
     from torch.utils.data import DataLoader
 
-    from mvskit.checkpoint import load_network
     from mvskit.data import build_dataset, collate
     from mvskit.inference import run_inference
+    from mvskit.network.checkpoint import load_network
     from mvskit.training.distributed import DistInfo, resolve_device
 
     if not Path(args.data).is_dir():

@@ -6,8 +6,8 @@ import argparse
 import json
 
 from mvskit.cli.common import add_command, print_json, print_table
-from mvskit.interfaces.component import ComponentKind
-from mvskit.registry import get_registry
+from mvskit.kernel.interfaces.component import ComponentKind
+from mvskit.kernel.registry import get_registry
 
 
 def plugins(args: argparse.Namespace) -> int:

@@ -57,11 +57,11 @@ def reconstruct(args: argparse.Namespace) -> int:
     import torch
     from torch.utils.data import DataLoader
 
-    from mvskit.checkpoint import load_network
     from mvskit.data import build_dataset, collate
     from mvskit.evaluation.files import evaluate_dtu_file, jsonable
     from mvskit.fusion import MVSNetScene, build_fuser, fuse_to_ply
     from mvskit.inference import run_inference
+    from mvskit.network.checkpoint import load_network
     from mvskit.training.distributed import DistInfo, resolve_device
     from mvskit.utils.atomic import atomic_write_text
 

@@ -14,7 +14,7 @@ from mvskit.cli.common import CLIError, add_command, add_overrides
 
 def _datasets(config, args: argparse.Namespace):
     from mvskit.data import build_dataset
-    from mvskit.training.config import DataConfig
+    from mvskit.kernel.config.jobs import DataConfig
 
     data = config.data or DataConfig()
     kind = args.kind or data.kind
@@ -28,8 +28,8 @@ def _datasets(config, args: argparse.Namespace):
 
 
 def train(args: argparse.Namespace) -> int:
-    from mvskit.config import load_config
     from mvskit.data import collate
+    from mvskit.kernel.config import load_config
     from mvskit.training.run import train as run_training
 
     if not Path(args.data).is_dir():

@@ -12,9 +12,9 @@ from typing import Any
 
 import yaml
 
-from mvskit.checkpoint import CheckpointError
-from mvskit.config import ConfigError
-from mvskit.registry import RegistryError
+from mvskit.kernel.config import ConfigError
+from mvskit.kernel.registry import RegistryError
+from mvskit.network.checkpoint import CheckpointError
 
 
 class CLIError(Exception):

@@ -31,12 +31,12 @@ import numpy as np
 import yaml
 from torch.utils.data import Dataset
 
-from mvskit.bench import run_isolated
-from mvskit.checkpoint import load_network
 from mvskit.compare.data import ComparisonData
-from mvskit.compare.spec import ComparisonSpec, _diff
-from mvskit.config import ConfigError, dump_config
+from mvskit.compare.spec import ComparisonSpec
 from mvskit.data import collate
+from mvskit.kernel.config import ConfigError, config_differences, dump_config
+from mvskit.network.checkpoint import load_network
+from mvskit.profiling.forward import run_isolated
 from mvskit.utils.atomic import atomic_write_text
 
 Log = Callable[[str], None]
@@ -169,9 +169,9 @@ def run_one(
 ) -> RunResult:
     """Trains (unless ``untrained``: the random initialisation of the same seed), tests,
     fuses and scores one variant; the result is stored and reused."""
-    from mvskit.checkpoint import save_network
     from mvskit.inference import run_inference
     from mvskit.network import CascadeMVSNet
+    from mvskit.network.checkpoint import save_network
     from mvskit.training.run import train
     from mvskit.training.state import seed_everything
 
@@ -182,7 +182,7 @@ def run_one(
     resolved = dump_config(config)
     if cached.is_file():
         stored = json.loads(cached.read_text(encoding="utf-8"))
-        changed = _diff(stored.get("config", resolved), resolved)
+        changed = config_differences(stored.get("config", resolved), resolved)
         if changed:
             raise ConfigError(
                 f"{cached} was produced by another config of {label} (it differs in "

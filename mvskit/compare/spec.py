@@ -29,8 +29,8 @@ from typing import Any
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from mvskit.config import Config, ConfigError, dump_config, load_config
-from mvskit.config.choice import _format_validation
+from mvskit.kernel.config import Config, ConfigError, config_differences, dump_config, load_config
+from mvskit.kernel.config.choice import _format_validation
 
 UNCONTROLLED_PREFIXES = ("train.", "data.")
 
@@ -143,13 +143,4 @@ class ComparisonSpec(BaseModel):
         first = next(iter(self.variants))
         a = dump_config(self.variant_config(first, self.seeds[0]))
         b = dump_config(self.variant_config(variant, self.seeds[0]))
-        return _diff(a, b)
-
-
-def _diff(a: Any, b: Any, prefix: str = "") -> list[str]:
-    if isinstance(a, dict) and isinstance(b, dict):
-        out: list[str] = []
-        for key in list(a) + [k for k in b if k not in a]:
-            out += _diff(a.get(key), b.get(key), f"{prefix}{key}.")
-        return out
-    return [] if a == b else [prefix.rstrip(".")]
+        return config_differences(a, b)

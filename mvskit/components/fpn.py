@@ -8,10 +8,10 @@ from typing import Literal
 from pydantic import Field
 from torch import Tensor, nn
 
-from mvskit.config.component import ComponentConfig
-from mvskit.interfaces.feature_extractor import FeatureExtractor
+from mvskit.kernel.interfaces.feature_extractor import FeatureExtractor
+from mvskit.kernel.records import FeatureInfo
+from mvskit.kernel.settings import ComponentConfig
 from mvskit.nn.fpn import FPN4
-from mvskit.records import FeatureInfo
 
 
 class FPN(FeatureExtractor):

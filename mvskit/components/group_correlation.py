@@ -7,10 +7,10 @@ from typing import Literal
 from pydantic import Field
 from torch import Tensor
 
-from mvskit.config.component import ComponentConfig
-from mvskit.interfaces.cost_aggregator import AggregatedCost, CostAggregator
+from mvskit.kernel.interfaces.cost_aggregator import AggregatedCost, CostAggregator
+from mvskit.kernel.records import CostSpec, StageContext, StageSpec
+from mvskit.kernel.settings import ComponentConfig
 from mvskit.nn.correlation import group_correlation, softmax_view_weights, weighted_view_mean
-from mvskit.records import CostSpec, StageContext, StageSpec
 
 
 class GroupCorrelation(CostAggregator):

@@ -7,10 +7,10 @@ from typing import Literal
 from pydantic import Field
 from torch import Tensor
 
-from mvskit.config.component import ComponentConfig
 from mvskit.geometry.hypotheses import inverse_bounds, inverse_refine, inverse_uniform
-from mvskit.interfaces.depth_sampler import DepthSampler
-from mvskit.records import StageContext, StageOutput, StageSpec
+from mvskit.kernel.interfaces.depth_sampler import DepthSampler
+from mvskit.kernel.records import StageContext, StageOutput, StageSpec
+from mvskit.kernel.settings import ComponentConfig
 
 
 class InverseDepthSampler(DepthSampler):

@@ -7,10 +7,10 @@ from typing import Literal
 from pydantic import Field
 from torch import Tensor
 
-from mvskit.config.component import ComponentConfig
-from mvskit.interfaces.regularizer import Regularizer
+from mvskit.kernel.interfaces.regularizer import Regularizer
+from mvskit.kernel.records import StageContext, StageSpec
+from mvskit.kernel.settings import ComponentConfig
 from mvskit.nn.reg2d import Reg2d as Reg2dNet
-from mvskit.records import StageContext, StageSpec
 
 
 class Reg2d(Regularizer):

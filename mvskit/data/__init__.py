@@ -1,4 +1,4 @@
-"""Datasets that read real dataset layouts into :class:`~mvskit.records.MVSBatch`.
+"""Datasets that read real dataset layouts into :class:`~mvskit.kernel.records.MVSBatch`.
 
 - :func:`build_dataset` (``kind, root, **options``) selects an adapter by name:
   ``mvsnet`` (:class:`MVSNetDataset`), ``dtu_train`` (:class:`DTUTrainDataset`),

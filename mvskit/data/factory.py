@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import difflib
-import inspect
 import os
 from pathlib import Path
 from typing import Any
@@ -13,37 +12,36 @@ from mvskit.data.blendedmvs import BlendedMVSDataset
 from mvskit.data.dtu import DTUTestDataset, DTUTrainDataset
 from mvskit.data.mvsnet import MVSNetDataset
 from mvskit.data.tanks import TanksDataset
+from mvskit.kernel.registry import DatasetEntry, get_registry
 
-DATASETS: dict[str, type[MVSDataset]] = {
-    cls.kind: cls
-    for cls in (MVSNetDataset, DTUTrainDataset, DTUTestDataset, BlendedMVSDataset, TanksDataset)
-}
+#: The dataset adapters core ships; core's plugin registers them (``data.kind``), and a
+#: plugin may register more through ``register.dataset``.
+DATASETS: tuple[type[MVSDataset], ...] = (
+    MVSNetDataset,
+    DTUTrainDataset,
+    DTUTestDataset,
+    BlendedMVSDataset,
+    TanksDataset,
+)
 
 
 def dataset_kinds() -> list[str]:
     """The names :func:`build_dataset` accepts."""
-    return list(DATASETS)
+    return list(get_registry().datasets())
 
 
 def dataset_options(kind: str) -> list[str]:
     """The keyword options of a dataset kind."""
-    cls = _lookup(kind)
-    names = []
-    for klass in cls.__mro__:
-        if klass is object or "__init__" not in vars(klass):
-            continue
-        for name, p in inspect.signature(vars(klass)["__init__"]).parameters.items():
-            if p.kind is p.KEYWORD_ONLY and name not in names:
-                names.append(name)
-    return names
+    return _lookup(kind).options()
 
 
-def _lookup(kind: str) -> type[MVSDataset]:
-    if kind in DATASETS:
-        return DATASETS[kind]
-    close = difflib.get_close_matches(kind, DATASETS, n=3)
+def _lookup(kind: str) -> DatasetEntry:
+    datasets = get_registry().datasets()
+    if kind in datasets:
+        return datasets[kind]
+    close = difflib.get_close_matches(kind, datasets, n=3)
     hint = f"; did you mean {', '.join(repr(c) for c in close)}?" if close else ""
-    raise ValueError(f"unknown dataset kind {kind!r} (known: {', '.join(DATASETS)}){hint}")
+    raise ValueError(f"unknown dataset kind {kind!r} (known: {', '.join(datasets)}){hint}")
 
 
 def detect_kind(root: str | os.PathLike[str]) -> str | None:
@@ -78,11 +76,11 @@ def build_dataset(kind: str, root: str | os.PathLike[str], **options: Any) -> MV
         if found is None:
             raise ValueError(
                 f"{root}: cannot tell the dataset layout (known: "
-                f"{', '.join(DATASETS)}); pass the kind explicitly"
+                f"{', '.join(dataset_kinds())}); pass the kind explicitly"
             )
         kind = found
-    cls = _lookup(kind)
-    valid = dataset_options(kind)
+    entry = _lookup(kind)
+    valid = entry.options()
     unknown = [k for k in options if k not in valid]
     if unknown:
         hints = []
@@ -93,4 +91,4 @@ def build_dataset(kind: str, root: str | os.PathLike[str], **options: Any) -> MV
             f"unknown option{'s' if len(unknown) > 1 else ''} "
             f"{', '.join(hints)} for dataset {kind!r}; valid: {', '.join(valid)}"
         )
-    return cls(root, **options)
+    return entry.cls(root, **options)

@@ -1,7 +1,7 @@
 """One multi-view sample, and :func:`collate` that batches samples into an
-:class:`~mvskit.records.MVSBatch`.
+:class:`~mvskit.kernel.records.MVSBatch`.
 
-Conventions are those of :class:`~mvskit.records.MVSBatch` without the batch axis: view 0
+Conventions are those of :class:`~mvskit.kernel.records.MVSBatch` without the batch axis: view 0
 is the reference, ``intrinsics`` belong to the images as they are handed to the network,
 ``cam_from_world`` is world-to-camera with OpenCV axes, depth is z-depth.
 """
@@ -15,8 +15,8 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from mvskit.records import MVSBatch
-from mvskit.shapes import ShapeChecker
+from mvskit.kernel.records import MVSBatch
+from mvskit.utils.shapes import ShapeChecker
 
 
 @dataclass

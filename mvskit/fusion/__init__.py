@@ -20,7 +20,7 @@ from mvskit.fusion.remap import PaddedImages, remap_bilinear
 from mvskit.fusion.run import FusionReport, fuse_to_ply
 from mvskit.fusion.scene import MVSNetScene
 from mvskit.fusion.voxel import VoxelGrid, voxel_downsample
-from mvskit.interfaces.fuser import Fuser, FusionView, PointCloud, ViewFusion
+from mvskit.kernel.interfaces.fuser import Fuser, FusionView, PointCloud, ViewFusion
 
 FUSERS = (DynamicDTUFuser, DynamicTnTFuser, PcdFuser)
 

@@ -17,10 +17,10 @@ import torch
 from pydantic import Field
 from torch import Tensor
 
-from mvskit.config.component import ComponentConfig
 from mvskit.fusion.consistency import ConsistencyLevels, PairCameras, check_consistency
 from mvskit.fusion.remap import PaddedImages
-from mvskit.interfaces.fuser import Fuser, FusionView, PointCloud, ViewFusion
+from mvskit.kernel.interfaces.fuser import Fuser, FusionView, PointCloud, ViewFusion
+from mvskit.kernel.settings import ComponentConfig
 
 
 class FuserSettings(ComponentConfig):

@@ -8,10 +8,10 @@ from typing import Any, cast
 
 import torch
 
-from mvskit.config import ComponentChoice, ConfigError, apply_overrides, read_config_dict
-from mvskit.interfaces.component import ComponentKind
-from mvskit.interfaces.fuser import Fuser
-from mvskit.registry import get_registry
+from mvskit.kernel.config import ComponentChoice, ConfigError, apply_overrides, read_config_dict
+from mvskit.kernel.interfaces.component import ComponentKind
+from mvskit.kernel.interfaces.fuser import Fuser
+from mvskit.kernel.registry import get_registry
 
 
 def build_fuser(

@@ -9,7 +9,7 @@ from pydantic import Field
 from torch import Tensor
 
 from mvskit.fusion.dynamic import DynamicFuser, DynamicSettings
-from mvskit.interfaces.fuser import FusionView
+from mvskit.kernel.interfaces.fuser import FusionView
 
 
 class DynamicDTUFuser(DynamicFuser):

@@ -10,7 +10,7 @@ from torch import Tensor
 from mvskit.fusion.consistency import ConsistencyLevels
 from mvskit.fusion.dynamic import DynamicFuser, DynamicSettings
 from mvskit.fusion.tnt_scenes import SCENES, match_scene, scene_settings
-from mvskit.interfaces.fuser import FusionView
+from mvskit.kernel.interfaces.fuser import FusionView
 
 #: ``scene`` value that takes the scene from each fused folder's name
 AUTO = "auto"

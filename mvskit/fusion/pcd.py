@@ -9,7 +9,7 @@ from torch import Tensor
 
 from mvskit.fusion.base import ConsistencyFuser, FuserSettings
 from mvskit.fusion.consistency import ConsistencyLevels
-from mvskit.interfaces.fuser import FusionView
+from mvskit.kernel.interfaces.fuser import FusionView
 
 
 class PcdFuser(ConsistencyFuser):

@@ -15,9 +15,9 @@ from pathlib import Path
 from typing import Any
 
 from mvskit.fusion.voxel import VoxelGrid
-from mvskit.interfaces.fuser import Fuser, FusionView
 from mvskit.io import write_mask
 from mvskit.io.ply import PlyWriter
+from mvskit.kernel.interfaces.fuser import Fuser, FusionView
 
 
 @dataclass
@@ -70,7 +70,7 @@ def fuse_to_ply(
     Args:
         refs: the reference views to fuse (default: every view with sources, in order).
         scene: the scene's name, for fusers whose settings depend on it (see
-            :meth:`~mvskit.interfaces.fuser.Fuser.for_scene`); default: ``views.name``
+            :meth:`~mvskit.kernel.interfaces.fuser.Fuser.for_scene`); default: ``views.name``
             where ``views`` has one (an :class:`~mvskit.fusion.scene.MVSNetScene` does).
         progress: show a progress bar.
         masks_dir: also write each view's ``<name>_photo.png``, ``<name>_geo.png`` and

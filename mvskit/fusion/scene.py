@@ -24,7 +24,6 @@ from typing import overload
 import numpy as np
 import torch
 
-from mvskit.interfaces.fuser import FusionView
 from mvskit.io import (
     DataError,
     MissingFileError,
@@ -34,6 +33,7 @@ from mvskit.io import (
     read_pair,
     read_pfm,
 )
+from mvskit.kernel.interfaces.fuser import FusionView
 
 
 class MVSNetScene(Sequence[FusionView]):

@@ -16,7 +16,7 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
-from mvskit.interfaces.fuser import FusionView
+from mvskit.kernel.interfaces.fuser import FusionView
 
 SPHERE_RADIUS = 70.0
 PLANE_Z = -200.0  # the plane z = PLANE_Z (world), facing the cameras

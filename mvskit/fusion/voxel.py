@@ -12,7 +12,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from mvskit.interfaces.fuser import PointCloud
+from mvskit.kernel.interfaces.fuser import PointCloud
 
 _BITS = 21
 _OFFSET = 1 << (_BITS - 1)

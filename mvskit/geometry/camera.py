@@ -14,7 +14,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from mvskit.shapes import check_shape
+from mvskit.utils.shapes import check_shape
 
 
 def scale_intrinsics(

@@ -3,7 +3,7 @@
 For a reference pixel ``(x, y)`` (integer = pixel centre) and a hypothesis depth ``z``, the
 source pixel is ``p = R (x, y, 1)^T z + t`` divided by its third component, with
 ``[R | t]`` the top of ``proj_src_from_ref`` (see
-:attr:`mvskit.records.StageContext.proj_src_from_ref`). Exact zeros of the third component
+:attr:`mvskit.kernel.records.StageContext.proj_src_from_ref`). Exact zeros of the third component
 are replaced by ``1e-9``; points behind the source are not masked (the official cascade
 implementations behave the same way). Coordinates are normalised with the
 ``align_corners=True`` convention, ``u_n = u / ((W - 1) / 2) - 1``, and ``grid_sample`` is
@@ -17,7 +17,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from mvskit.geometry.camera import pixel_grid
-from mvskit.shapes import ShapeChecker
+from mvskit.utils.shapes import ShapeChecker
 
 
 def source_pixels(proj_src_from_ref: Tensor, hypotheses: Tensor) -> Tensor:

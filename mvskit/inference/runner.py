@@ -29,10 +29,10 @@ from mvskit.evaluation import DEFAULT_THRESHOLDS, DepthMetricsMeter
 from mvskit.geometry.camera import scale_intrinsics
 from mvskit.inference.writer import MVSNetWriter, ViewResult, image_for_output
 from mvskit.io import ViewPair
+from mvskit.kernel.records import MVSBatch, MVSOutput
+from mvskit.losses.targets import stage_stride
 from mvskit.network import CascadeMVSNet
-from mvskit.records import MVSBatch, MVSOutput
 from mvskit.training.batching import prepare_batch
-from mvskit.training.targets import stage_stride
 
 
 @dataclass

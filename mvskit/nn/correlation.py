@@ -22,7 +22,7 @@ import torch
 from torch import Tensor
 
 from mvskit.nn.layers import grouped_mean
-from mvskit.shapes import ShapeChecker
+from mvskit.utils.shapes import ShapeChecker
 
 
 def group_correlation(ref: Tensor, warped: Tensor, groups: int) -> Tensor:

@@ -39,10 +39,10 @@ import torch
 from torch import Tensor
 
 from mvskit.geometry.camera import invert_rigid
-from mvskit.interfaces.component import ComponentKind
+from mvskit.kernel.interfaces.component import ComponentKind
+from mvskit.kernel.records import MVSBatch, StageContext
+from mvskit.kernel.registry import Registry, get_registry
 from mvskit.network import CascadeMVSNet
-from mvskit.records import MVSBatch, StageContext
-from mvskit.registry import Registry, get_registry
 
 SLOTS = {
     ComponentKind.FEATURE_EXTRACTOR: "feature",

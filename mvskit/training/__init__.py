@@ -1,34 +1,31 @@
-"""Training: the ``train:`` config, optimisers, schedules, the trainer and its runs.
+"""Training: optimisers, schedules, the trainer and its runs.
 
-Heavy parts are imported on first use, so that :mod:`mvskit.config` can import the
-config schema from here without importing the network.
+The ``train:`` and ``data:`` config schemas live with the other configs in
+:mod:`mvskit.kernel.config.jobs`; they are re-exported here for convenience.
 """
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from mvskit.kernel.config.jobs import DataConfig, TrainConfig
+from mvskit.losses.targets import StageTarget, stage_target
+from mvskit.training.optim import build_optimizer
+from mvskit.training.run import TrainingError, TrainResult, train
+from mvskit.training.schedule import WarmupMultiStepLR, build_scheduler
+from mvskit.training.trainer import StepResult, Trainer
+from mvskit.training.validate import validate
 
-from mvskit.training.config import DataConfig, TrainConfig
-
-_LAZY = {
-    "train": "mvskit.training.run",
-    "TrainResult": "mvskit.training.run",
-    "TrainingError": "mvskit.training.run",
-    "Trainer": "mvskit.training.trainer",
-    "StepResult": "mvskit.training.trainer",
-    "validate": "mvskit.training.validate",
-    "StageTarget": "mvskit.training.targets",
-    "stage_target": "mvskit.training.targets",
-    "build_optimizer": "mvskit.training.optim",
-    "build_scheduler": "mvskit.training.schedule",
-    "WarmupMultiStepLR": "mvskit.training.schedule",
-}
-
-__all__ = ["DataConfig", "TrainConfig", *_LAZY]
-
-
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'mvskit.training' has no attribute {name!r}")
+__all__ = [
+    "DataConfig",
+    "StageTarget",
+    "StepResult",
+    "TrainConfig",
+    "TrainResult",
+    "Trainer",
+    "TrainingError",
+    "WarmupMultiStepLR",
+    "build_optimizer",
+    "build_scheduler",
+    "stage_target",
+    "train",
+    "validate",
+]

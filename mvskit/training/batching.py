@@ -8,7 +8,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from mvskit.records import MVSBatch
+from mvskit.kernel.records import MVSBatch
 
 
 def _slice_meta(value: Any, size: int, start: int, stop: int) -> Any:

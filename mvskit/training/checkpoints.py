@@ -1,6 +1,6 @@
 """Training checkpoints of a run folder.
 
-A training checkpoint is an mvskit checkpoint (``mvskit.checkpoint``: format, version,
+A training checkpoint is an mvskit checkpoint (format ``mvskit.checkpoint``, version,
 resolved ``config``, ``model``, ``meta``) that also holds ``optimizer``, ``scheduler``,
 ``scaler``, ``rng``, ``step`` and the data position (``epoch``, ``epoch_step``). It loads
 with ``torch.load(..., weights_only=True)`` and is written atomically, so a run killed at
@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mvskit.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from mvskit.network.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 
 STEP_NAME = re.compile(r"^step_(\d+)\.ckpt$")
 

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
-from mvskit.records import MVSBatch
+from mvskit.kernel.records import MVSBatch
 from mvskit.training.batching import concat_batches
 from mvskit.training.distributed import DistInfo
 

@@ -7,7 +7,7 @@ from collections.abc import Iterable
 import torch
 from torch import nn
 
-from mvskit.training.config import AdamConfig, AdamWConfig, OptimizerConfig, SGDConfig
+from mvskit.kernel.config.jobs import AdamConfig, AdamWConfig, OptimizerConfig, SGDConfig
 
 
 def build_optimizer(

@@ -18,10 +18,18 @@ from typing import Any, cast
 import torch
 from torch.utils.data import Dataset
 
-from mvskit.config import Config, ConfigError, config_to_yaml, dump_config, load_config
-from mvskit.interfaces import Loss
+from mvskit.kernel.config import (
+    Config,
+    ConfigError,
+    config_differences,
+    config_to_yaml,
+    dump_config,
+    load_config,
+)
+from mvskit.kernel.config.jobs import TrainConfig
+from mvskit.kernel.interfaces import Loss
+from mvskit.kernel.registry import get_registry
 from mvskit.network import CascadeMVSNet
-from mvskit.registry import get_registry
 from mvskit.training import distributed as D
 from mvskit.training.checkpoints import (
     RunPaths,
@@ -31,7 +39,6 @@ from mvskit.training.checkpoints import (
     remove_stale_temporaries,
     write_training_checkpoint,
 )
-from mvskit.training.config import TrainConfig
 from mvskit.training.data import Collate, default_collate, steps_per_epoch, train_loader, val_loader
 from mvskit.training.logs import CSVLog, TensorBoardLog, progress
 from mvskit.training.state import (
@@ -99,15 +106,8 @@ def build_loss(config: Config, num_stages: int) -> Loss:
         raise ConfigError(f"loss ({config.loss.name}): {exc}") from exc
 
 
-def _diff(a: Any, b: Any, prefix: str = "") -> list[str]:
-    if isinstance(a, dict) and isinstance(b, dict):
-        keys = sorted(set(a) | set(b))
-        return [d for k in keys for d in _diff(a.get(k), b.get(k), f"{prefix}{k}.")]
-    return [] if a == b else [prefix.rstrip(".")]
-
-
 def _check_resumable(stored: dict[str, Any], current: Config, path: Path) -> None:
-    differences = _diff(stored, dump_config(current))
+    differences = config_differences(stored, dump_config(current))
     blocking = [
         d
         for d in differences

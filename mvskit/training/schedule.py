@@ -13,7 +13,7 @@ import math
 from torch.optim import Optimizer
 from torch.optim.lr_scheduler import LRScheduler, OneCycleLR
 
-from mvskit.training.config import (
+from mvskit.kernel.config.jobs import (
     ConstantConfig,
     CosineConfig,
     OneCycleConfig,

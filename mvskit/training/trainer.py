@@ -1,7 +1,7 @@
 """One optimiser step at a time: forward, loss, backward, clipping, update, schedule.
 
 The :class:`Trainer` is independent of data loading and files: it takes the per-process
-share of one global batch as an :class:`~mvskit.records.MVSBatch`, splits it into
+share of one global batch as an :class:`~mvskit.kernel.records.MVSBatch`, splits it into
 micro-batches, accumulates their gradients (weighted by their share of the global
 batch) and applies one update. Under data parallelism the network is wrapped in
 ``DistributedDataParallel``, which averages gradients over processes; gradients are
@@ -22,11 +22,11 @@ import torch
 from torch import Tensor, nn
 from torch.nn.parallel import DistributedDataParallel
 
-from mvskit.interfaces import Loss
+from mvskit.kernel.config.jobs import TrainConfig
+from mvskit.kernel.interfaces import Loss
+from mvskit.kernel.records import MVSBatch
 from mvskit.network import CascadeMVSNet
-from mvskit.records import MVSBatch
 from mvskit.training.batching import prepare_batch, split_batch
-from mvskit.training.config import TrainConfig
 from mvskit.training.distributed import DistInfo, all_reduce_sum
 from mvskit.training.optim import build_optimizer
 from mvskit.training.schedule import build_scheduler

@@ -15,11 +15,11 @@ import torch.distributed as dist
 from torch import Tensor
 
 from mvskit.evaluation import DEFAULT_THRESHOLDS, depth_metrics_per_image, summarize_depth_metrics
-from mvskit.interfaces import Loss
+from mvskit.kernel.interfaces import Loss
+from mvskit.kernel.records import MVSBatch
+from mvskit.losses.targets import stage_stride
 from mvskit.network import CascadeMVSNet
-from mvskit.records import MVSBatch
 from mvskit.training.batching import prepare_batch
-from mvskit.training.targets import stage_stride
 
 
 def final_target(batch: MVSBatch, depth: Tensor) -> tuple[Tensor, Tensor]:

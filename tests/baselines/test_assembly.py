@@ -135,7 +135,7 @@ def test_groups_must_divide_the_feature_channels() -> None:
 
 @pytest.mark.parametrize("preset", ["mvster", "geomvsnet", "casmvsnet_variance"])
 def test_preset_round_trips_through_its_dump(preset: str) -> None:
-    from mvskit.config import dump_config, load_config
+    from mvskit.kernel.config import dump_config, load_config
 
     config = load_config(preset)
     assert load_config(dump_config(config)) == config

@@ -16,7 +16,7 @@ from mvskit_baselines.geomvsnet.convert import KEY_MAP as GEO_MAP
 from mvskit_baselines.mvster.convert import KEY_MAP as MVSTER_MAP
 
 import mvskit
-from mvskit.checkpoint import CheckpointError, convert_checkpoint, load_checkpoint
+from mvskit.network.checkpoint import CheckpointError, convert_checkpoint, load_checkpoint
 
 MVSKIT = str(Path(sys.executable).with_name("mvskit"))
 MONO_KEYS = {

@@ -14,7 +14,7 @@ from torch import Tensor
 
 import mvskit
 from mvskit.components import GroupCorrelation
-from mvskit.records import StageContext, StageOutput
+from mvskit.kernel.records import StageContext, StageOutput
 from tests.baselines.synthetic import plane_batch
 
 
@@ -139,7 +139,7 @@ def test_one_fusion_network_is_shared_by_the_stages() -> None:
     net = mvskit.build_network("geomvsnet")
     fusing = [a for a in net.aggregators if a.fuses]
     assert len(fusing) == 3
-    from mvskit.records import held
+    from mvskit.kernel.records import held
 
     assert len({id(held(a, "fusion")) for a in fusing}) == 1
     assert [a.tail for a in fusing] == [0, 1, 2]

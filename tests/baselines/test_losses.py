@@ -14,8 +14,8 @@ from mvskit_baselines.geomvsnet.loss import (
 from mvskit_baselines.mvster.loss import ot_stage_loss
 
 import mvskit
-from mvskit.config import load_config
-from mvskit.records import MVSOutput, StageOutput
+from mvskit.kernel.config import load_config
+from mvskit.kernel.records import MVSOutput, StageOutput
 from mvskit.training.run import build_loss
 from tests.baselines.synthetic import plane_batch
 

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from mvskit.checkpoint import load_checkpoint
 from mvskit.cli import main
+from mvskit.network.checkpoint import load_checkpoint
 from tests.parity.conftest import fixture_dir
 
 MVSKIT = str(Path(sys.executable).with_name("mvskit"))

@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from mvskit.compare import ComparisonData, ComparisonSpec, markdown_table, run_comparison
-from mvskit.config import ConfigError
+from mvskit.kernel.config import ConfigError
 from mvskit.synth import generate
 
 TINY = [
@@ -104,7 +104,7 @@ def test_shipped_variants_change_only_the_swapped_component() -> None:
     them to the new component's defaults (e.g. groups 8 at every stage)."""
     from importlib import resources
 
-    from mvskit.config import dump_config
+    from mvskit.kernel.config import dump_config
 
     path = resources.files("mvskit") / "comparisons" / "icg_modules.yaml"
     spec = ComparisonSpec.load(Path(str(path)))

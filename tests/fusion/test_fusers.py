@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 import torch
 
-from mvskit.config import ConfigError, config_from_dict, dump_config
 from mvskit.fusion import DynamicDTUFuser, DynamicTnTFuser, PcdFuser, voxel_downsample
 from mvskit.fusion.build import build_fuser
 from mvskit.fusion.run import fuse_to_ply
 from mvskit.fusion.scene import MVSNetScene
 from mvskit.fusion.synthetic import SyntheticScene, write_mvsnet_scene
-from mvskit.interfaces import ComponentKind
 from mvskit.io.ply import read_ply
-from mvskit.registry import Registry
+from mvskit.kernel.config import ConfigError, config_from_dict, dump_config
+from mvskit.kernel.interfaces import ComponentKind
+from mvskit.kernel.registry import Registry
 
 
 def test_fused_points_lie_on_the_surface(scene: SyntheticScene) -> None:

@@ -9,9 +9,9 @@ import pytest
 import torch
 
 from mvskit.fusion.voxel import VoxelGrid, voxel_downsample
-from mvskit.interfaces.fuser import PointCloud
 from mvskit.io import DataError
 from mvskit.io.ply import PlyWriter, read_ply, write_ply
+from mvskit.kernel.interfaces.fuser import PointCloud
 
 
 def _cloud(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -10,7 +10,7 @@ import torch
 from mvskit_icg.convert import KEY_MAP
 
 import mvskit
-from mvskit.checkpoint import CheckpointError, convert_checkpoint, load_checkpoint
+from mvskit.network.checkpoint import CheckpointError, convert_checkpoint, load_checkpoint
 from tests.parity.conftest import fixture_dir
 
 
@@ -82,7 +82,7 @@ def test_official_checkpoint_cannot_be_loaded_as_mvskit(tmp_path: Path) -> None:
 
 
 def test_key_map_collisions_name_both_keys() -> None:
-    from mvskit.checkpoint import KeyMap
+    from mvskit.network.checkpoint import KeyMap
 
     table = KeyMap(rules=[(r"a\.(x|y)", "b")])
     with pytest.raises(CheckpointError, match=r"official keys 'a.x' and 'module.a.y' both map"):

@@ -10,7 +10,7 @@ from pathlib import Path
 from torch import Tensor
 
 from mvskit import MVSBatch
-from mvskit.records import StageOutput
+from mvskit.kernel.records import StageOutput
 
 
 def stage_keys(proj_matrices: dict[str, Tensor]) -> list[str]:

@@ -21,7 +21,7 @@ import torch
 
 from mvskit.evaluation import depth_metrics_per_image
 from mvskit.fusion import DynamicDTUFuser, DynamicTnTFuser, PcdFuser
-from mvskit.interfaces.fuser import Fuser, FusionView
+from mvskit.kernel.interfaces.fuser import Fuser, FusionView
 from tests.parity.conftest import fixture_dir
 
 MASK_FRACTION = 5e-4

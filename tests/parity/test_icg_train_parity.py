@@ -17,9 +17,9 @@ import torch
 from mvskit_icg.convert import KEY_MAP
 
 import mvskit
-from mvskit.config import load_config
-from mvskit.records import MVSBatch
-from mvskit.registry import get_registry
+from mvskit.kernel.config import load_config
+from mvskit.kernel.records import MVSBatch
+from mvskit.kernel.registry import get_registry
 from mvskit.training.trainer import Trainer
 from tests.parity.conftest import fixture_dir
 from tests.parity.official import batch_from_official, stage_keys
@@ -114,7 +114,7 @@ def tr() -> Trace:
 @pytest.fixture(scope="module")
 def step1(tr: Trace):
     """A trainer after the step-1 backward (no update yet), its terms and outputs."""
-    from mvskit.registry import Registry, use_registry
+    from mvskit.kernel.registry import Registry, use_registry
 
     with use_registry(Registry.from_entry_points(strict=True, disable="")):
         trainer = tr.trainer()

@@ -28,10 +28,10 @@ import torch
 from torch import Tensor
 
 import mvskit
-from mvskit.checkpoint import convert_checkpoint
 from mvskit.geometry import upsample_confidence
 from mvskit.geometry.hypotheses import inverse_bounds
-from mvskit.records import StageOutput
+from mvskit.kernel.records import StageOutput
+from mvskit.network.checkpoint import convert_checkpoint
 from tests.parity.conftest import fixture_dir
 from tests.parity.official import (
     batch_from_official,
@@ -100,7 +100,7 @@ class Fixture:
 @pytest.fixture(scope="module", params=FIXTURES)
 def fx(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Fixture:
     folder = fixture_dir(request.param)
-    from mvskit.registry import Registry, use_registry
+    from mvskit.kernel.registry import Registry, use_registry
 
     with use_registry(Registry.from_entry_points(strict=True, disable="")):
         return Fixture(folder, tmp_path_factory.mktemp("mvster"))

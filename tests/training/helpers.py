@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch.utils.data import Dataset
 
-from mvskit.records import MVSBatch
+from mvskit.kernel.records import MVSBatch
 
 #: The ICG preset shrunk for speed (two views of 64x64 run in well under a second).
 TINY = [

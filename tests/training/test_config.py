@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from mvskit.config import ConfigError, config_from_dict, dump_config, load_config
-from mvskit.training.config import DataConfig, TrainConfig
+from mvskit.kernel.config import ConfigError, config_from_dict, dump_config, load_config
+from mvskit.kernel.config.jobs import DataConfig, TrainConfig
 
 
 def test_icg_preset_holds_the_official_recipe() -> None:

@@ -7,9 +7,9 @@ import math
 import pytest
 import torch
 
-from mvskit.records import MVSBatch, MVSOutput, StageOutput
-from mvskit.registry import get_registry
-from mvskit.training.targets import stage_stride, stage_target
+from mvskit.kernel.records import MVSBatch, MVSOutput, StageOutput
+from mvskit.kernel.registry import get_registry
+from mvskit.losses.targets import stage_stride, stage_target
 
 
 def _loss(**config):

@@ -8,7 +8,7 @@ import math
 import pytest
 import torch
 
-from mvskit.training.config import (
+from mvskit.kernel.config.jobs import (
     ConstantConfig,
     CosineConfig,
     OneCycleConfig,

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from mvskit.catalogue import build_catalogue, catalogue_text
 from mvskit.cli import main
+from mvskit.kernel.registry.catalogue import build_catalogue, catalogue_text
 
 CATALOGUE = Path(__file__).resolve().parents[2] / "registry" / "components.json"
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from mvskit.config import (
+from mvskit.kernel.config import (
     ConfigError,
     apply_overrides,
     config_to_yaml,
@@ -15,8 +15,8 @@ from mvskit.config import (
     load_config,
     merge,
 )
+from mvskit.kernel.registry import Registry
 from mvskit.network import CascadeMVSNet
-from mvskit.registry import Registry
 
 
 def _write(path: Path, data: dict | str) -> Path:
@@ -184,7 +184,7 @@ def test_missing_base_path_does_not_fall_back_to_a_preset(tmp_path: Path) -> Non
 
 
 def test_validated_choices_must_fit_their_slot() -> None:
-    from mvskit.config import ModelConfig
+    from mvskit.kernel.config import ModelConfig
 
     model = load_config("icg_mvsnet").model
     slots = {k: getattr(model, k) for k in ("feature", "sampler", "aggregator", "regularizer")}

@@ -8,10 +8,10 @@ import pytest
 import torch
 
 from mvskit.components import GroupCorrelation, InverseDepthSampler
-from mvskit.config import ComponentConfig
 from mvskit.geometry.hypotheses import inverse_uniform
-from mvskit.interfaces import AggregatedCost
-from mvskit.registry import Registry, hookimpl
+from mvskit.kernel.config import ComponentConfig
+from mvskit.kernel.interfaces import AggregatedCost
+from mvskit.kernel.registry import Registry, hookimpl
 from mvskit.testing import conformance
 
 

@@ -12,7 +12,7 @@ import torch
 
 import mvskit
 from mvskit.cli import build_parser
-from mvskit.registry import Registry, get_registry
+from mvskit.kernel.registry import Registry, get_registry
 from mvskit.testing.conformance import tiny_batch
 
 DOCS = Path(__file__).resolve().parents[2] / "docs"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 
 from mvskit.components import LinearDepthSampler
-from mvskit.records import StageContext, StageOutput, StageSpec
+from mvskit.kernel.records import StageContext, StageOutput, StageSpec
 
 
 def _context(near: list[float]) -> StageContext:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from mvskit.shapes import ShapeError
 from mvskit.testing.conformance import tiny_batch
+from mvskit.utils.shapes import ShapeError
 
 
 def test_select_views_keeps_the_reference() -> None:

@@ -10,8 +10,8 @@ from typing import Literal
 import pytest
 
 from mvskit.components import GroupCorrelation
-from mvskit.config import ComponentConfig
-from mvskit.registry import (
+from mvskit.kernel.config import ComponentConfig
+from mvskit.kernel.registry import (
     DuplicateComponentError,
     InvalidComponentError,
     PluginLoadError,
@@ -91,7 +91,7 @@ def test_plugin_failing_in_its_hook_is_rolled_back(fake_entry_points) -> None:
     _module(
         "mvskit_test_halfway",
         f"""
-from mvskit.registry import hookimpl
+from mvskit.kernel.registry import hookimpl
 from {__name__} import Better
 
 @hookimpl
@@ -134,8 +134,8 @@ def test_duplicate_names_hard_error(fake_entry_points) -> None:
         """
 from typing import Literal
 from mvskit.components import GroupCorrelation
-from mvskit.config import ComponentConfig
-from mvskit.registry import hookimpl
+from mvskit.kernel.config import ComponentConfig
+from mvskit.kernel.registry import hookimpl
 
 class Copy(GroupCorrelation):
     class Config(ComponentConfig):
@@ -193,7 +193,7 @@ def test_component_names_must_be_namespaced() -> None:
         class Config(ComponentConfig):
             type: Literal["flatname"] = "flatname"
 
-    from mvskit.registry import PluginInfo, Register
+    from mvskit.kernel.registry import PluginInfo, Register
 
     register = Register(Registry(strict=False), PluginInfo("x", "x", "x", "0"))
     with pytest.raises(InvalidComponentError, match="namespaced"):

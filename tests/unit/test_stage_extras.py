@@ -9,9 +9,9 @@ import torch
 
 import mvskit
 from mvskit.components import GroupCorrelation, InverseDepthSampler
-from mvskit.config import ComponentConfig
+from mvskit.kernel.config import ComponentConfig
+from mvskit.kernel.registry import Registry, hookimpl
 from mvskit.network import AssemblyError
-from mvskit.registry import Registry, hookimpl
 from mvskit.testing.conformance import tiny_batch
 
 

@@ -6,8 +6,8 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-from mvskit.checkpoint import CheckpointError, ConvertedCheckpoint, KeyMap
-from mvskit.config import dump_config, load_config
+from mvskit.kernel.config import dump_config, load_config
+from mvskit.network.checkpoint import CheckpointError, ConvertedCheckpoint, KeyMap
 
 
 def weight_shape(state: Mapping[str, Any], key: str, model: str) -> tuple[int, ...]:

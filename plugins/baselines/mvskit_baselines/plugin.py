@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from importlib import resources
 
-from mvskit.interfaces import Component
-from mvskit.registry import Register, hookimpl
+from mvskit.kernel.interfaces import Component
+from mvskit.kernel.registry import Register, hookimpl
 from mvskit_baselines.classic.smooth_l1 import SmoothL1DepthLoss
 from mvskit_baselines.classic.unet3d import UNet3d
 from mvskit_baselines.classic.variance import VarianceAggregation

@@ -9,8 +9,13 @@ from __future__ import annotations
 
 from typing import Any
 
-from mvskit.checkpoint import CheckpointError, ConvertedCheckpoint, KeyMap, official_state_dict
-from mvskit.config import dump_config, load_config
+from mvskit.kernel.config import dump_config, load_config
+from mvskit.network.checkpoint import (
+    CheckpointError,
+    ConvertedCheckpoint,
+    KeyMap,
+    official_state_dict,
+)
 
 
 def _minus_one(template: str):

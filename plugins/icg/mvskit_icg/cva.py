@@ -26,10 +26,10 @@ from pydantic import Field
 from torch import Tensor, nn
 
 from mvskit.components import GroupCorrelation
-from mvskit.config import ComponentConfig
-from mvskit.interfaces import AggregatedCost
+from mvskit.kernel.config import ComponentConfig
+from mvskit.kernel.interfaces import AggregatedCost
+from mvskit.kernel.records import StageContext, StageSpec
 from mvskit.nn import ConvBnReLU2d, DeconvBnReLU2d
-from mvskit.records import StageContext, StageSpec
 
 
 class CrossViewAggregation(GroupCorrelation):

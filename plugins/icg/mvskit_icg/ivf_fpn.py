@@ -20,7 +20,7 @@ from timm.layers.coord_attn import CoordAttn
 from torch import Tensor, nn
 
 from mvskit.components import FPN
-from mvskit.config import ComponentConfig
+from mvskit.kernel.config import ComponentConfig
 
 
 class IntraViewFusion(CoordAttn):

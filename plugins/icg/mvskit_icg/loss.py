@@ -1,7 +1,7 @@
 """``icg.cross_entropy``: pixel-wise cross entropy over the depth hypotheses of every stage.
 
 The official ICG-MVSNet objective (``MVS4net_loss``), per stage with its ground truth at
-the stage's pixels (``mvskit.training.targets``):
+the stage's pixels (``mvskit.losses.targets``):
 
 - the target index is the hypothesis nearest the ground truth in *depth* (even for
   inverse-depth samplers); ground truth outside the hypotheses is not masked, it picks
@@ -24,9 +24,9 @@ import torch
 from pydantic import Field
 from torch import Tensor
 
-from mvskit.records import MVSBatch, StageOutput
-from mvskit.training.losses import StageLoss, StageLossConfig
-from mvskit.training.targets import StageTarget
+from mvskit.kernel.records import MVSBatch, StageOutput
+from mvskit.losses.stage import StageLoss, StageLossConfig
+from mvskit.losses.targets import StageTarget
 
 
 class HypothesisCrossEntropy(StageLoss):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from importlib import resources
 
-from mvskit.registry import Register, hookimpl
+from mvskit.kernel.registry import Register, hookimpl
 from mvskit_icg.convert import convert_official
 from mvskit_icg.cva import CrossViewAggregation
 from mvskit_icg.ivf_fpn import IntraViewFusionFPN

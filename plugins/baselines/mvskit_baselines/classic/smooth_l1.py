@@ -1,7 +1,7 @@
 """``baselines.smooth_l1``: CasMVSNet's depth regression loss.
 
 Per stage, the smooth-L1 (Huber with ``beta``) distance between the stage depth and the
-ground truth at the stage's pixels (``mvskit.training.targets``), averaged over the
+ground truth at the stage's pixels (``mvskit.losses.targets``), averaged over the
 batch's valid pixels (0 for a stage without any), weighted by ``stage_weights`` (the
 official three-stage recipe: 0.5, 1, 2) and summed. It needs a differentiable depth head
 (``head: soft_argmax``): with winner-take-all the depth is a gathered hypothesis and no
@@ -16,9 +16,9 @@ import torch.nn.functional as F
 from pydantic import Field
 from torch import Tensor
 
-from mvskit.records import MVSBatch, StageOutput
-from mvskit.training.losses import StageLoss, StageLossConfig
-from mvskit.training.targets import StageTarget
+from mvskit.kernel.records import MVSBatch, StageOutput
+from mvskit.losses.stage import StageLoss, StageLossConfig
+from mvskit.losses.targets import StageTarget
 
 
 class SmoothL1DepthLoss(StageLoss):

@@ -24,9 +24,9 @@ import torch.nn.functional as F
 from pydantic import Field
 from torch import Tensor, nn
 
-from mvskit.config import ComponentConfig
-from mvskit.interfaces import Regularizer
-from mvskit.records import StageContext, StageSpec
+from mvskit.kernel.config import ComponentConfig
+from mvskit.kernel.interfaces import Regularizer
+from mvskit.kernel.records import StageContext, StageSpec
 
 
 class ConvBnReLU3d(nn.Module):

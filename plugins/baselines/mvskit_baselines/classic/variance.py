@@ -19,10 +19,10 @@ from typing import Literal
 
 from torch import Tensor
 
-from mvskit.config import ComponentConfig
-from mvskit.interfaces import AggregatedCost, CostAggregator
-from mvskit.records import CostSpec, StageContext, StageSpec
-from mvskit.shapes import ShapeChecker
+from mvskit.kernel.config import ComponentConfig
+from mvskit.kernel.interfaces import AggregatedCost, CostAggregator
+from mvskit.kernel.records import CostSpec, StageContext, StageSpec
+from mvskit.utils.shapes import ShapeChecker
 
 
 def variance_volume(ref: Tensor, warped: Tensor) -> Tensor:

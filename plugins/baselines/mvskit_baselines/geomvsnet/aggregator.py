@@ -26,9 +26,9 @@ from pydantic import Field
 from torch import Tensor
 
 from mvskit.components import GroupCorrelation
-from mvskit.config import ComponentConfig
-from mvskit.interfaces import AggregatedCost
-from mvskit.records import StageContext, StageOutput, StageSpec, held, hold_shared
+from mvskit.kernel.config import ComponentConfig
+from mvskit.kernel.interfaces import AggregatedCost
+from mvskit.kernel.records import StageContext, StageOutput, StageSpec, held, hold_shared
 from mvskit_baselines.geomvsnet.filter import frequency_filter
 from mvskit_baselines.geomvsnet.fusion_net import GeometryFusion
 

@@ -21,7 +21,12 @@ import json
 import re
 from typing import Any
 
-from mvskit.checkpoint import CheckpointError, ConvertedCheckpoint, KeyMap, official_state_dict
+from mvskit.network.checkpoint import (
+    CheckpointError,
+    ConvertedCheckpoint,
+    KeyMap,
+    official_state_dict,
+)
 from mvskit_baselines.official import converted, stage_indices, weight_shape
 
 _BN = r"(?:weight|bias|running_mean|running_var|num_batches_tracked)"

@@ -15,10 +15,10 @@ from typing import Literal
 from pydantic import Field
 from torch import Tensor
 
-from mvskit.config import ComponentConfig
-from mvskit.interfaces import FeatureExtractor
+from mvskit.kernel.config import ComponentConfig
+from mvskit.kernel.interfaces import FeatureExtractor
+from mvskit.kernel.records import FeatureInfo
 from mvskit.nn import FPN4
-from mvskit.records import FeatureInfo
 
 
 class DualFPN(FeatureExtractor):

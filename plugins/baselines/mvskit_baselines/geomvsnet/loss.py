@@ -1,7 +1,7 @@
 """``baselines.geomvsnet_loss``: GeoMVSNet's pixel-wise (PW) plus depth-distribution
 similarity (DDS) loss.
 
-Per stage, with the ground truth at the stage's pixels (``mvskit.training.targets``) and
+Per stage, with the ground truth at the stage's pixels (``mvskit.losses.targets``) and
 ``valid`` its mask:
 
 - **PW**: cross entropy ``-log(p + 1e-12)`` of the hypothesis nearest the ground truth in
@@ -28,9 +28,9 @@ import torch.nn.functional as F
 from pydantic import Field
 from torch import Tensor
 
-from mvskit.records import MVSBatch, StageOutput
-from mvskit.training.losses import StageLoss, StageLossConfig
-from mvskit.training.targets import StageTarget
+from mvskit.kernel.records import MVSBatch, StageOutput
+from mvskit.losses.stage import StageLoss, StageLossConfig
+from mvskit.losses.targets import StageTarget
 
 
 def pixel_wise_loss(prob: Tensor, hypotheses: Tensor, gt: Tensor, valid: Tensor) -> Tensor:

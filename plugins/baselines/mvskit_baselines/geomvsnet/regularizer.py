@@ -16,9 +16,9 @@ import torch.nn.functional as F
 from pydantic import Field
 from torch import Tensor
 
-from mvskit.config import ComponentConfig
-from mvskit.interfaces import Regularizer
-from mvskit.records import StageContext, StageSpec
+from mvskit.kernel.config import ComponentConfig
+from mvskit.kernel.interfaces import Regularizer
+from mvskit.kernel.records import StageContext, StageSpec
 from mvskit_baselines.geomvsnet.regnet import GeoRegNet
 
 

@@ -15,7 +15,12 @@ from __future__ import annotations
 
 from typing import Any
 
-from mvskit.checkpoint import CheckpointError, ConvertedCheckpoint, KeyMap, official_state_dict
+from mvskit.network.checkpoint import (
+    CheckpointError,
+    ConvertedCheckpoint,
+    KeyMap,
+    official_state_dict,
+)
 from mvskit_baselines.official import converted, stage_indices, weight_shape
 
 KEY_MAP = KeyMap(

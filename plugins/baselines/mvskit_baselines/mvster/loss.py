@@ -1,6 +1,6 @@
 """``baselines.mvster_ot``: MVSTER's optimal-transport depth loss.
 
-Per stage, with the ground truth at the stage's pixels (``mvskit.training.targets``):
+Per stage, with the ground truth at the stage's pixels (``mvskit.losses.targets``):
 
 - the target is a one-hot ``mu`` at the hypothesis nearest the ground truth *in depth*
   (first index on ties); the prediction ``nu`` is the probability volume;
@@ -27,9 +27,9 @@ import torch
 from pydantic import Field
 from torch import Tensor
 
-from mvskit.records import MVSBatch, StageOutput
-from mvskit.training.losses import StageLoss, StageLossConfig
-from mvskit.training.targets import StageTarget
+from mvskit.kernel.records import MVSBatch, StageOutput
+from mvskit.losses.stage import StageLoss, StageLossConfig
+from mvskit.losses.targets import StageTarget
 
 
 def sinkhorn_plan(prob: Tensor, target: Tensor, iterations: int, eps: float) -> Tensor:

@@ -7,7 +7,7 @@
 - Overrides ``dotted.key=value`` (values parsed as YAML) apply after the merge, with the
   same rule for ``type``.
 - :func:`dump_config` writes the resolved config (defaults filled in); loading it again
-  gives an equal :class:`~mvskit.config.schema.Config`.
+  gives an equal :class:`~mvskit.kernel.config.schema.Config`.
 """
 
 from __future__ import annotations
@@ -21,10 +21,10 @@ from typing import Any
 import yaml
 from pydantic import ValidationError
 
-from mvskit.config.choice import _format_validation
-from mvskit.config.errors import ConfigError
-from mvskit.config.schema import Config, ModelConfig
-from mvskit.registry import Registry, UnknownComponentError, get_registry
+from mvskit.kernel.config.choice import _format_validation
+from mvskit.kernel.config.schema import Config, ModelConfig
+from mvskit.kernel.errors import ConfigError
+from mvskit.kernel.registry import Registry, UnknownComponentError, get_registry
 
 Source = str | Path | Traversable
 
@@ -186,3 +186,14 @@ def dump_config(config: Config) -> dict[str, Any]:
 
 def config_to_yaml(config: Config) -> str:
     return yaml.safe_dump(dump_config(config), sort_keys=False, default_flow_style=None)
+
+
+def config_differences(a: Any, b: Any, prefix: str = "") -> list[str]:
+    """Dotted keys at which two dumped configs (nested dicts) differ: ``a``'s keys in order,
+    then the keys only ``b`` has. A list or scalar that differs is one key."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out: list[str] = []
+        for key in list(a) + [k for k in b if k not in a]:
+            out += config_differences(a.get(key), b.get(key), f"{prefix}{key}.")
+        return out
+    return [] if a == b else [prefix.rstrip(".")]

@@ -7,9 +7,9 @@ from typing import ClassVar
 
 from torch import Tensor, nn
 
-from mvskit.config.component import ComponentConfig
-from mvskit.interfaces.component import Component, ComponentKind
-from mvskit.records import StageContext, StageSpec
+from mvskit.kernel.interfaces.component import Component, ComponentKind
+from mvskit.kernel.records import StageContext, StageSpec
+from mvskit.kernel.settings import ComponentConfig
 
 
 class DepthSampler(nn.Module, Component, ABC):

@@ -10,7 +10,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from mvskit.registry import Registry, get_registry
+from mvskit.kernel.registry import Registry, get_registry
 from mvskit.utils.atomic import atomic_write_text
 
 

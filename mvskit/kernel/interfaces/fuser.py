@@ -15,8 +15,8 @@ from typing import ClassVar
 import torch
 from torch import Tensor
 
-from mvskit.config.component import ComponentConfig
-from mvskit.interfaces.component import Component, ComponentKind
+from mvskit.kernel.interfaces.component import Component, ComponentKind
+from mvskit.kernel.settings import ComponentConfig
 
 
 @dataclass

@@ -7,16 +7,16 @@ from typing import ClassVar
 
 from torch import Tensor, nn
 
-from mvskit.config.component import ComponentConfig
-from mvskit.interfaces.component import Component, ComponentKind
-from mvskit.records import StageContext, StageSpec
+from mvskit.kernel.interfaces.component import Component, ComponentKind
+from mvskit.kernel.records import StageContext, StageSpec
+from mvskit.kernel.settings import ComponentConfig
 
 
 class Regularizer(nn.Module, Component, ABC):
     """Regularizes one stage's cost volume.
 
     Construction: ``Regularizer(config, spec)``; ``spec.cost_channels`` is the aggregator's
-    declared :attr:`~mvskit.interfaces.CostAggregator.out_channels`.
+    declared :attr:`~mvskit.kernel.interfaces.CostAggregator.out_channels`.
 
     Contract of :meth:`forward`:
         ``cost`` :math:`(B, G, D, h, w)` with ``G = spec.cost_channels``, ``ctx`` ->

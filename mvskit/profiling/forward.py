@@ -22,7 +22,7 @@ from typing import Any
 import torch
 
 from mvskit.geometry.camera import invert_rigid
-from mvskit.records import MVSBatch
+from mvskit.kernel.records import MVSBatch
 
 
 @dataclass
@@ -118,11 +118,11 @@ def measure(
 
 
 def run_isolated(spec: dict[str, Any]) -> BenchResult:
-    """Runs one measurement in a fresh interpreter (``python -m mvskit.bench``)."""
+    """Runs one measurement in a fresh interpreter (``python -m mvskit.profiling.forward``)."""
     env = dict(os.environ)
     env["OMP_NUM_THREADS"] = str(spec["threads"])
     proc = subprocess.run(
-        [sys.executable, "-m", "mvskit.bench", json.dumps(spec)],
+        [sys.executable, "-m", "mvskit.profiling.forward", json.dumps(spec)],
         capture_output=True,
         text=True,
         env=env,
@@ -144,7 +144,7 @@ def _worker(spec: dict[str, Any]) -> BenchResult:
         sys.path.insert(0, os.getcwd())
         network = getattr(importlib.import_module(module), func)(**spec.get("builder_args", {}))
     elif spec.get("checkpoint"):
-        from mvskit.checkpoint import load_network
+        from mvskit.network.checkpoint import load_network
 
         network = load_network(spec["checkpoint"])
     else:

@@ -18,14 +18,14 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from mvskit.config import Config, ModelConfig, load_config
-from mvskit.config.choice import ComponentChoice
 from mvskit.geometry.camera import scale_intrinsics
 from mvskit.geometry.heads import HEADS, upsample_confidence
 from mvskit.geometry.warping import plane_sweep
-from mvskit.interfaces import CostAggregator, DepthSampler, FeatureExtractor, Regularizer
-from mvskit.interfaces.component import Component, ComponentKind
-from mvskit.records import (
+from mvskit.kernel.config import Config, ModelConfig, load_config
+from mvskit.kernel.config.choice import ComponentChoice
+from mvskit.kernel.interfaces import CostAggregator, DepthSampler, FeatureExtractor, Regularizer
+from mvskit.kernel.interfaces.component import Component, ComponentKind
+from mvskit.kernel.records import (
     MVSBatch,
     MVSOutput,
     SharedModules,
@@ -33,7 +33,7 @@ from mvskit.records import (
     StageOutput,
     StageSpec,
 )
-from mvskit.registry import Registry, get_registry
+from mvskit.kernel.registry import Registry, get_registry
 
 ALWAYS_PROVIDED = frozenset(
     {
@@ -54,11 +54,11 @@ class CascadeMVSNet(nn.Module):
     """A cascade MVS network: one feature extractor, per-stage sampler, aggregator and
     regularizer, and a depth head.
 
-    ``forward(batch)`` returns :class:`~mvskit.records.MVSOutput`. :meth:`forward_stage`
+    ``forward(batch)`` returns :class:`~mvskit.kernel.records.MVSOutput`. :meth:`forward_stage`
     runs a single stage, optionally on given hypotheses.
 
     Attributes:
-        config: the resolved :class:`~mvskit.config.Config` the network was built from.
+        config: the resolved :class:`~mvskit.kernel.config.Config` the network was built from.
         size_multiple: input sizes the components accept without padding.
     """
 

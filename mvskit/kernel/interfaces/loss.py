@@ -8,9 +8,9 @@ from typing import ClassVar
 
 from torch import Tensor, nn
 
-from mvskit.config.component import ComponentConfig
-from mvskit.interfaces.component import Component, ComponentKind
-from mvskit.records import MVSBatch, MVSOutput
+from mvskit.kernel.interfaces.component import Component, ComponentKind
+from mvskit.kernel.records import MVSBatch, MVSOutput
+from mvskit.kernel.settings import ComponentConfig
 
 
 @dataclass

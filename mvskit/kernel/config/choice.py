@@ -8,10 +8,10 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from mvskit.config.component import ComponentConfig
-from mvskit.config.errors import ConfigError
-from mvskit.interfaces.component import ComponentKind
-from mvskit.registry import Registry, RegistryError
+from mvskit.kernel.errors import ConfigError
+from mvskit.kernel.interfaces.component import ComponentKind
+from mvskit.kernel.registry import Registry, RegistryError
+from mvskit.kernel.settings import ComponentConfig
 
 
 def _format_validation(exc: ValidationError) -> str:

@@ -1,10 +1,9 @@
 """Validated configs: component schemas, presets, YAML loading and overrides."""
 
-from mvskit.config.choice import ComponentChoice
-from mvskit.config.component import ComponentConfig
-from mvskit.config.errors import ConfigError
-from mvskit.config.loading import (
+from mvskit.kernel.config.choice import ComponentChoice
+from mvskit.kernel.config.loading import (
     apply_overrides,
+    config_differences,
     config_from_dict,
     config_to_yaml,
     dump_config,
@@ -12,7 +11,9 @@ from mvskit.config.loading import (
     merge,
     read_config_dict,
 )
-from mvskit.config.schema import Config, ModelConfig
+from mvskit.kernel.config.schema import Config, ModelConfig
+from mvskit.kernel.errors import ConfigError
+from mvskit.kernel.settings import ComponentConfig
 
 __all__ = [
     "ComponentChoice",
@@ -21,6 +22,7 @@ __all__ = [
     "ConfigError",
     "ModelConfig",
     "apply_overrides",
+    "config_differences",
     "config_from_dict",
     "config_to_yaml",
     "dump_config",

@@ -7,9 +7,9 @@ from typing import ClassVar
 
 from torch import Tensor, nn
 
-from mvskit.config.component import ComponentConfig
-from mvskit.interfaces.component import Component, ComponentKind
-from mvskit.records import FeatureInfo
+from mvskit.kernel.interfaces.component import Component, ComponentKind
+from mvskit.kernel.records import FeatureInfo
+from mvskit.kernel.settings import ComponentConfig
 
 
 class FeatureExtractor(nn.Module, Component, ABC):

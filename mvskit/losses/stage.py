@@ -1,5 +1,5 @@
 """Losses that are weighted sums of per-stage terms, each against the ground truth at that
-stage's pixels (``mvskit.training.targets``): the base of the ICG, MVSTER, GeoMVSNet and
+stage's pixels (``mvskit.losses.targets``): the base of the ICG, MVSTER, GeoMVSNet and
 classic losses, and of third-party ones."""
 
 from __future__ import annotations
@@ -9,10 +9,10 @@ from abc import abstractmethod
 from pydantic import Field
 from torch import Tensor
 
-from mvskit.config import ComponentConfig
-from mvskit.interfaces import Loss, LossOutput
-from mvskit.records import MVSBatch, MVSOutput, StageOutput
-from mvskit.training.targets import StageTarget, stage_target
+from mvskit.kernel.config import ComponentConfig
+from mvskit.kernel.interfaces import Loss, LossOutput
+from mvskit.kernel.records import MVSBatch, MVSOutput, StageOutput
+from mvskit.losses.targets import StageTarget, stage_target
 
 
 class StageLossConfig(ComponentConfig):

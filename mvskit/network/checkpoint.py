@@ -19,16 +19,14 @@ import re
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import torch
 
-from mvskit.config import dump_config, load_config
-from mvskit.registry import Registry, get_registry
+from mvskit.kernel.config import dump_config, load_config
+from mvskit.kernel.registry import Registry, get_registry
+from mvskit.network.cascade import CascadeMVSNet
 from mvskit.utils.atomic import atomic_path
-
-if TYPE_CHECKING:
-    from mvskit.network import CascadeMVSNet
 
 FORMAT = "mvskit.checkpoint"
 VERSION = 1
@@ -108,8 +106,6 @@ def load_network(
     eval: bool = True,
 ) -> CascadeMVSNet:
     """Builds the network a checkpoint describes and loads its weights (strictly)."""
-    from mvskit.network import CascadeMVSNet
-
     data = load_checkpoint(path)
     config = load_config(data["config"], registry=registry)
     network = CascadeMVSNet(config, registry=registry)
@@ -225,8 +221,6 @@ def convert_checkpoint(
     Returns:
         ``(dst, notices)``.
     """
-    from mvskit.network import CascadeMVSNet
-
     registry = registry or get_registry()
     entry = registry.converter(fmt)
     raw = read_torch_file(src, "checkpoint")

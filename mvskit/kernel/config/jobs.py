@@ -15,6 +15,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from mvskit.kernel.registry import get_registry
+
 
 class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -238,13 +240,12 @@ class DataConfig(_Section):
     def _known_options(self) -> DataConfig:
         if self.kind == "auto":
             return self
-        from mvskit.data import dataset_kinds, dataset_options
-
-        if self.kind not in dataset_kinds():
+        datasets = get_registry().datasets()
+        if self.kind not in datasets:
             raise ValueError(
-                f"unknown dataset kind {self.kind!r} (known: {', '.join(dataset_kinds())}, auto)"
+                f"unknown dataset kind {self.kind!r} (known: {', '.join(datasets)}, auto)"
             )
-        valid = set(dataset_options(self.kind))
+        valid = set(datasets[self.kind].options())
         for where, opts in (("options", self.options), ("train", self.train), ("val", self.val)):
             unknown = sorted(set(opts or {}) - valid)
             if unknown:

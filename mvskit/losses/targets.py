@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 from torch import Tensor
 
-from mvskit.records import MVSBatch, StageOutput
+from mvskit.kernel.records import MVSBatch, StageOutput
 
 
 @dataclass(frozen=True)

@@ -27,15 +27,21 @@ from typing import Any
 
 import pluggy
 
-from mvskit.interfaces.component import ComponentKind
-from mvskit.registry import hookspecs
-from mvskit.registry.errors import (
+from mvskit.kernel.interfaces.component import ComponentKind
+from mvskit.kernel.registry import hookspecs
+from mvskit.kernel.registry.errors import (
     DuplicateComponentError,
     PluginLoadError,
     RegistryError,
     UnknownComponentError,
 )
-from mvskit.registry.register import ComponentEntry, ConverterEntry, PluginInfo, Register
+from mvskit.kernel.registry.register import (
+    ComponentEntry,
+    ConverterEntry,
+    DatasetEntry,
+    PluginInfo,
+    Register,
+)
 
 CORE_DISTRIBUTION = "mvskit"
 STRICT_ENV = "MVSKIT_PLUGINS_STRICT"
@@ -58,6 +64,9 @@ class Registry:
         self._components: dict[str, ComponentEntry] = {}
         self._presets: dict[str, tuple[Traversable | Path, PluginInfo]] = {}
         self._converters: dict[str, ConverterEntry] = {}
+        self._comparisons: dict[str, tuple[Traversable | Path, PluginInfo]] = {}
+        self._datasets: dict[str, DatasetEntry] = {}
+        self._demo: tuple[str, PluginInfo] | None = None
 
     # ------------------------------------------------------------------ loading
     @classmethod
@@ -113,7 +122,10 @@ class Registry:
             "components": set(self._components),
             "presets": set(self._presets),
             "converters": set(self._converters),
+            "comparisons": set(self._comparisons),
+            "datasets": set(self._datasets),
         }
+        demo_before = self._demo
         try:
             self.pm.register(obj, name=info.name)
             self.pm.check_pending()
@@ -131,6 +143,7 @@ class Registry:
                 table = getattr(self, f"_{what}")
                 for key in set(table) - keys:
                     del table[key]
+            self._demo = demo_before
             with contextlib.suppress(Exception):
                 self.pm.unregister(obj)
             if isinstance(exc, DuplicateComponentError):
@@ -190,6 +203,36 @@ class Registry:
                 self._explain(f"unknown preset {name!r}", name, sorted(presets))
             )
         return presets[name][0]
+
+    def comparisons(self) -> dict[str, tuple[Traversable | Path, PluginInfo]]:
+        """Built-in comparison spec name -> (file, plugin that registered it)."""
+        return dict(self._comparisons)
+
+    def comparison(self, name: str) -> Traversable | Path:
+        if name not in self._comparisons:
+            raise UnknownComponentError(
+                self._explain(f"unknown comparison {name!r}", name, sorted(self._comparisons))
+            )
+        return self._comparisons[name][0]
+
+    def demo(self) -> str:
+        """The comparison ``mvskit demo`` runs (registered by a plugin)."""
+        if self._demo is None:
+            raise UnknownComponentError(
+                self._explain("no plugin registers a demo comparison", "", [])
+            )
+        return self._demo[0]
+
+    def datasets(self) -> dict[str, DatasetEntry]:
+        """Dataset kind -> entry, in registration order."""
+        return dict(self._datasets)
+
+    def dataset(self, kind: str) -> DatasetEntry:
+        if kind not in self._datasets:
+            raise UnknownComponentError(
+                self._explain(f"unknown dataset kind {kind!r}", kind, list(self._datasets))
+            )
+        return self._datasets[kind]
 
     def converters(self) -> list[ConverterEntry]:
         return sorted(self._converters.values(), key=lambda c: c.name)

@@ -5,12 +5,12 @@ from __future__ import annotations
 from enum import StrEnum
 from typing import TYPE_CHECKING, ClassVar
 
-from mvskit.config.component import ComponentConfig
+from mvskit.kernel.settings import ComponentConfig
 
 if TYPE_CHECKING:
     from torch import Tensor
 
-    from mvskit.records import StageContext, StageOutput
+    from mvskit.kernel.records import StageContext, StageOutput
 
 
 class ComponentKind(StrEnum):
@@ -35,7 +35,7 @@ class Component:
     kind: ClassVar[ComponentKind]
     Config: ClassVar[type[ComponentConfig]]
 
-    #: Items of :class:`~mvskit.records.StageContext` the component reads, beyond the
+    #: Items of :class:`~mvskit.kernel.records.StageContext` the component reads, beyond the
     #: always-present ones. Values: ``"previous.cost"``, ``"previous.prob"``,
     #: ``"previous.extras.<key>"``. Assembly checks them before any forward pass.
     requires: frozenset[str] = frozenset()

@@ -3,7 +3,7 @@
 A plugin is a module (or object) exposed under the ``mvskit`` entry-point group. It
 implements :func:`mvskit_register` with the :data:`hookimpl` marker::
 
-    from mvskit.registry import hookimpl
+    from mvskit.kernel.registry import hookimpl
 
     @hookimpl
     def mvskit_register(register):
@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 import pluggy
 
 if TYPE_CHECKING:
-    from mvskit.registry.register import Register
+    from mvskit.kernel.registry.register import Register
 
 PROJECT_NAME = "mvskit"
 ENTRY_POINT_GROUP = "mvskit"

@@ -21,7 +21,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from mvskit.shapes import ShapeChecker
+from mvskit.utils.shapes import ShapeChecker
 
 
 def _map_tensors(obj: Any, fn: Any) -> Any:

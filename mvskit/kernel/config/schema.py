@@ -1,6 +1,6 @@
 """The top-level config schema: a network and, optionally, its training objective.
 
-Component slots hold :class:`~mvskit.config.choice.ComponentChoice` values; they are
+Component slots hold :class:`~mvskit.kernel.config.choice.ComponentChoice` values; they are
 validated against the registry in effect (pass ``context={"registry": r}`` to
 ``model_validate`` to use another one).
 """
@@ -11,10 +11,10 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, ValidationInfo, model_validator
 
-from mvskit.config.choice import ComponentChoice
-from mvskit.interfaces.component import ComponentKind
-from mvskit.registry import Registry, get_registry
-from mvskit.training.config import DataConfig, TrainConfig
+from mvskit.kernel.config.choice import ComponentChoice
+from mvskit.kernel.config.jobs import DataConfig, TrainConfig
+from mvskit.kernel.interfaces.component import ComponentKind
+from mvskit.kernel.registry import Registry, get_registry
 
 Choice = Annotated[ComponentChoice, PlainSerializer(ComponentChoice.to_dict, return_type=dict)]
 

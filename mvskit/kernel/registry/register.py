@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -9,11 +10,11 @@ from importlib.abc import Traversable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from mvskit.interfaces.component import Component, ComponentKind
-from mvskit.registry.errors import DuplicateComponentError, InvalidComponentError
+from mvskit.kernel.interfaces.component import Component, ComponentKind
+from mvskit.kernel.registry.errors import DuplicateComponentError, InvalidComponentError
 
 if TYPE_CHECKING:
-    from mvskit.registry.manager import Registry
+    from mvskit.kernel.registry.manager import Registry
 
 NAME_PATTERN = re.compile(r"^[a-z][a-z0-9_]*\.[a-z][a-z0-9_]*$")
 
@@ -64,9 +65,29 @@ class ConverterEntry:
     """A checkpoint converter: ``fn(checkpoint_dict) -> (config_dict, state_dict)``."""
 
     name: str
-    fn: Callable[[dict[str, Any]], Any]  # -> mvskit.checkpoint.ConvertedCheckpoint
+    fn: Callable[[dict[str, Any]], Any]  # -> mvskit.network.checkpoint.ConvertedCheckpoint
     description: str
     plugin: PluginInfo
+
+
+@dataclass
+class DatasetEntry:
+    """A registered dataset adapter: ``cls(root, **options)`` reads one layout."""
+
+    kind: str
+    cls: type[Any]
+    plugin: PluginInfo
+
+    def options(self) -> list[str]:
+        """The keyword-only constructor options, along the class hierarchy."""
+        names: list[str] = []
+        for klass in self.cls.__mro__:
+            if klass is object or "__init__" not in vars(klass):
+                continue
+            for name, p in inspect.signature(vars(klass)["__init__"]).parameters.items():
+                if p.kind is p.KEYWORD_ONLY and name not in names:
+                    names.append(name)
+        return names
 
 
 class Register:
@@ -114,9 +135,48 @@ class Register:
     def presets(self, directory: Traversable | Path) -> None:
         """Registers the ``<name>.yaml`` (or ``.yml``) preset configs of a directory (none
         if it does not exist)."""
+        self._yaml_directory("preset", self._registry._presets, directory)
+
+    def comparisons(self, directory: Traversable | Path, *, demo: str | None = None) -> None:
+        """Registers the ``<name>.yaml`` comparison specs of a directory (``mvskit compare
+        NAME``); ``demo`` names the one ``mvskit demo`` runs (at most one per registry)."""
+        self._yaml_directory("comparison", self._registry._comparisons, directory)
+        if demo is None:
+            return
+        if demo not in self._registry._comparisons:
+            raise InvalidComponentError(f"demo {demo!r} is not a comparison in {directory}")
+        if self._registry._demo is not None:
+            name, owner = self._registry._demo
+            raise DuplicateComponentError(
+                f"the demo is registered twice: {name!r} by {owner.distribution} "
+                f"{owner.version} and {demo!r} by {self.plugin.distribution} "
+                f"{self.plugin.version}"
+            )
+        self._registry._demo = (demo, self.plugin)
+
+    def dataset(self, cls: type[Any]) -> type[Any]:
+        """Registers a dataset adapter class under its ``kind`` attribute (``data.kind``)."""
+        kind = getattr(cls, "kind", None)
+        if not isinstance(kind, str) or not kind:
+            raise InvalidComponentError(f"dataset {cls.__qualname__} has no 'kind' name")
+        existing = self._registry._datasets.get(kind)
+        if existing is not None:
+            raise DuplicateComponentError(
+                f"dataset kind {kind!r} is registered twice: by "
+                f"{existing.plugin.distribution} {existing.plugin.version} and by "
+                f"{self.plugin.distribution} {self.plugin.version}"
+            )
+        self._registry._datasets[kind] = DatasetEntry(kind, cls, self.plugin)
+        return cls
+
+    def _yaml_directory(
+        self,
+        what: str,
+        known: dict[str, tuple[Traversable | Path, PluginInfo]],
+        directory: Traversable | Path,
+    ) -> None:
         if not directory.is_dir():
             return
-        known = self._registry._presets
         for item in sorted(directory.iterdir(), key=lambda p: p.name):
             if not item.name.endswith((".yaml", ".yml")):
                 continue
@@ -124,7 +184,7 @@ class Register:
             if name in known:
                 path, owner = known[name]
                 raise DuplicateComponentError(
-                    f"preset {name!r} is registered twice: by {owner.distribution} "
+                    f"{what} {name!r} is registered twice: by {owner.distribution} "
                     f"{owner.version} ({path}) and by {self.plugin.distribution} "
                     f"{self.plugin.version} ({item})"
                 )

@@ -1,0 +1,31 @@
+"""Network assembly from a validated config, and checkpoints of assembled networks."""
+
+from mvskit.network.cascade import AssemblyError, CascadeMVSNet, build_network
+from mvskit.network.checkpoint import (
+    CheckpointError,
+    ConvertedCheckpoint,
+    KeyMap,
+    convert_checkpoint,
+    load_checkpoint,
+    load_network,
+    official_state_dict,
+    read_torch_file,
+    save_checkpoint,
+    save_network,
+)
+
+__all__ = [
+    "AssemblyError",
+    "CascadeMVSNet",
+    "CheckpointError",
+    "ConvertedCheckpoint",
+    "KeyMap",
+    "build_network",
+    "convert_checkpoint",
+    "load_checkpoint",
+    "load_network",
+    "official_state_dict",
+    "read_torch_file",
+    "save_checkpoint",
+    "save_network",
+]
