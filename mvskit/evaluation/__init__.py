@@ -3,7 +3,9 @@
 - :func:`depth_metrics`: ade and tde(X) of depth maps against ground truth;
 - :func:`dtu_eval`: DTU accuracy, completeness and overall (mm);
 - :func:`tnt_eval`: Tanks and Temples precision, recall and F-score;
-- :func:`thin_points`: the DTU protocol's greedy minimum-spacing thinning.
+- :func:`thin_points`: the DTU protocol's greedy minimum-spacing thinning;
+- :func:`depth_metrics_by_region`, :func:`read_phenomenon_masks`: depth metrics per
+  phenomenon region of a synthetic scan (:data:`PHENOMENA`).
 """
 
 import importlib
@@ -17,6 +19,7 @@ from mvskit.evaluation.depth import (
     summarize_depth_metrics,
     threshold_key,
 )
+from mvskit.evaluation.phenomena import PHENOMENA, depth_metrics_by_region, read_phenomenon_masks
 
 # the point-cloud evaluators need scipy and open3d: imported on first use
 _LAZY = {
@@ -42,6 +45,7 @@ def __getattr__(name: str) -> Any:
 
 __all__ = [
     "DEFAULT_THRESHOLDS",
+    "PHENOMENA",
     "SCENE_TAU",
     "DTUResult",
     "DTUScanFiles",
@@ -50,9 +54,11 @@ __all__ = [
     "TnTResult",
     "TnTSceneFiles",
     "depth_metrics",
+    "depth_metrics_by_region",
     "depth_metrics_per_image",
     "dtu_eval",
     "load_plane",
+    "read_phenomenon_masks",
     "summarize_depth_metrics",
     "thin_points",
     "thinning_order",
