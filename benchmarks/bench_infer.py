@@ -150,6 +150,7 @@ def main() -> int:
                             "repeats": 1,
                             "builder": "benchmarks.icg_reference:build_reference",
                             "builder_args": {"config": args.config},
+                            "pythonpath": [str(Path(__file__).resolve().parents[1])],
                         }
                     )
                 )

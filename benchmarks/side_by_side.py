@@ -3,7 +3,12 @@ fresh process, and printing the two side by side (ratios mvskit / reference-stru
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from mvskit.profiling.forward import BenchResult, format_results, run_isolated
+
+#: the repository root, where the ``benchmarks`` package of reference structures lives
+REPO = Path(__file__).resolve().parents[1]
 
 
 def run_pair(
@@ -23,6 +28,7 @@ def run_pair(
                 "repeats": repeats,
                 "builder": f"{module}:{builder}",
                 "builder_args": {"config": config},
+                "pythonpath": [str(REPO)],
             }
         )
         for label, builder in (

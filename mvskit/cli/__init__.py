@@ -16,6 +16,7 @@ from mvskit.cli.common import CLIError, run_command
 
 
 def build_parser() -> argparse.ArgumentParser:
+    # lazy: a command imports its job's packages only when it runs (fast --help)
     from mvskit import __version__
 
     parser = argparse.ArgumentParser(

@@ -8,6 +8,7 @@ from mvskit.cli.common import CLIError, add_command, print_table
 
 
 def colmap2mvs(args: argparse.Namespace) -> int:
+    # lazy: a command imports its job's packages only when it runs (fast --help)
     from mvskit.colmap.convert import colmap_to_mvs
 
     try:

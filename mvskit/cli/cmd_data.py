@@ -21,6 +21,7 @@ def _options(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _targets(root: Path, kind: str) -> list[tuple[Path, str]]:
+    # lazy: a command imports its job's packages only when it runs (fast --help)
     from mvskit.data import detect_kind
 
     if not root.is_dir():
@@ -40,6 +41,7 @@ def _targets(root: Path, kind: str) -> list[tuple[Path, str]]:
 
 
 def check(args: argparse.Namespace) -> int:
+    # lazy: a command imports its job's packages only when it runs (fast --help)
     from mvskit.data import build_dataset, check_dataset
 
     errors = warnings = 0
@@ -59,6 +61,7 @@ def check(args: argparse.Namespace) -> int:
 
 
 def info(args: argparse.Namespace) -> int:
+    # lazy: a command imports its job's packages only when it runs (fast --help)
     from mvskit.data import build_dataset
 
     for root, kind in _targets(Path(args.dir), args.kind):

@@ -13,6 +13,7 @@ DEFAULT_FUSER = "mvskit.dynamic_dtu"
 
 
 def _device(name: str | None):
+    # lazy: a command imports its job's packages only when it runs (fast --help)
     import torch
 
     if name in (None, "auto"):
@@ -24,6 +25,7 @@ def _device(name: str | None):
 
 
 def fuse(args: argparse.Namespace) -> int:
+    # lazy: a command imports its job's packages only when it runs (fast --help)
     import torch
 
     from mvskit.fusion.build import build_fuser

@@ -15,6 +15,7 @@ from mvskit.cli.common import (
 
 
 def infer(args: argparse.Namespace) -> int:
+    # lazy: a command imports its job's packages only when it runs (fast --help)
     import torch
     from torch.utils.data import DataLoader
 

@@ -23,6 +23,7 @@ DEFAULT_FUSER = "mvskit.dynamic_dtu"
 
 def _gt_cloud(args: argparse.Namespace, scan: str) -> tuple[str, dict[str, Any]] | None:
     """The ground truth of a scan's cloud: ``(kind, files)`` or None."""
+    # lazy: a command imports its job's packages only when it runs (fast --help)
     from mvskit.evaluation.dtu import DTUScanFiles
     from mvskit.evaluation.files import file_number
 
@@ -54,6 +55,7 @@ def _gt_cloud(args: argparse.Namespace, scan: str) -> tuple[str, dict[str, Any]]
 
 
 def reconstruct(args: argparse.Namespace) -> int:
+    # lazy: a command imports its job's packages only when it runs (fast --help)
     import torch
     from torch.utils.data import DataLoader
 

@@ -13,6 +13,7 @@ from mvskit.cli.common import CLIError, add_command, add_overrides
 
 
 def _datasets(config, args: argparse.Namespace):
+    # lazy: a command imports its job's packages only when it runs (fast --help)
     from mvskit.data import build_dataset
     from mvskit.kernel.config.jobs import DataConfig
 
@@ -28,6 +29,7 @@ def _datasets(config, args: argparse.Namespace):
 
 
 def train(args: argparse.Namespace) -> int:
+    # lazy: a command imports its job's packages only when it runs (fast --help)
     from mvskit.data import collate
     from mvskit.kernel.config import load_config
     from mvskit.training.run import train as run_training

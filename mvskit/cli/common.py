@@ -124,6 +124,7 @@ def dataset_options(args: argparse.Namespace) -> dict[str, Any]:
 
 def scan_pairs(dataset: Any) -> dict[str, list]:
     """Each scan's pair-file entries, for the output's ``pair.txt``."""
+    # lazy: a command imports its job's packages only when it runs (fast --help)
     from mvskit.io import read_pair
 
     pairs = {}

@@ -18,6 +18,7 @@ import numpy as np
 
 from mvskit.data.base import MVSDataset, ViewFiles
 from mvskit.data.depth import depth_hypotheses
+from mvskit.data.factory import build_dataset
 from mvskit.io.cam import Camera
 from mvskit.io.errors import DataError, MissingFileError, Problem
 from mvskit.io.image import image_size
@@ -252,7 +253,5 @@ def check_dataset(
     clean). Pass a built dataset, or a root with ``kind`` (``"auto"`` detects it) and the
     options :func:`~mvskit.data.build_dataset` takes."""
     if not isinstance(dataset, MVSDataset):
-        from mvskit.data.factory import build_dataset
-
         dataset = build_dataset(kind, dataset, strict=False, **options)
     return _Checker(dataset).run()

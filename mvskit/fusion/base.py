@@ -19,6 +19,7 @@ from torch import Tensor
 
 from mvskit.fusion.consistency import ConsistencyLevels, PairCameras, check_consistency
 from mvskit.fusion.remap import PaddedImages
+from mvskit.fusion.voxel import VoxelGrid
 from mvskit.kernel.interfaces.fuser import Fuser, FusionView, PointCloud, ViewFusion
 from mvskit.kernel.settings import ComponentConfig
 
@@ -66,6 +67,18 @@ class ConsistencyFuser(Fuser):
     config: FuserSettings
     #: value for a reprojected homogeneous z of exactly 0 (None: leave the division by 0)
     zero_z: ClassVar[float | None] = 1e-5
+
+    @property
+    def voxel_size(self) -> float | None:
+        return self.config.voxel_size
+
+    def fuse(self, views: Sequence[FusionView], refs: Sequence[int] | None = None) -> PointCloud:
+        if not self.voxel_size:
+            return super().fuse(views, refs)
+        grid = VoxelGrid(self.voxel_size)
+        for result in self.iter_fuse(views, refs):
+            grid.add(result.points)
+        return grid.cloud()
 
     @abstractmethod
     def levels(self, num_sources: int) -> ConsistencyLevels:

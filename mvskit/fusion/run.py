@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from tqdm.auto import tqdm
+
 from mvskit.fusion.voxel import VoxelGrid
 from mvskit.io import write_mask
 from mvskit.io.ply import PlyWriter
@@ -80,35 +82,43 @@ def fuse_to_ply(
     scene = scene if scene is not None else getattr(views, "name", None)
     if scene is not None:
         fuser = fuser.for_scene(scene)
-    voxel = getattr(fuser.config, "voxel_size", None)
-    grid = VoxelGrid(voxel) if voxel else None
+    grid = VoxelGrid(fuser.voxel_size) if fuser.voxel_size else None
     per_view: list[dict[str, Any]] = []
     writer = PlyWriter(out)
     try:
-        for result in fuser.iter_fuse(views, refs, progress):
-            pts = result.points
-            if grid is not None:
-                grid.add(pts)
-            else:
-                writer.add(pts.xyz, pts.rgb)
-            name = views[result.ref].name or f"{result.ref:08d}"
-            if masks_dir is not None:
-                folder = Path(masks_dir)
-                for key, mask in (
-                    ("photo", result.photo_mask),
-                    ("geo", result.geo_mask),
-                    ("final", result.final_mask),
-                ):
-                    write_mask(folder / f"{name}_{key}.png", mask.cpu().numpy())
-            per_view.append(
-                {
-                    "view": name,
-                    "points": len(pts),
-                    "photo": round(float(result.photo_mask.float().mean()), 6),
-                    "geo": round(float(result.geo_mask.float().mean()), 6),
-                    "final": round(float(result.final_mask.float().mean()), 6),
-                }
-            )
+        order = fuser.references(views) if refs is None else list(refs)
+        with tqdm(
+            total=len(order),
+            desc=f"fusing ({fuser.component_name()})",
+            unit="view",
+            disable=not progress,
+        ) as bar:
+            for result in fuser.iter_fuse(views, order):
+                bar.set_postfix(points=len(result.points), refresh=False)
+                bar.update(1)
+                pts = result.points
+                if grid is not None:
+                    grid.add(pts)
+                else:
+                    writer.add(pts.xyz, pts.rgb)
+                name = views[result.ref].name or f"{result.ref:08d}"
+                if masks_dir is not None:
+                    folder = Path(masks_dir)
+                    for key, mask in (
+                        ("photo", result.photo_mask),
+                        ("geo", result.geo_mask),
+                        ("final", result.final_mask),
+                    ):
+                        write_mask(folder / f"{name}_{key}.png", mask.cpu().numpy())
+                per_view.append(
+                    {
+                        "view": name,
+                        "points": len(pts),
+                        "photo": round(float(result.photo_mask.float().mean()), 6),
+                        "geo": round(float(result.geo_mask.float().mean()), 6),
+                        "final": round(float(result.final_mask.float().mean()), 6),
+                    }
+                )
         if grid is not None:
             cloud = grid.cloud()
             writer.add(cloud.xyz, cloud.rgb)

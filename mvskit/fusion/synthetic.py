@@ -16,6 +16,7 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
+from mvskit.io import write_cam, write_image, write_pair, write_pfm
 from mvskit.kernel.interfaces.fuser import FusionView
 
 SPHERE_RADIUS = 70.0
@@ -87,8 +88,6 @@ def _texture(pts: Tensor) -> Tensor:
 def write_mvsnet_scene(scene: SyntheticScene, folder: str | os.PathLike[str]) -> Path:
     """Writes the views in the MVSNet output layout (see :mod:`mvskit.fusion.scene`), with
     PNG images so colours survive exactly; returns the folder."""
-    from mvskit.io import write_cam, write_image, write_pair, write_pfm
-
     root = Path(folder)
     for v, view in enumerate(scene.views):
         stem = f"{v:08d}"

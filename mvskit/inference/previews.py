@@ -21,7 +21,7 @@ DEFAULT_PERCENTILES = (2.0, 98.0)
 
 
 def _colormap(name: str):
-    from matplotlib import colormaps
+    from matplotlib import colormaps  # lazy: matplotlib is needed for previews alone
 
     try:
         return colormaps[name]

@@ -24,6 +24,7 @@ from typing import Any
 
 import torch
 import torch.nn.functional as F
+from tqdm import tqdm
 
 from mvskit.evaluation import DEFAULT_THRESHOLDS, DepthMetricsMeter
 from mvskit.geometry.camera import scale_intrinsics
@@ -174,8 +175,6 @@ def run_inference(
         previews: also write the PNG previews and contact sheets.
         total: number of views, for the progress bar.
     """
-    from tqdm import tqdm
-
     device = torch.device(device)
     network = network.to(device).eval()
     writer = MVSNetWriter(Path(out), previews=previews)

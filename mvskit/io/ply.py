@@ -21,6 +21,7 @@ from pathlib import Path
 from types import TracebackType
 
 import numpy as np
+from plyfile import PlyData, PlyParseError
 
 from mvskit.io.errors import DataError, MissingFileError
 from mvskit.utils.atomic import atomic_path
@@ -166,8 +167,6 @@ def read_ply(path: str | os.PathLike[str]) -> PlyPoints:
         MissingFileError: no such file.
         DataError: not a PLY file, or no vertex element with ``x y z``.
     """
-    from plyfile import PlyData, PlyParseError
-
     path = Path(path)
     if not path.is_file():
         raise MissingFileError(path, "point cloud not found")

@@ -21,6 +21,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from mvskit.geometry.camera import projection_matrix, relative_pose, relative_projection
 from mvskit.utils.shapes import ShapeChecker
 
 
@@ -274,16 +275,12 @@ class StageContext:
     def proj_src_from_ref(self) -> Tensor:
         """:math:`(B, S, 4, 4)` maps ``(x z, y z, z, 1)`` of a reference pixel at depth z to
         the same for the source: ``P_src @ inverse(P_ref)`` with ``P = [K E_3x4; 0 0 0 1]``."""
-        from mvskit.geometry.camera import projection_matrix, relative_projection
-
         proj = projection_matrix(self.intrinsics, self.cam_from_world)
         return relative_projection(proj[:, :1], proj[:, 1:])
 
     @cached_property
     def src_from_ref(self) -> Tensor:
         """:math:`(B, S, 4, 4)` metric transforms from the reference camera to each source."""
-        from mvskit.geometry.camera import relative_pose
-
         return relative_pose(self.cam_from_world[:, :1], self.cam_from_world[:, 1:])
 
     @cached_property

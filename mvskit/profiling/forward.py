@@ -9,6 +9,7 @@ work done). Results are meant to be compared within one run (same machine, same 
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import resource
@@ -23,6 +24,7 @@ import torch
 
 from mvskit.geometry.camera import invert_rigid
 from mvskit.kernel.records import MVSBatch
+from mvskit.network import build_network, load_network
 
 
 @dataclass
@@ -121,6 +123,11 @@ def run_isolated(spec: dict[str, Any]) -> BenchResult:
     """Runs one measurement in a fresh interpreter (``python -m mvskit.profiling.forward``)."""
     env = dict(os.environ)
     env["OMP_NUM_THREADS"] = str(spec["threads"])
+    # a "builder" ("module:function") may live outside the installed packages (the
+    # reference structures under benchmarks/): "pythonpath" lists where to find it
+    extra = [str(p) for p in spec.get("pythonpath", [])]
+    if extra:
+        env["PYTHONPATH"] = os.pathsep.join([*extra, env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     proc = subprocess.run(
         [sys.executable, "-m", "mvskit.profiling.forward", json.dumps(spec)],
         capture_output=True,
@@ -139,17 +146,10 @@ def _worker(spec: dict[str, Any]) -> BenchResult:
     torch.set_num_threads(int(spec["threads"]))
     if spec.get("builder"):
         module, _, func = spec["builder"].partition(":")
-        import importlib
-
-        sys.path.insert(0, os.getcwd())
         network = getattr(importlib.import_module(module), func)(**spec.get("builder_args", {}))
     elif spec.get("checkpoint"):
-        from mvskit.network.checkpoint import load_network
-
         network = load_network(spec["checkpoint"])
     else:
-        from mvskit.network import build_network
-
         network = build_network(spec["config"], spec.get("overrides", []))
     batch = bench_batch(tuple(spec["size"]), spec["views"], spec.get("batch", 1))
     return measure(

@@ -15,6 +15,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from tqdm import tqdm
+
 from mvskit.utils.atomic import atomic_write_text
 
 
@@ -81,6 +83,7 @@ class TensorBoardLog:
     """Scalars to TensorBoard event files (``purge_step`` drops events after a resume)."""
 
     def __init__(self, folder: Path, resume_step: int | None = None) -> None:
+        # lazy: TensorBoard's writer imports tensorboard and protobuf (~1 s, ~60 MB)
         from torch.utils.tensorboard import SummaryWriter
 
         purge = None if resume_step is None else resume_step + 1
@@ -98,8 +101,6 @@ class TensorBoardLog:
 
 def progress(total: int, initial: int, desc: str, enabled: bool) -> Any:
     """A tqdm bar on stderr (a no-op object when disabled)."""
-    from tqdm import tqdm
-
     return tqdm(
         total=total,
         initial=initial,

@@ -134,7 +134,8 @@ class Fuser(Component, ABC):
 
     Subclasses implement :meth:`fuse_reference`; :meth:`iter_fuse` streams over reference
     views (one view's working set in memory at a time) and :meth:`fuse` collects the
-    whole cloud.
+    whole cloud. Progress display and file writing belong to the caller
+    (:func:`mvskit.fusion.fuse_to_ply`).
     """
 
     kind: ClassVar[ComponentKind] = ComponentKind.FUSER
@@ -163,45 +164,20 @@ class Fuser(Component, ABC):
         """The reference views in processing order: every view with sources."""
         return [i for i in range(len(views)) if views[i].sources]
 
+    @property
+    def voxel_size(self) -> float | None:
+        """Edge of the voxels :meth:`fuse` averages points in (``None``: no averaging)."""
+        return None
+
     def iter_fuse(
-        self,
-        views: Sequence[FusionView],
-        refs: Sequence[int] | None = None,
-        progress: bool = False,
+        self, views: Sequence[FusionView], refs: Sequence[int] | None = None
     ) -> Iterator[ViewFusion]:
-        """Yields one :class:`ViewFusion` per reference view, in order."""
-        order = list(self.references(views) if refs is None else refs)
-        bar = None
-        if progress:
-            from tqdm.auto import tqdm
+        """Yields one :class:`ViewFusion` per reference view, in order (default: every
+        view with sources)."""
+        for ref in self.references(views) if refs is None else refs:
+            yield self.fuse_reference(views, ref)
 
-            bar = tqdm(total=len(order), desc=f"fusing ({self.component_name()})", unit="view")
-        try:
-            for ref in order:
-                result = self.fuse_reference(views, ref)
-                if bar is not None:
-                    bar.set_postfix(points=len(result.points), refresh=False)
-                    bar.update(1)
-                yield result
-        finally:
-            if bar is not None:
-                bar.close()
-
-    def fuse(
-        self,
-        views: Sequence[FusionView],
-        refs: Sequence[int] | None = None,
-        progress: bool = False,
-    ) -> PointCloud:
-        """Fuses every reference view into one cloud (on the CPU); averaged in voxels when
-        the config has a ``voxel_size`` (see :mod:`mvskit.fusion.voxel`)."""
-        results = self.iter_fuse(views, refs, progress)
-        voxel = getattr(self.config, "voxel_size", None)
-        if not voxel:
-            return PointCloud.cat(r.points for r in results)
-        from mvskit.fusion.voxel import VoxelGrid
-
-        grid = VoxelGrid(voxel)
-        for r in results:
-            grid.add(r.points)
-        return grid.cloud()
+    def fuse(self, views: Sequence[FusionView], refs: Sequence[int] | None = None) -> PointCloud:
+        """Fuses every reference view into one cloud (on the CPU). Fusers with a
+        :attr:`voxel_size` average it in voxels (see :mod:`mvskit.fusion.voxel`)."""
+        return PointCloud.cat(r.points for r in self.iter_fuse(views, refs))
