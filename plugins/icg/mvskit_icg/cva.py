@@ -2,19 +2,23 @@
 
 At a stage with a previous one, the previous stage's view-aggregated correlation volume
 ``Vc`` :math:`(B, G_c, D_c, h/2, w/2)` and this stage's ``Vf`` :math:`(B, G_f, D_f, h, w)`
-are combined:
+are combined into ``N_c + N_f`` cross-view channels (``coarse_channels``,
+``fine_channels``; one channel is a :math:`(D_f, h, w)` map, like one correlation group):
 
 1. flatten (G, D) into channels (index ``g D + d``);
 2. ``c_up`` = ReLU(BN(ConvTranspose2d(k4, s2, p1, no bias)(Vc))) at (h, w);
-3. coarse branch on ``c_up``: CBR 3x3 to ``D_c`` then CBR 1x1 to ``D_f``; fine branch on
-   ``Vf``: CBR 3x3 to ``D_f`` then CBR 1x1 to ``D_f`` (``share_branches``: the fine branch
-   is the coarse branch's layers, as the official model does at its second stage);
-4. stack ``[coarse, fine, Vf groups]`` -> :math:`(B, G_f + 2, D_f, h, w)`, flatten, apply a
-   1x1 conv with bias and reshape back.
+3. coarse branch on ``c_up``: CBR 3x3 to ``N_c D_c`` then CBR 1x1 to ``N_c D_f``; fine
+   branch on ``Vf``: CBR 3x3 to ``N_f D_f`` then CBR 1x1 to ``N_f D_f`` (``share_branches``:
+   the fine branch is the coarse branch's layers, as the official model does at its second
+   stage); each branch's output is split into its ``N`` channels (index ``n D_f + d``);
+4. stack ``[coarse channels, fine channels, Vf groups]`` ->
+   :math:`(B, G_f + N_c + N_f, D_f, h, w)`, flatten, apply a 1x1 conv with bias and reshape
+   back.
 
-So the aggregator declares ``G_f + 2`` output channels. The coarse input is the previous
-stage's *shared* volume (before its own cross-view step). At the first stage (no previous
-cost) it is the plain group correlation.
+So the aggregator declares ``G_f + N_c + N_f`` output channels (``G_f + 2`` in the official
+model, ``N_c = N_f = 1``). The coarse input is the previous stage's *shared* volume (before
+its own cross-view step). At the first stage (no previous stage), and with
+``N_c = N_f = 0``, it is the plain group correlation.
 """
 
 from __future__ import annotations
@@ -32,6 +36,10 @@ from mvskit.kernel.records import StageContext, StageSpec
 from mvskit.nn import ConvBnReLU2d, DeconvBnReLU2d
 
 
+def _branch(in_ch: int, hidden: int, out_ch: int) -> nn.Sequential:
+    return nn.Sequential(ConvBnReLU2d(in_ch, hidden, 3), ConvBnReLU2d(hidden, out_ch, 1))
+
+
 class CrossViewAggregation(GroupCorrelation):
     """Group correlation plus cross-stage fusion with the previous stage's cost volume."""
 
@@ -39,60 +47,88 @@ class CrossViewAggregation(GroupCorrelation):
         type: Literal["icg.cva"] = "icg.cva"
         groups: int = Field(8, ge=1, description="correlation groups G (must divide C)")
         temperature: float = Field(2.0, gt=0, description="view-weight softmax temperature")
+        coarse_channels: int = Field(
+            1,
+            ge=0,
+            description="cross-view channels N_c taken from the previous stage's cost volume "
+            "(the paper's Num_c)",
+        )
+        fine_channels: int = Field(
+            1,
+            ge=0,
+            description="cross-view channels N_f taken from this stage's cost volume "
+            "(the paper's Num_f)",
+        )
         share_branches: bool = Field(
             False, description="use the coarse branch's layers for the fine branch too"
         )
 
     def __init__(self, config: Config, spec: StageSpec) -> None:
         super().__init__(config, spec)  # type: ignore[arg-type]
-        self.cross_view = spec.previous_cost is not None
+        n_c, n_f = config.coarse_channels, config.fine_channels
+        self.cross_view = spec.previous is not None and n_c + n_f > 0
+        self.coarse_channels = n_c if self.cross_view else 0
+        self.fine_channels = n_f if self.cross_view else 0
         self.share_branches = config.share_branches
-        if spec.previous_cost is None:
-            return
-        if spec.previous is None or spec.previous.stride != 2 * spec.stride:
-            prev = spec.previous.stride if spec.previous is not None else None
+        if config.share_branches and spec.previous is not None and not n_c == n_f >= 1:
             raise ValueError(
-                f"cross-view aggregation upsamples the previous cost volume x2, "
-                f"but the previous stage has stride {prev} and this one "
-                f"{spec.stride}"
+                f"share_branches needs a coarse and a fine branch of the same width "
+                f"(coarse_channels == fine_channels >= 1), got coarse_channels={n_c} "
+                f"and fine_channels={n_f}"
             )
-        coarse_ch = spec.previous_cost.channels * spec.previous_cost.num_hypotheses
-        coarse_d = spec.previous_cost.num_hypotheses
+        if not self.cross_view:
+            return
         fine_d = spec.num_hypotheses
         fine_ch = self.groups * fine_d
-        self.upsample = DeconvBnReLU2d(coarse_ch, coarse_ch, 4, 2, 1)
-        self.coarse = nn.Sequential(
-            ConvBnReLU2d(coarse_ch, coarse_d, 3), ConvBnReLU2d(coarse_d, fine_d, 1)
-        )
-        if config.share_branches:
-            if (coarse_ch, coarse_d) != (fine_ch, fine_d):
+        if n_c:
+            previous = spec.previous_cost
+            if previous is None:
+                raise ValueError(
+                    f"coarse_channels={n_c} needs the previous stage's cost volume, but "
+                    f"the previous stage's aggregator shares none (set coarse_channels=0)"
+                )
+            if spec.previous is None or spec.previous.stride != 2 * spec.stride:
+                prev = spec.previous.stride if spec.previous is not None else None
+                raise ValueError(
+                    f"cross-view aggregation upsamples the previous cost volume x2, "
+                    f"but the previous stage has stride {prev} and this one "
+                    f"{spec.stride}"
+                )
+            coarse_ch = previous.channels * previous.num_hypotheses
+            coarse_d = previous.num_hypotheses
+            self.upsample = DeconvBnReLU2d(coarse_ch, coarse_ch, 4, 2, 1)
+            self.coarse = _branch(coarse_ch, n_c * coarse_d, n_c * fine_d)
+            self.requires = frozenset({"previous.cost"})
+            if config.share_branches and (coarse_ch, coarse_d) != (fine_ch, fine_d):
                 raise ValueError(
                     f"share_branches needs equal coarse and fine volumes, got "
                     f"G*D {coarse_ch} vs {fine_ch} and D {coarse_d} vs {fine_d}"
                 )
-        else:
-            self.fine = nn.Sequential(
-                ConvBnReLU2d(fine_ch, fine_d, 3), ConvBnReLU2d(fine_d, fine_d, 1)
-            )
-        out_ch = (self.groups + 2) * fine_d
+        if n_f and not config.share_branches:
+            self.fine = _branch(fine_ch, n_f * fine_d, n_f * fine_d)
+        out_ch = self.out_channels * fine_d
         self.output = nn.Conv2d(out_ch, out_ch, 1, bias=True)
-        self.requires = frozenset({"previous.cost"})
 
     @property
     def out_channels(self) -> int:
-        return self.groups + 2 if self.cross_view else self.groups
+        return self.groups + self.coarse_channels + self.fine_channels
 
     def forward(self, ref: Tensor, warped: Tensor, ctx: StageContext) -> AggregatedCost:
         fused = self.correlate(ref, warped)
         if not self.cross_view:
             return AggregatedCost(volume=fused, shared=fused)
-        assert ctx.previous is not None and ctx.previous.cost is not None
-        coarse = ctx.previous.cost
         B, Gf, Df, H, W = fused.shape
-        c_up = self.upsample(coarse.reshape(B, -1, *coarse.shape[-2:]))[..., :H, :W]
-        c2f = self.coarse(c_up)
-        fine_branch = self.coarse if self.share_branches else self.fine
-        f2f = fine_branch(fused.reshape(B, Gf * Df, H, W))
-        stacked = torch.cat((c2f.unsqueeze(1), f2f.unsqueeze(1), fused), dim=1)
-        out = self.output(stacked.reshape(B, (Gf + 2) * Df, H, W))
-        return AggregatedCost(volume=out.view(B, Gf + 2, Df, H, W), shared=fused)
+        parts = []
+        if self.coarse_channels:
+            assert ctx.previous is not None and ctx.previous.cost is not None
+            coarse = ctx.previous.cost
+            c_up = self.upsample(coarse.reshape(B, -1, *coarse.shape[-2:]))[..., :H, :W]
+            parts.append(self.coarse(c_up).view(B, self.coarse_channels, Df, H, W))
+        if self.fine_channels:
+            fine_branch = self.coarse if self.share_branches else self.fine
+            f2f = fine_branch(fused.reshape(B, Gf * Df, H, W))
+            parts.append(f2f.view(B, self.fine_channels, Df, H, W))
+        stacked = torch.cat((*parts, fused), dim=1)
+        G = self.out_channels
+        out = self.output(stacked.reshape(B, G * Df, H, W))
+        return AggregatedCost(volume=out.view(B, G, Df, H, W), shared=fused)
