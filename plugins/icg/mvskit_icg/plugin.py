@@ -17,6 +17,7 @@ def mvskit_register(register: Register) -> None:
     register.component(CrossViewAggregation)
     register.component(HypothesisCrossEntropy)
     register.presets(resources.files("mvskit_icg") / "presets")
+    register.comparisons(resources.files(__package__) / "comparisons", demo="icg_table2")
     register.converter(
         "icg-official",
         convert_official,
