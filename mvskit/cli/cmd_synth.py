@@ -9,9 +9,29 @@ from mvskit.cli.common import CLIError, add_command, size_type
 parse_size = size_type(8)
 
 
+def _settings(text: str | None) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for item in (text or "").split(","):
+        if not item.strip():
+            continue
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip() or not value.strip():
+            raise CLIError(f"--phenomena-settings {text!r}: expected KEY=VALUE[,KEY=VALUE...]")
+        out[key.strip()] = value.strip()
+    return out
+
+
 def synth(args: argparse.Namespace) -> int:
     from mvskit.synth import generate
+    from mvskit.synth.phenomena import PhenomenaSettings, parse_phenomena
 
+    try:
+        phenomena = parse_phenomena(args.phenomena)
+        settings = PhenomenaSettings.from_mapping(_settings(args.phenomena_settings))
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    if args.phenomena_settings and not phenomena:
+        raise CLIError("--phenomena-settings needs --phenomena")
     try:
         result = generate(
             args.out,
@@ -21,6 +41,8 @@ def synth(args: argparse.Namespace) -> int:
             seed=args.seed,
             lights=args.lights,
             image_format=args.image_format,
+            phenomena=phenomena,
+            phenomena_settings=settings,
             overwrite=args.overwrite,
             progress=not args.quiet,
         )
@@ -32,6 +54,8 @@ def synth(args: argparse.Namespace) -> int:
     print(f"  DTU training layout: {result.dtu}   (dataset kind 'dtu_train')")
     print(f"  ground-truth clouds: {result.root / 'points'}")
     print(f"  scan lists:          {result.root / 'lists'}")
+    if phenomena:
+        print(f"  phenomena masks:     <scan>/masks/<phenomenon>/ ({', '.join(phenomena)})")
     return 0
 
 
@@ -61,6 +85,19 @@ def register(sub: argparse._SubParsersAction) -> None:
         choices=("png", "jpg"),
         default="png",
         help="test-layout image format (default png, lossless)",
+    )
+    p.add_argument(
+        "--phenomena",
+        default="",
+        metavar="LIST",
+        help="failure cases to put into the scenes, with a mask each: comma-separated "
+        "textureless,repetitive,occlusion,thin,specular,exposure or 'all' (default none)",
+    )
+    p.add_argument(
+        "--phenomena-settings",
+        metavar="KEY=VALUE,...",
+        help="their strengths, e.g. thin_rods=8,specular_strength=0.5 (fields of "
+        "mvskit.synth.phenomena.PhenomenaSettings; see docs/synthetic.md)",
     )
     p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -17,6 +17,12 @@ Output (``OUT``)::
     dtu/Depths/scan<k>_train/depth_map_<view:04d>.pfm at 1/4 of the images
     points/scan<k>.ply                 ground-truth cloud: every view's surface points
 
+With ``phenomena`` (see :mod:`mvskit.synth.phenomena`), one boolean mask per phenomenon
+and view beside the depth maps, 0/255 PNG at the depth's resolution::
+
+    mvs/scan<k>/masks/<phenomenon>/<view:08d>.png              H x W
+    dtu/Depths_raw/scan<k>/masks/<phenomenon>/<view:08d>.png   2H x 2W
+
 Every scan shares one rig (as DTU's scans do); scenes differ. Scan ``k``'s scene, images,
 depth maps and cameras depend only on ``seed`` and ``k``; the pair files and the DTU
 cameras are computed over all scans. The whole folder is written atomically.
@@ -26,13 +32,16 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
 
 from mvskit.colmap.views import select_sources, view_scores
+from mvskit.evaluation.phenomena import phenomenon_mask_path
 from mvskit.io.cam import write_cam
 from mvskit.io.folder import atomic_folder
 from mvskit.io.image import write_image, write_mask
@@ -40,7 +49,16 @@ from mvskit.io.lists import write_list
 from mvskit.io.pair import ViewPair, write_pair
 from mvskit.io.pfm import write_pfm
 from mvskit.io.ply import write_ply
-from mvskit.synth.render import cast, pixel_grid, render_images
+from mvskit.synth.phenomena import (
+    PhenomenaSettings,
+    ScenePhenomena,
+    add_phenomena,
+    centre_hits,
+    nearest_views,
+    parse_phenomena,
+    view_masks,
+)
+from mvskit.synth.render import Hits, cast, pixel_grid, render_images
 from mvskit.synth.rig import Rig, dtu_like_rig
 from mvskit.synth.scene import Scene, random_scene
 
@@ -82,19 +100,74 @@ class _View:
     depth: np.ndarray  # (H, W) float32
     raw: np.ndarray  # (2H, 2W) float32
     points: np.ndarray  # (H, W, 3) world points, nan where nothing was hit
+    hits: Hits | None = None  # the raw depth's hits (2H x 2W), kept for the phenomena
+    masks: dict[str, np.ndarray] | None = None  # phenomenon -> (H, W)
+    raw_masks: dict[str, np.ndarray] | None = None  # phenomenon -> (2H, 2W)
+
+
+def _raw_K(K: np.ndarray) -> np.ndarray:
+    K2 = K.copy()
+    K2[:2] *= 2.0  # strided convention: raw pixel 2i is image pixel i
+    return K2
 
 
 def _render_view(
-    scene: Scene, K: np.ndarray, E: np.ndarray, size: tuple[int, int], supersample: int
+    scene: Scene,
+    K: np.ndarray,
+    E: np.ndarray,
+    size: tuple[int, int],
+    supersample: int,
+    gain: np.ndarray | None = None,
+    keep_hits: bool = False,
 ) -> _View:
     H, W = size
-    K2 = K.copy()
-    K2[:2] *= 2.0  # strided convention: raw pixel 2i is image pixel i
-    hits = cast(scene, K2, E, pixel_grid(2 * H, 2 * W))
+    hits = cast(scene, _raw_K(K), E, pixel_grid(2 * H, 2 * W))
     raw = hits.depth.reshape(2 * H, 2 * W).astype(np.float32)
     points = hits.points.reshape(2 * H, 2 * W, 3)[::2, ::2]
-    images = render_images(scene, K, E, size, supersample)
-    return _View(images, np.ascontiguousarray(raw[::2, ::2]), raw, np.ascontiguousarray(points))
+    images = render_images(scene, K, E, size, supersample, gain=gain)
+    return _View(
+        images,
+        np.ascontiguousarray(raw[::2, ::2]),
+        raw,
+        np.ascontiguousarray(points),
+        hits if keep_hits else None,
+    )
+
+
+def _phenomenon_masks(
+    scene: Scene, phen: ScenePhenomena, rig: Rig, frames: list[_View], neighbours: list[list[int]]
+) -> None:
+    """Fills each frame's masks, at the image size and at the raw depth's twice that."""
+    H, W = rig.size
+    band = phen.settings.occlusion_band
+    for v, frame in enumerate(frames):
+        assert frame.hits is not None
+        others = neighbours[v]
+        E = rig.cam_from_world
+        center = rig.centers[v]
+        frame.masks = view_masks(
+            scene,
+            phen,
+            centre_hits(frame.hits, 2 * H, 2 * W, 2),
+            (H, W),
+            center,
+            ([frames[j].depth for j in others], rig.K[others], E[others]),
+            band,
+        )
+        frame.raw_masks = view_masks(
+            scene,
+            phen,
+            frame.hits,
+            (2 * H, 2 * W),
+            center,
+            (
+                [frames[j].raw for j in others],
+                np.stack([_raw_K(rig.K[j]) for j in others]),
+                E[others],
+            ),
+            2 * band,
+        )
+        frame.hits = None
 
 
 def _depth_line(lo: float, hi: float) -> tuple[float, float, int, float]:
@@ -149,6 +222,8 @@ def generate(
     lights: int = 7,
     image_format: str = "png",
     supersample: int = 2,
+    phenomena: str | Iterable[str] = (),
+    phenomena_settings: PhenomenaSettings | Mapping[str, Any] | None = None,
     overwrite: bool = False,
     progress: bool = True,
 ) -> SynthDataset:
@@ -162,6 +237,12 @@ def generate(
         image_format: ``"png"`` (lossless) or ``"jpg"`` (quality 95, the names the
             official loaders look for).
         supersample: rays per pixel side for the colours (depth is exact at the centres).
+        phenomena: failure cases of MVS to put into every scene, with a mask each (see
+            :mod:`mvskit.synth.phenomena`): names of
+            :data:`~mvskit.evaluation.phenomena.PHENOMENA`, a comma-separated string, or
+            ``"all"``. Without any, the output is what it was before they existed.
+        phenomena_settings: their strengths (:class:`PhenomenaSettings`, or a mapping of
+            its field names to values); the defaults are documented there.
         progress: show a progress bar on stderr.
     """
     H, W = (int(s) for s in size)
@@ -174,6 +255,13 @@ def generate(
         raise ValueError(f"lights must be at least 1, got {lights}")
     if image_format not in ("png", "jpg"):
         raise ValueError(f"image_format must be 'png' or 'jpg', got {image_format!r}")
+    names_p = parse_phenomena(phenomena)
+    if phenomena_settings is None:
+        settings = PhenomenaSettings()
+    elif isinstance(phenomena_settings, PhenomenaSettings):
+        settings = phenomena_settings
+    else:
+        settings = PhenomenaSettings.from_mapping(phenomena_settings)
     out = Path(out_dir)
     rig = dtu_like_rig(np.random.default_rng([seed, 2**31]), views, (H, W))
     focal = float(rig.K[:, 0, 0].mean())
@@ -181,6 +269,7 @@ def generate(
     footprint = distance / focal  # mm per pixel at the target
     names = [f"scan{k + 1}" for k in range(scenes)]
     test_light = min(TEST_LIGHT, lights - 1)
+    neighbours = nearest_views(rig, min(settings.occlusion_sources, views - 1))
     bar = tqdm(total=scenes * views, desc="synth", unit="view", disable=not progress)
     with atomic_folder(out, overwrite=overwrite) as tmp:
         # Each scan is written as soon as it is rendered; only its depth ranges and its
@@ -190,17 +279,41 @@ def generate(
         ranges: dict[str, list[tuple[float, float]]] = {}
         counts: dict[str, int] = {}
         total_scores = np.zeros((views, views))
+        scan_phenomena: dict[str, dict[str, Any]] = {}
         for k, name in enumerate(names):
             rng = np.random.default_rng([seed, k])
             scene = random_scene(
                 rng, rig, min_wavelength=max(2.0, 3.0 * footprint), num_lights=lights
             )
+            phen = None
+            if names_p:
+                scene, phen = add_phenomena(
+                    scene, rig, names_p, settings, seed, k, max(2.0, 3.0 * footprint)
+                )
             frames = []
             for v in range(views):
+                gain = phen.gains[v] if phen is not None and "exposure" in phen.names else None
                 frames.append(
-                    _render_view(scene, rig.K[v], rig.cam_from_world[v], (H, W), supersample)
+                    _render_view(
+                        scene,
+                        rig.K[v],
+                        rig.cam_from_world[v],
+                        (H, W),
+                        supersample,
+                        gain=gain,
+                        keep_hits=phen is not None,
+                    )
                 )
                 bar.update(1)
+            if phen is not None:
+                _phenomenon_masks(scene, phen, rig, frames, neighbours)
+                scan_phenomena[name] = {
+                    **phen.info,
+                    "mask_pixels": {
+                        p: [int(f.masks[p].sum()) for f in frames if f.masks is not None]
+                        for p in phen.names
+                    },
+                }
             for v, f in enumerate(frames):
                 if not (f.depth > 0).any():
                     raise RuntimeError(f"{name}: view {v} sees no surface (generator bug)")
@@ -226,7 +339,7 @@ def generate(
         write_list(tmp / "lists" / "all.txt", names)
         write_list(tmp / "lists" / "train.txt", names[: scenes - n_val] or names)
         write_list(tmp / "lists" / "val.txt", names[scenes - n_val :] or names)
-        info = {
+        info: dict[str, Any] = {
             "generator": "mvskit.synth",
             "version": 1,
             "seed": seed,
@@ -249,6 +362,18 @@ def generate(
                 for n in names
             },
         }
+        if names_p:
+            info["phenomena"] = {
+                "names": list(names_p),
+                "settings": settings.to_dict(),
+                "occlusion_views": neighbours,
+                "masks": [
+                    "mvs/<scan>/masks/<phenomenon>/<view:08d>.png",
+                    "dtu/Depths_raw/<scan>/masks/<phenomenon>/<view:08d>.png",
+                ],
+            }
+            for n in names:
+                info["scans"][n]["phenomena"] = scan_phenomena[n]
         (tmp / "synth.json").write_text(json.dumps(info, indent=1) + "\n")
     return SynthDataset(out, out / "mvs", out / "dtu", names, rig)
 
@@ -273,6 +398,8 @@ def _write_mvs_scan(
         )
         write_pfm(scan / "depths" / f"{stem}.pfm", frame.depth)
         write_mask(scan / "masks" / f"{stem}.png", frame.depth > 0)
+        for name, mask in (frame.masks or {}).items():
+            write_mask(phenomenon_mask_path(scan, name, v), mask)
 
 
 def _write_dtu_scan(root: Path, name: str, rig: Rig, frames: list[_View]) -> None:
@@ -287,6 +414,8 @@ def _write_dtu_scan(root: Path, name: str, rig: Rig, frames: list[_View]) -> Non
         raw = root / "Depths_raw" / name
         write_pfm(raw / f"depth_map_{v:04d}.pfm", frame.raw)
         write_mask(raw / f"depth_visual_{v:04d}.png", frame.raw > 0)
+        for phenomenon, mask in (frame.raw_masks or {}).items():
+            write_mask(phenomenon_mask_path(raw, phenomenon, v), mask)
         low = root / "Depths" / f"{name}_train"
         quarter = frame.depth[::4, ::4][: H // 4, : W // 4]
         write_pfm(low / f"depth_map_{v:04d}.pfm", quarter)

@@ -70,7 +70,10 @@ def _albedo(scene: Scene, hits: Hits) -> np.ndarray:
     for k, obj in enumerate(scene.objects):
         sel = hits.object_ids == k
         if np.any(sel):
-            albedo[sel] = obj.texture.albedo(hits.points[sel])
+            values = obj.texture.albedo(hits.points[sel])
+            if scene.appearance is not None:
+                values = scene.appearance.albedo(values, hits.points[sel], obj.texture.base)
+            albedo[sel] = values
     return albedo
 
 
@@ -80,23 +83,37 @@ def render_images(
     cam_from_world: np.ndarray,
     size: tuple[int, int],
     supersample: int = 2,
+    gain: np.ndarray | None = None,
 ) -> list[np.ndarray]:
     """One ``uint8`` :math:`(H, W, 3)` image per lighting of the scene; each pixel is the
-    mean of ``supersample`` x ``supersample`` rays spread evenly over its area."""
+    mean of ``supersample`` x ``supersample`` rays spread evenly over its area.
+
+    The scene's :class:`~mvskit.synth.texture.Appearance`, when it has one, changes the
+    albedo and adds its view-dependent highlight; ``gain`` :math:`(3,)` multiplies the
+    colour channels before quantisation (a camera's exposure and white balance)."""
     H, W = size
     offsets = (np.arange(supersample) + 0.5) / supersample - 0.5
     grid = pixel_grid(H, W)
+    center = -cam_from_world[:3, :3].T @ cam_from_world[:3, 3]
     samples = []
     for dy in offsets:
         for dx in offsets:
             hits = cast(scene, K, cam_from_world, grid + np.array([dx, dy]))
-            samples.append((hits, _albedo(scene, hits)))
+            highlight = None
+            if scene.appearance is not None and scene.appearance.specular_light is not None:
+                highlight = scene.appearance.specular(hits.points, hits.normals, center)
+                highlight = highlight.astype(np.float32)[:, None]
+            samples.append((hits, _albedo(scene, hits), highlight))
     images = []
     for lighting in scene.lightings:
         colour = np.zeros((H * W, 3), dtype=np.float32)
-        for hits, albedo in samples:
+        for hits, albedo, highlight in samples:
             colour += albedo * lighting.shade(hits.normals).astype(np.float32)[:, None]
+            if highlight is not None:
+                colour += highlight
         colour /= len(samples)
+        if gain is not None:
+            colour *= np.asarray(gain, dtype=np.float32)
         rgb = np.clip(np.round(colour * 255.0), 0, 255).astype(np.uint8)
         images.append(rgb.reshape(H, W, 3))
     return images

@@ -14,7 +14,7 @@ import numpy as np
 import open3d as o3d
 
 from mvskit.synth.rig import Rig, random_rotation, rotation
-from mvskit.synth.texture import Lighting, Texture, random_lighting, random_texture
+from mvskit.synth.texture import Appearance, Lighting, Texture, random_lighting, random_texture
 
 
 @dataclass
@@ -26,10 +26,12 @@ class SceneObject:
 
 @dataclass
 class Scene:
-    """Objects in world coordinates, plus one lighting per light index."""
+    """Objects in world coordinates, plus one lighting per light index and the changes
+    to the images only (``appearance``, for the phenomena of :mod:`mvskit.synth.phenomena`)."""
 
     objects: list[SceneObject]
     lightings: list[Lighting]
+    appearance: Appearance | None = None
     _raycaster: o3d.t.geometry.RaycastingScene | None = field(default=None, repr=False)
 
     @property
