@@ -24,7 +24,7 @@ from mvskit.geometry.warping import plane_sweep
 from mvskit.kernel.config import Config, ModelConfig, load_config
 from mvskit.kernel.config.choice import ComponentChoice
 from mvskit.kernel.interfaces import CostAggregator, DepthSampler, FeatureExtractor, Regularizer
-from mvskit.kernel.interfaces.component import Component, ComponentKind
+from mvskit.kernel.interfaces.component import Component
 from mvskit.kernel.records import (
     MVSBatch,
     MVSOutput,
@@ -34,6 +34,7 @@ from mvskit.kernel.records import (
     StageSpec,
 )
 from mvskit.kernel.registry import Registry, get_registry
+from mvskit.kernel.slots import slot as slot_named
 
 ALWAYS_PROVIDED = frozenset(
     {
@@ -328,13 +329,7 @@ def _build(
     make: Any,
     inputs: str = "",
 ) -> Any:
-    kind = {
-        "feature": ComponentKind.FEATURE_EXTRACTOR,
-        "sampler": ComponentKind.DEPTH_SAMPLER,
-        "aggregator": ComponentKind.COST_AGGREGATOR,
-        "regularizer": ComponentKind.REGULARIZER,
-    }[slot]
-    entry = registry.get(kind, choice.name)
+    entry = registry.get(slot_named(slot).kind, choice.name)
     where = f"model.{slot} ({choice.name}" + (f", stage {stage + 1})" if stage is not None else ")")
     try:
         return make(entry.cls, choice.config(stage or 0))

@@ -42,14 +42,8 @@ from mvskit.geometry.camera import invert_rigid
 from mvskit.kernel.interfaces.component import ComponentKind
 from mvskit.kernel.records import MVSBatch, StageContext
 from mvskit.kernel.registry import Registry, get_registry
+from mvskit.kernel.slots import SLOTS, slot_of
 from mvskit.network import CascadeMVSNet
-
-SLOTS = {
-    ComponentKind.FEATURE_EXTRACTOR: "feature",
-    ComponentKind.DEPTH_SAMPLER: "sampler",
-    ComponentKind.COST_AGGREGATOR: "aggregator",
-    ComponentKind.REGULARIZER: "regularizer",
-}
 
 BASE_MODEL: dict[str, Any] = {
     "num_stages": 4,
@@ -70,7 +64,7 @@ def component_names(
 ) -> list[str]:
     """Names of the registered stage components (optionally of one kind/distribution)."""
     registry = registry or get_registry()
-    kinds = [ComponentKind(kind)] if kind is not None else list(SLOTS)
+    kinds = [ComponentKind(kind)] if kind is not None else [s.kind for s in SLOTS]
     return [
         e.name
         for k in kinds
@@ -86,7 +80,7 @@ def tiny_network(
     registry = registry or get_registry()
     entry = _entry(name, registry)
     model = copy.deepcopy(BASE_MODEL)
-    model[SLOTS[entry.kind]] = {"type": name, **getattr(entry.cls, "test_config", {})}
+    model[_slot(entry.kind)] = {"type": name, **entry.cls.test_config}
     torch.manual_seed(0)
     net = CascadeMVSNet.from_config({"model": model}, registry=registry)
     return net.to(dtype)
@@ -119,12 +113,19 @@ def tiny_batch(
 
 
 def _entry(name: str, registry: Registry) -> Any:
-    for kind in SLOTS:
+    for s in SLOTS:
         try:
-            return registry.get(kind, name)
+            return registry.get(s.kind, name)
         except KeyError:
             continue
     raise AssertionError(f"{name} is not a registered stage component")
+
+
+def _slot(kind: ComponentKind) -> str:
+    found = slot_of(kind)
+    if found is None:
+        raise AssertionError(f"{kind.value} components have no slot in a network")
+    return found.name
 
 
 def _stage_component(net: CascadeMVSNet, slot: str, stage: int) -> Any:
@@ -248,7 +249,7 @@ def check_gradients(name: str, registry: Registry | None = None) -> None:
         return
     if kind == ComponentKind.DEPTH_SAMPLER:
         return  # hypotheses are geometry: they carry no gradient by contract
-    slot = SLOTS[kind]
+    slot = _slot(kind)
     for s, (args, ctx) in enumerate(capture(net, slot, batch)):
         comp = _stage_component(net, slot, s)
         # gradcheck perturbs by a fixed step, so inputs are checked in units of their own

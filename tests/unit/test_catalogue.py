@@ -7,13 +7,13 @@ from pathlib import Path
 from mvskit.cli import main
 from mvskit.kernel.registry.catalogue import build_catalogue, catalogue_text
 
-CATALOGUE = Path(__file__).resolve().parents[2] / "registry" / "components.json"
+CATALOGUE = Path(__file__).resolve().parents[2] / "registry" / "catalogue.json"
 
 
 def test_committed_catalogue_is_current() -> None:
-    assert CATALOGUE.is_file(), "run `mvskit catalogue registry/components.json`"
+    assert CATALOGUE.is_file(), "run `mvskit catalogue registry/catalogue.json`"
     assert CATALOGUE.read_text(encoding="utf-8") == catalogue_text(), (
-        "registry/components.json is stale: run `mvskit catalogue registry/components.json`"
+        "registry/catalogue.json is stale: run `mvskit catalogue registry/catalogue.json`"
     )
 
 

@@ -13,8 +13,8 @@ from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, ValidationIn
 
 from mvskit.kernel.config.choice import ComponentChoice
 from mvskit.kernel.config.jobs import DataConfig, TrainConfig
-from mvskit.kernel.interfaces.component import ComponentKind
 from mvskit.kernel.registry import Registry, get_registry
+from mvskit.kernel.slots import SLOTS, TOP_LEVEL
 
 Choice = Annotated[ComponentChoice, PlainSerializer(ComponentChoice.to_dict, return_type=dict)]
 
@@ -68,16 +68,14 @@ class ModelConfig(BaseModel):
         stages = data.get("num_stages", cls.model_fields["num_stages"].default)
         if not isinstance(stages, int) or stages < 1:
             return data  # let field validation report it
-        slots = {
-            "feature": (ComponentKind.FEATURE_EXTRACTOR, None),
-            "sampler": (ComponentKind.DEPTH_SAMPLER, stages),
-            "aggregator": (ComponentKind.COST_AGGREGATOR, stages),
-            "regularizer": (ComponentKind.REGULARIZER, stages),
-        }
-        for key, (kind, num) in slots.items():
-            if key in data:
-                data[key] = ComponentChoice.parse(
-                    data[key], kind, where=f"model.{key}", registry=registry, num_stages=num
+        for slot in SLOTS:
+            if slot.name in data:
+                data[slot.name] = ComponentChoice.parse(
+                    data[slot.name],
+                    slot.kind,
+                    where=slot.where,
+                    registry=registry,
+                    num_stages=stages if slot.per_stage else None,
                 )
         return data
 
@@ -101,7 +99,7 @@ class Config(BaseModel):
         if not isinstance(data, dict):
             return data
         data = dict(data)
-        for key, kind in (("loss", ComponentKind.LOSS), ("fusion", ComponentKind.FUSER)):
+        for key, kind in TOP_LEVEL.items():
             if data.get(key) is not None:
                 data[key] = ComponentChoice.parse(
                     data[key], kind, where=key, registry=_registry(info)

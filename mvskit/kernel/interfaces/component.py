@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from enum import StrEnum
-from typing import TYPE_CHECKING, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from mvskit.kernel.settings import ComponentConfig
 
@@ -39,6 +39,11 @@ class Component:
     #: always-present ones. Values: ``"previous.cost"``, ``"previous.prob"``,
     #: ``"previous.extras.<key>"``. Assembly checks them before any forward pass.
     requires: frozenset[str] = frozenset()
+
+    #: Settings the conformance suite (:mod:`mvskit.testing.conformance`) builds the
+    #: component with in its tiny network, e.g. per-stage values for 4 stages (default:
+    #: the config's defaults).
+    test_config: ClassVar[dict[str, Any]] = {}
 
     #: Keys this component adds to :attr:`StageOutput.extras` through :meth:`stage_extras`;
     #: later stages may require them as ``"previous.extras.<key>"``.
