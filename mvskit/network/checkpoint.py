@@ -202,6 +202,26 @@ def official_state_dict(checkpoint: Any, source: str) -> dict[str, Any]:
     )
 
 
+def converted_checkpoint(
+    checkpoint: Any,
+    state: Mapping[str, Any],
+    key_map: KeyMap,
+    preset: str,
+    overrides: Iterable[str] = (),
+) -> ConvertedCheckpoint:
+    """What a converter returns: ``state`` mapped through ``key_map``, on the config of
+    ``preset`` with ``overrides``; the official epoch, when the container has one, goes to
+    the checkpoint's meta (``official_epoch``)."""
+    config = load_config(preset, list(overrides))
+    mapped, notices = key_map.apply(state)
+    meta: dict[str, Any] = {}
+    if isinstance(checkpoint, Mapping) and "epoch" in checkpoint:
+        meta["official_epoch"] = int(checkpoint["epoch"])
+    return ConvertedCheckpoint(
+        config=dump_config(config), state_dict=mapped, notices=notices, meta=meta
+    )
+
+
 def convert_checkpoint(
     fmt: str,
     src: str | Path,

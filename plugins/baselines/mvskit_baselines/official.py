@@ -1,13 +1,13 @@
-"""What the official-checkpoint converters share: reading widths off an official state
-dict and building the converted checkpoint on a preset."""
+"""What the official-checkpoint converters of the baselines share: reading widths and
+stage indices off an official state dict (the converted checkpoint itself is built by
+:func:`mvskit.network.converted_checkpoint`)."""
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-from mvskit.kernel.config import dump_config, load_config
-from mvskit.network.checkpoint import CheckpointError, ConvertedCheckpoint, KeyMap
+from mvskit.network import CheckpointError
 
 
 def weight_shape(state: Mapping[str, Any], key: str, model: str) -> tuple[int, ...]:
@@ -27,22 +27,3 @@ def stage_indices(names: Iterable[str], prefix: str, model: str, stages: int = 4
             f"the mvskit network has {stages} stages ({prefix}.0 .. {prefix}.{stages - 1})"
         )
     return found
-
-
-def converted(
-    checkpoint: Any,
-    state: Mapping[str, Any],
-    key_map: KeyMap,
-    preset: str,
-    overrides: list[str],
-) -> ConvertedCheckpoint:
-    """The mapped state dict on ``preset`` with ``overrides`` (the official epoch, when the
-    container has one, goes to the checkpoint's meta)."""
-    config = load_config(preset, overrides)
-    mapped, notices = key_map.apply(state)
-    meta: dict[str, Any] = {}
-    if isinstance(checkpoint, dict) and "epoch" in checkpoint:
-        meta["official_epoch"] = int(checkpoint["epoch"])
-    return ConvertedCheckpoint(
-        config=dump_config(config), state_dict=mapped, notices=notices, meta=meta
-    )

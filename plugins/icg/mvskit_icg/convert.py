@@ -9,11 +9,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from mvskit.kernel.config import dump_config, load_config
-from mvskit.network.checkpoint import (
+from mvskit.network import (
     CheckpointError,
     ConvertedCheckpoint,
     KeyMap,
+    converted_checkpoint,
     official_state_dict,
 )
 
@@ -67,13 +67,4 @@ def convert_official(checkpoint: Any) -> ConvertedCheckpoint:
     state = official_state_dict(checkpoint, "the ICG-MVSNet checkpoint")
     if not any(k.removeprefix("module.").startswith("cross_view_net.") for k in state):
         raise CheckpointError("not an ICG-MVSNet checkpoint: it has no cross_view_net.* weights")
-    mapped, notices = KEY_MAP.apply(state)
-    meta: dict[str, Any] = {}
-    if isinstance(checkpoint, dict) and "epoch" in checkpoint:
-        meta["official_epoch"] = int(checkpoint["epoch"])
-    return ConvertedCheckpoint(
-        config=dump_config(load_config(DEFAULT_PRESET)),
-        state_dict=mapped,
-        notices=notices,
-        meta=meta,
-    )
+    return converted_checkpoint(checkpoint, state, KEY_MAP, DEFAULT_PRESET)

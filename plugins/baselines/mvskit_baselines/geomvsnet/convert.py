@@ -21,13 +21,14 @@ import json
 import re
 from typing import Any
 
-from mvskit.network.checkpoint import (
+from mvskit.network import (
     CheckpointError,
     ConvertedCheckpoint,
     KeyMap,
+    converted_checkpoint,
     official_state_dict,
 )
-from mvskit_baselines.official import converted, stage_indices, weight_shape
+from mvskit_baselines.official import stage_indices, weight_shape
 
 _BN = r"(?:weight|bias|running_mean|running_var|num_batches_tracked)"
 _FUSION_SEQ = {  # official Sequential(conv, bn, relu) layers of the fusion network
@@ -125,4 +126,4 @@ def convert_official(checkpoint: Any) -> ConvertedCheckpoint:
         f"model.regularizer.base_channels={base}",
         f"model.regularizer.prior={json.dumps(prior)}",
     ]
-    return converted(checkpoint, state, KEY_MAP, DEFAULT_PRESET, overrides)
+    return converted_checkpoint(checkpoint, state, KEY_MAP, DEFAULT_PRESET, overrides)

@@ -15,13 +15,14 @@ from __future__ import annotations
 
 from typing import Any
 
-from mvskit.network.checkpoint import (
+from mvskit.network import (
     CheckpointError,
     ConvertedCheckpoint,
     KeyMap,
+    converted_checkpoint,
     official_state_dict,
 )
-from mvskit_baselines.official import converted, stage_indices, weight_shape
+from mvskit_baselines.official import stage_indices, weight_shape
 
 KEY_MAP = KeyMap(
     rules=[
@@ -65,4 +66,4 @@ def convert_official(checkpoint: Any) -> ConvertedCheckpoint:
         f"model.aggregator.groups={[shape[1] for shape in reg_in]}",
         f"model.regularizer.base_channels={[shape[0] for shape in reg_in]}",
     ]
-    return converted(checkpoint, state, KEY_MAP, DEFAULT_PRESET, overrides)
+    return converted_checkpoint(checkpoint, state, KEY_MAP, DEFAULT_PRESET, overrides)
