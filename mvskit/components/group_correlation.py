@@ -13,15 +13,21 @@ from mvskit.kernel.settings import ComponentConfig
 from mvskit.nn.correlation import group_correlation, softmax_view_weights, weighted_view_mean
 
 
+class CorrelationSettings(ComponentConfig):
+    """The settings of group correlation with softmax view weights; the config of every
+    aggregator built on :class:`GroupCorrelation` extends it."""
+
+    groups: int = Field(8, ge=1, description="correlation groups G (must divide C)")
+    temperature: float = Field(2.0, gt=0, description="view-weight softmax temperature")
+
+
 class GroupCorrelation(CostAggregator):
     """MVSTER's epipolar attention: group correlation, softmax view weights, weighted mean."""
 
-    class Config(ComponentConfig):
+    class Config(CorrelationSettings):
         type: Literal["mvskit.group_correlation"] = "mvskit.group_correlation"
-        groups: int = Field(8, ge=1, description="correlation groups G (must divide C)")
-        temperature: float = Field(2.0, gt=0, description="view-weight softmax temperature")
 
-    def __init__(self, config: Config, spec: StageSpec) -> None:
+    def __init__(self, config: CorrelationSettings, spec: StageSpec) -> None:
         super().__init__(config, spec)
         if spec.feature_channels % config.groups:
             raise ValueError(

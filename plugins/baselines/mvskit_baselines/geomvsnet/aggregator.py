@@ -25,8 +25,7 @@ import torch.nn.functional as F
 from pydantic import Field
 from torch import Tensor
 
-from mvskit.components import GroupCorrelation
-from mvskit.kernel.config import ComponentConfig
+from mvskit.components import CorrelationSettings, GroupCorrelation
 from mvskit.kernel.interfaces import AggregatedCost
 from mvskit.kernel.records import StageContext, StageOutput, StageSpec, held, hold_shared
 from mvskit_baselines.geomvsnet.filter import frequency_filter
@@ -38,10 +37,8 @@ SHARED_KEY = "geo_fusion"
 class GeometryAwareAggregation(GroupCorrelation):
     """Reference-feature fusion with image and previous depth, then group correlation."""
 
-    class Config(ComponentConfig):
+    class Config(CorrelationSettings):
         type: Literal["baselines.geo_aggregator"] = "baselines.geo_aggregator"
-        groups: int = Field(8, ge=1, description="correlation groups G (must divide C)")
-        temperature: float = Field(2.0, gt=0, description="view-weight softmax temperature")
         fusion: bool | None = Field(
             None,
             description="fuse the reference feature with the image and the previous "
@@ -53,6 +50,14 @@ class GeometryAwareAggregation(GroupCorrelation):
             description="low-pass ratio of the depth_filtered this stage hands on "
             "(1 keeps the whole spectrum); null: hand on none",
         )
+        fusion_tail: int | None = Field(
+            None,
+            ge=0,
+            lt=len(GeometryFusion.tail_channels),
+            description="which output tail of the shared geometry-fusion network this "
+            f"stage uses (tails give {GeometryFusion.tail_channels} channels); null: by "
+            "the stage's stride, as the official network: stride 4 -> 0, 2 -> 1, 1 -> 2",
+        )
 
     test_config: ClassVar[dict[str, Any]] = {
         "fusion": [False, True, True, True],
@@ -60,7 +65,7 @@ class GeometryAwareAggregation(GroupCorrelation):
     }
 
     def __init__(self, config: Config, spec: StageSpec) -> None:
-        super().__init__(config, spec)  # type: ignore[arg-type]
+        super().__init__(config, spec)
         self.fuses = config.fusion if config.fusion is not None else not spec.is_first
         self.rho = config.filter_rho
         self.provides = frozenset({"depth_filtered"}) if self.rho is not None else frozenset()
@@ -69,15 +74,16 @@ class GeometryAwareAggregation(GroupCorrelation):
         self.requires = frozenset({"previous.extras.depth_filtered"})
         if spec.is_first:
             return  # assembly reports the missing previous stage
-        channels = spec.feature_channels
-        if channels not in GeometryFusion.tail_channels:
+        self.tail = config.fusion_tail if config.fusion_tail is not None else _tail(spec.stride)
+        width = GeometryFusion.tail_channels[self.tail]
+        if width != spec.feature_channels:
             raise ValueError(
-                f"the geometry fusion's tails produce {GeometryFusion.tail_channels} "
-                f"channels, but model.feature gives {channels} channels at this stage "
-                f"(stride {spec.stride}); use a feature extractor whose widths match (e.g. "
-                f"base_channels 8) or set fusion: false here"
+                f"fusion_tail {self.tail} of the geometry fusion produces {width} channels, "
+                f"but model.feature gives {spec.feature_channels} channels at this stage "
+                f"(stride {spec.stride}); choose the tail with fusion_tail (tails give "
+                f"{GeometryFusion.tail_channels} channels), a feature extractor whose "
+                f"widths match (e.g. base_channels 8), or fusion: false here"
             )
-        self.tail = GeometryFusion.tail_channels.index(channels)
         hold_shared(self, "fusion", spec.shared_module(SHARED_KEY, GeometryFusion))
 
     def previous_depth(self, ctx: StageContext, size: tuple[int, int]) -> Tensor:
@@ -106,3 +112,16 @@ class GeometryAwareAggregation(GroupCorrelation):
         if self.rho is None:
             return {}
         return {"depth_filtered": frequency_filter(output.depth.detach(), self.rho)}
+
+
+#: The official network's choice of tail per stride (stage 2 at stride 4 takes tail 0).
+OFFICIAL_TAILS = {4: 0, 2: 1, 1: 2}
+
+
+def _tail(stride: int) -> int:
+    if stride not in OFFICIAL_TAILS:
+        raise ValueError(
+            f"no default fusion_tail for stride {stride} (the official network fuses at "
+            f"strides {sorted(OFFICIAL_TAILS, reverse=True)}); set fusion_tail for this stage"
+        )
+    return OFFICIAL_TAILS[stride]
