@@ -30,11 +30,21 @@ def _thresholds(text: str) -> tuple[float, ...]:
 
 
 def eval_depth(args: argparse.Namespace) -> int:
-    from mvskit.evaluation.files import depth_pairs, evaluate_depth_files
+    from mvskit.evaluation.files import depth_pairs, evaluate_depth_files, find_region_scan
+    from mvskit.evaluation.phenomena import scan_phenomena
 
     thresholds = _thresholds(args.thresholds)
     pairs = depth_pairs(args.pred, args.gt, args.mask)
-    result = evaluate_depth_files(pairs, thresholds)
+    if args.regions and args.no_regions:
+        raise CLIError("give either --regions DIR or --no-regions, not both")
+    regions = None
+    if args.regions:
+        if not scan_phenomena(args.regions):
+            raise CLIError(f"--regions {args.regions}: no masks/<phenomenon>/ folder there")
+        regions = Path(args.regions)
+    elif not args.no_regions:
+        regions = find_region_scan(args.gt)
+    result = evaluate_depth_files(pairs, thresholds, regions=regions)
     keys = [k for k in result["mean"] if k != "images"]
     if args.per_view:
         rows = [(r["view"], *(f"{r[k]:.4f}" for k in keys)) for r in result["images"]]
@@ -43,6 +53,16 @@ def eval_depth(args: argparse.Namespace) -> int:
     print_table(
         [(result["mean"]["images"], *(f"{result['mean'][k]:.4f}" for k in keys))], ("images", *keys)
     )
+    if "regions" in result:
+        print()
+        print(f"by phenomenon region (masks in {result['regions_from']}/masks):")
+        print_table(
+            [
+                (name, m["images"], m["pixels"], *(f"{m[k]:.4f}" for k in keys))
+                for name, m in result["regions"].items()
+            ],
+            ("region", "images", "pixels", *keys),
+        )
     print("ade in depth units; tde_X = % of valid pixels with |error| > X")
     _write_json(args.json, result)
     return 0
@@ -193,6 +213,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     d.add_argument("--mask", help="validity masks (PNG > 10, or PFM > 0.5); default gt > 0")
     d.add_argument("--thresholds", default="1,2,4,8,16", help="X values (default 1,2,4,8,16)")
     d.add_argument("--per-view", action="store_true", help="also print every view")
+    d.add_argument(
+        "--regions",
+        metavar="SCAN",
+        help="scan folder with phenomenon masks (masks/<phenomenon>/<view:08d>.png); "
+        "default: --gt's folder or the one above it, when it has such masks",
+    )
+    d.add_argument("--no-regions", action="store_true", help="no per-phenomenon breakdown")
     d.add_argument("--json", help="write the results as JSON")
 
     t = kinds.add_parser(

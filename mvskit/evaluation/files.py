@@ -22,6 +22,13 @@ from mvskit.evaluation.depth import (
     depth_metrics_per_image,
     summarize_depth_metrics,
 )
+from mvskit.evaluation.phenomena import (
+    phenomenon_mask_path,
+    read_phenomenon_masks,
+    region_metrics_per_image,
+    scan_phenomena,
+    summarize_regions,
+)
 from mvskit.io import DataError, MissingFileError, read_mask, read_pfm
 
 _NUMBER = re.compile(r"(\d+)(?!.*\d)")
@@ -117,14 +124,36 @@ def _read_mask(path: Path, shape: tuple[int, ...]) -> np.ndarray:
     return m
 
 
+def find_region_scan(gt: str | os.PathLike[str]) -> Path | None:
+    """The scan folder holding phenomenon masks (``masks/<phenomenon>/``) for the ground
+    truth ``gt`` (a depth file or folder): the folder itself (DTU ``Depths_raw/<scan>``)
+    or the one above it (MVSNet ``<scan>/depths``); None when neither has any."""
+    folder = Path(gt)
+    if folder.is_file():
+        folder = folder.parent
+    for candidate in (folder, folder.parent):
+        if scan_phenomena(candidate):
+            return candidate
+    return None
+
+
 def evaluate_depth_files(
     pairs: Sequence[tuple[int, Path, Path, Path | None]],
     thresholds: Sequence[float] = DEFAULT_THRESHOLDS,
+    regions: str | os.PathLike[str] | None = None,
 ) -> dict[str, Any]:
     """Metrics of each pair and their mean over images (see
-    :func:`~mvskit.evaluation.depth_metrics`). Without a mask, ground truth > 0 is valid."""
+    :func:`~mvskit.evaluation.depth_metrics`). Without a mask, ground truth > 0 is valid.
+
+    With ``regions``, a scan folder with phenomenon masks (see
+    :func:`~mvskit.evaluation.read_phenomenon_masks`), the result also holds
+    ``"regions"``: the metrics over all valid pixels and over each phenomenon's region
+    (:func:`~mvskit.evaluation.depth_metrics_by_region`, averaged over the images in which
+    the region has valid pixels), and each image's row its own ``"regions"``."""
     rows = []
     parts = []
+    region_parts: dict[str, list[dict[str, torch.Tensor]]] = {}
+    region_dir = Path(regions) if regions is not None else None
     for view, p, g, m in pairs:
         pred, gt = read_pfm(p), read_pfm(g)
         if pred.shape != gt.shape:
@@ -134,16 +163,46 @@ def evaluate_depth_files(
                 f"{gt.shape[1]}x{gt.shape[0]} (evaluate at the ground truth's resolution)",
             )
         valid = _read_mask(m, gt.shape) if m is not None else gt > 0
-        per = depth_metrics_per_image(
+        tensors = (
             torch.from_numpy(pred.copy()),
             torch.from_numpy(gt.copy()),
             torch.from_numpy(valid.copy()),
-            thresholds,
         )
+        per = depth_metrics_per_image(*tensors, thresholds)
         parts.append(per)
-        rows.append({"view": view, "pred": str(p), **{k: float(v[0]) for k, v in per.items()}})
+        row: dict[str, Any] = {
+            "view": view,
+            "pred": str(p),
+            **{k: float(v[0]) for k, v in per.items()},
+        }
+        if region_dir is not None:
+            masks = read_phenomenon_masks(region_dir, view)
+            for name, mask in masks.items():
+                if mask.shape != gt.shape:
+                    raise DataError(
+                        phenomenon_mask_path(region_dir, name, view),
+                        f"mask is {mask.shape[1]}x{mask.shape[0]}, the ground truth {g} "
+                        f"{gt.shape[1]}x{gt.shape[0]}",
+                    )
+            per_region = region_metrics_per_image(*tensors, masks, thresholds)
+            for name, values in per_region.items():
+                region_parts.setdefault(name, []).append(values)
+            row["regions"] = {
+                name: {k: float(v[0]) for k, v in values.items()}
+                for name, values in per_region.items()
+            }
+        rows.append(row)
     merged = {k: torch.cat([q[k] for q in parts]) for k in parts[0]}
-    return {"mean": summarize_depth_metrics(merged), "images": rows}
+    result: dict[str, Any] = {"mean": summarize_depth_metrics(merged), "images": rows}
+    if region_dir is not None:
+        result["regions_from"] = str(region_dir)
+        result["regions"] = summarize_regions(
+            {
+                name: {k: torch.cat([q[k] for q in values]) for k in values[0]}
+                for name, values in region_parts.items()
+            }
+        )
+    return result
 
 
 def evaluate_dtu_file(

@@ -109,6 +109,41 @@ def _as_bool_images(value: Tensor | np.ndarray, name: str, shape: torch.Size) ->
     return images if images.dtype == torch.bool else images > 0.5
 
 
+def region_metrics_per_image(
+    pred: Tensor,
+    gt: Tensor,
+    valid: Tensor,
+    masks: Mapping[str, Tensor | np.ndarray],
+    thresholds: Sequence[float] = DEFAULT_THRESHOLDS,
+) -> dict[str, dict[str, Tensor]]:
+    """:func:`~mvskit.evaluation.depth_metrics_per_image` over all valid pixels
+    (``"all"``) and over the valid pixels of each region; arguments as
+    :func:`depth_metrics_by_region`. Concatenate several calls' tensors per region and
+    pass them to :func:`summarize_regions` to average over a dataset."""
+    if "all" in masks:
+        raise ValueError("masks: the region name 'all' is reserved for every valid pixel")
+    g = _as_images(gt, "gt")
+    base = _as_bool_images(valid, "valid", g.shape)
+    regions = {"all": base}
+    for name, mask in masks.items():
+        regions[name] = base & _as_bool_images(mask, f"masks[{name!r}]", g.shape)
+    return {
+        name: depth_metrics_per_image(pred, gt, region.reshape(gt.shape), thresholds)
+        for name, region in regions.items()
+    }
+
+
+def summarize_regions(per_region: Mapping[str, dict[str, Tensor]]) -> dict[str, dict[str, float]]:
+    """Averages :func:`region_metrics_per_image` results over the images in which each
+    region has valid pixels, and adds ``pixels``, the region's valid-pixel count."""
+    out: dict[str, dict[str, float]] = {}
+    for name, per_image in per_region.items():
+        summary: dict[str, float] = dict(summarize_depth_metrics(per_image))
+        summary["pixels"] = int(per_image["valid"].sum())
+        out[name] = summary
+    return out
+
+
 def depth_metrics_by_region(
     pred: Tensor,
     gt: Tensor,
@@ -133,17 +168,4 @@ def depth_metrics_by_region(
         their count over the batch. Metrics are NaN (and ``images`` 0) for a region
         without a valid pixel.
     """
-    if "all" in masks:
-        raise ValueError("masks: the region name 'all' is reserved for every valid pixel")
-    g = _as_images(gt, "gt")
-    base = _as_bool_images(valid, "valid", g.shape)
-    regions = {"all": base}
-    for name, mask in masks.items():
-        regions[name] = base & _as_bool_images(mask, f"masks[{name!r}]", g.shape)
-    out: dict[str, dict[str, float]] = {}
-    for name, region in regions.items():
-        per_image = depth_metrics_per_image(pred, gt, region.reshape(gt.shape), thresholds)
-        summary: dict[str, float] = dict(summarize_depth_metrics(per_image))
-        summary["pixels"] = int(per_image["valid"].sum())
-        out[name] = summary
-    return out
+    return summarize_regions(region_metrics_per_image(pred, gt, valid, masks, thresholds))
