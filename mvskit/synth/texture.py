@@ -6,6 +6,10 @@ from ``max_wavelength`` down to ``min_wavelength`` (which the generator sets to 
 footprints, so the images do not alias), amplitudes falling off with frequency, and a
 separate colour weight per sinusoid. Shading is Lambertian under directional lights plus
 an ambient term; it depends on the surface normal only, so it is the same from every view.
+
+:class:`Appearance` holds the image-only phenomena (:mod:`mvskit.synth.phenomena`):
+texture-less and repetitive :class:`Patches` over the albedo, and a view-dependent
+highlight.
 """
 
 from __future__ import annotations
