@@ -8,10 +8,12 @@ The public API: records (:class:`MVSBatch`, :class:`StageContext`, :class:`Stage
 
 from mvskit.kernel.config import Config, ConfigError, ModelConfig, load_config
 from mvskit.kernel.records import (
+    AggregatorSpec,
     CostSpec,
     FeatureInfo,
     MVSBatch,
     MVSOutput,
+    RegularizerSpec,
     StageContext,
     StageOutput,
     StageSpec,
@@ -28,6 +30,7 @@ from mvskit.network.checkpoint import (
 __version__ = "0.1.0"
 
 __all__ = [
+    "AggregatorSpec",
     "AssemblyError",
     "CascadeMVSNet",
     "CheckpointError",
@@ -38,6 +41,7 @@ __all__ = [
     "MVSBatch",
     "MVSOutput",
     "ModelConfig",
+    "RegularizerSpec",
     "StageContext",
     "StageOutput",
     "StageSpec",

@@ -9,4 +9,8 @@ from mvskit.components.reg2d import Reg2d
 __all__ = [
     "FPN",
     "CorrelationSettings",
-    "GroupCorrelation", "InverseDepthSampler", "LinearDepthSampler", "Reg2d"]
+    "GroupCorrelation",
+    "InverseDepthSampler",
+    "LinearDepthSampler",
+    "Reg2d",
+]

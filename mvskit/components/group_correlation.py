@@ -8,7 +8,7 @@ from pydantic import Field
 from torch import Tensor
 
 from mvskit.kernel.interfaces.cost_aggregator import AggregatedCost, CostAggregator
-from mvskit.kernel.records import CostSpec, StageContext, StageSpec
+from mvskit.kernel.records import AggregatorSpec, CostSpec, StageContext
 from mvskit.kernel.settings import ComponentConfig
 from mvskit.nn.correlation import group_correlation, softmax_view_weights, weighted_view_mean
 
@@ -27,7 +27,7 @@ class GroupCorrelation(CostAggregator):
     class Config(CorrelationSettings):
         type: Literal["mvskit.group_correlation"] = "mvskit.group_correlation"
 
-    def __init__(self, config: CorrelationSettings, spec: StageSpec) -> None:
+    def __init__(self, config: CorrelationSettings, spec: AggregatorSpec) -> None:
         super().__init__(config, spec)
         if spec.feature_channels % config.groups:
             raise ValueError(

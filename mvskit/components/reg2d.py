@@ -8,7 +8,7 @@ from pydantic import Field
 from torch import Tensor
 
 from mvskit.kernel.interfaces.regularizer import Regularizer
-from mvskit.kernel.records import StageContext, StageSpec
+from mvskit.kernel.records import RegularizerSpec, StageContext
 from mvskit.kernel.settings import ComponentConfig
 from mvskit.nn.reg2d import Reg2d as Reg2dNet
 
@@ -20,7 +20,7 @@ class Reg2d(Regularizer):
         type: Literal["mvskit.reg2d"] = "mvskit.reg2d"
         base_channels: int = Field(8, ge=1, description="base width b")
 
-    def __init__(self, config: Config, spec: StageSpec) -> None:
+    def __init__(self, config: Config, spec: RegularizerSpec) -> None:
         super().__init__(config, spec)
         self.net = Reg2dNet(spec.cost_channels, config.base_channels)
 

@@ -12,7 +12,7 @@ Conventions (stated once for the whole project, see ``docs/conventions.md``):
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 from typing import Any
@@ -131,70 +131,62 @@ class CostSpec:
 
 @dataclass(frozen=True)
 class StageSpec:
-    """Static description of one stage, handed to every stage component at construction.
+    """What every stage component knows at construction: the stage and its features.
 
-    Assembly fills it progressively: the sampler sees ``num_hypotheses`` from its own
-    config; the aggregator additionally sees ``previous_cost``; the regularizer also sees
-    ``cost_channels`` (the aggregator's declared output channels). ``index`` is for messages
-    and naming only: components must not branch on it.
+    A depth sampler receives exactly this; an aggregator an :class:`AggregatorSpec`, a
+    regularizer a :class:`RegularizerSpec` (each built complete, in one step, once the
+    components before it in the stage have declared what they produce). ``index`` is for
+    messages and naming only: components must not branch on it.
+
+    Attributes:
+        index: position of the stage (0 is the coarsest).
+        num_stages: stages of the network.
+        stride: stage resolution relative to the image.
+        feature_channels: channels of the stage's features.
+        previous: the complete spec of the previous stage, ``None`` at the first.
     """
 
     index: int
     num_stages: int
     stride: int
     feature_channels: int
-    num_hypotheses: int = 0
-    previous: StageSpec | None = None
-    previous_cost: CostSpec | None = None
-    cost_channels: int = 0
-    shared: SharedModules | None = field(default=None, compare=False, repr=False)
+    previous: RegularizerSpec | None = None
 
     @property
     def is_first(self) -> bool:
         return self.previous is None
 
-    def shared_module(self, key: str, factory: Callable[[], nn.Module]) -> nn.Module:
-        """A module shared by every component instance asking for the same ``key``.
 
-        The first call builds it with ``factory``; the network owns it (state-dict prefix
-        ``shared.<key>.``), so instances must keep it without registering it as their own
-        submodule (see :class:`SharedModules`).
-        """
-        if self.shared is None:
-            raise RuntimeError(
-                "this StageSpec has no shared-module store (build components through CascadeMVSNet)"
-            )
-        return self.shared.get(key, factory)
+@dataclass(frozen=True)
+class AggregatorSpec(StageSpec):
+    """What a cost aggregator knows: the stage, the sampler's hypothesis count and the cost
+    volume the previous stage's aggregator shares (``None`` where it shares none)."""
+
+    num_hypotheses: int = field(kw_only=True)
+    previous_cost: CostSpec | None = field(default=None, kw_only=True)
+
+
+@dataclass(frozen=True)
+class RegularizerSpec(AggregatorSpec):
+    """What a regularizer knows: everything an aggregator does, plus the channels of the
+    cost volume the aggregator declared (``out_channels``)."""
+
+    cost_channels: int = field(kw_only=True)
 
 
 class SharedModules(nn.ModuleDict):
     """Modules shared across stages, owned by the network under ``shared.<key>``.
 
-    A component stores what :meth:`get` returns through :func:`hold_shared`, which keeps a
-    reference without registering a second copy in the state dict.
+    Components declare them (:meth:`~mvskit.kernel.interfaces.Component.shared_modules`);
+    assembly builds each key once and components read them at run time from
+    :attr:`StageContext.shared`.
     """
 
-    def get(self, key: str, factory: Callable[[], nn.Module]) -> nn.Module:
+    def build(self, key: str, factory: Callable[[], nn.Module]) -> nn.Module:
+        """The module under ``key``, built with ``factory`` the first time."""
         if key not in self:
             self[key] = factory()
         return self[key]
-
-
-class _Held:
-    """Holds a module reference invisibly to ``nn.Module`` registration."""
-
-    def __init__(self, module: nn.Module) -> None:
-        self.module = module
-
-
-def hold_shared(owner: nn.Module, name: str, module: nn.Module) -> None:
-    """Makes ``owner.<name>`` return ``module`` without adding it to ``owner``'s state."""
-    object.__setattr__(owner, f"_held_{name}", _Held(module))
-
-
-def held(owner: nn.Module, name: str) -> nn.Module:
-    """The module stored with :func:`hold_shared`."""
-    return object.__getattribute__(owner, f"_held_{name}").module
 
 
 @dataclass
@@ -260,6 +252,7 @@ class StageContext:
         images: :math:`(B, V, 3, H, W)` full-resolution images.
         size: ``(h, w)`` of the stage's maps.
         previous: the previous stage's output (detached), ``None`` at the first stage.
+        shared: the network's shared modules (:class:`SharedModules`), by key.
     """
 
     index: int
@@ -270,6 +263,7 @@ class StageContext:
     images: Tensor
     size: tuple[int, int]
     previous: StageOutput | None = None
+    shared: Mapping[str, nn.Module] | nn.ModuleDict = field(default_factory=dict)
 
     @cached_property
     def proj_src_from_ref(self) -> Tensor:

@@ -11,7 +11,7 @@ combinations fail at assembly with both components named.
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import fields, replace
 from typing import Any, cast
 
 import torch
@@ -24,10 +24,17 @@ from mvskit.geometry.warping import plane_sweep
 from mvskit.kernel.config import Config, ModelConfig, load_config
 from mvskit.kernel.config.choice import ComponentChoice
 from mvskit.kernel.interfaces import CostAggregator, DepthSampler, FeatureExtractor, Regularizer
-from mvskit.kernel.interfaces.component import Component
+from mvskit.kernel.interfaces.component import (
+    ALWAYS_PROVIDED,
+    PREVIOUS_COST,
+    Component,
+    ContextKey,
+)
 from mvskit.kernel.records import (
+    AggregatorSpec,
     MVSBatch,
     MVSOutput,
+    RegularizerSpec,
     SharedModules,
     StageContext,
     StageOutput,
@@ -35,16 +42,6 @@ from mvskit.kernel.records import (
 )
 from mvskit.kernel.registry import Registry, get_registry
 from mvskit.kernel.slots import slot as slot_named
-
-ALWAYS_PROVIDED = frozenset(
-    {
-        "previous.depth",
-        "previous.prob",
-        "previous.hypotheses",
-        "previous.confidence",
-        "previous.logits",
-    }
-)
 
 
 class AssemblyError(ValueError):
@@ -88,7 +85,7 @@ class CascadeMVSNet(nn.Module):
         samplers: list[DepthSampler] = []
         aggregators: list[CostAggregator] = []
         regularizers: list[Regularizer] = []
-        previous: StageSpec | None = None
+        previous: RegularizerSpec | None = None
         provides: frozenset[str] = frozenset()
         owners: dict[str, str] = {}
         for s in range(S):
@@ -98,43 +95,48 @@ class CascadeMVSNet(nn.Module):
                 stride=infos[s].stride,
                 feature_channels=infos[s].channels,
                 previous=previous,
-                previous_cost=aggregators[-1].cost_spec if aggregators else None,
-                shared=self.shared,
             )
             sampler: DepthSampler = _build(
                 registry, model.sampler, "sampler", s, lambda cls, cfg, sp=spec: cls(cfg, sp)
             )
-            spec = replace(spec, num_hypotheses=sampler.num_hypotheses)
+            self._adopt_shared(sampler)
+            agg_spec = AggregatorSpec(
+                **_fields(spec),
+                num_hypotheses=sampler.num_hypotheses,
+                previous_cost=aggregators[-1].cost_spec if aggregators else None,
+            )
             inputs = (
                 f"it gets {spec.feature_channels} feature channels at stride {spec.stride} "
-                f"from model.feature ({model.feature.name}) and {spec.num_hypotheses} "
+                f"from model.feature ({model.feature.name}) and {agg_spec.num_hypotheses} "
                 f"hypotheses from model.sampler ({model.sampler.name})"
             )
-            if spec.previous_cost is not None:
+            if agg_spec.previous_cost is not None:
                 inputs += (
-                    f", and a previous cost volume of {spec.previous_cost.channels} groups x "
-                    f"{spec.previous_cost.num_hypotheses} hypotheses from model.aggregator "
-                    f"({model.aggregator.name}, stage {s})"
+                    f", and a previous cost volume of {agg_spec.previous_cost.channels} "
+                    f"groups x {agg_spec.previous_cost.num_hypotheses} hypotheses from "
+                    f"model.aggregator ({model.aggregator.name}, stage {s})"
                 )
             aggregator: CostAggregator = _build(
                 registry,
                 model.aggregator,
                 "aggregator",
                 s,
-                lambda cls, cfg, sp=spec: cls(cfg, sp),
+                lambda cls, cfg, sp=agg_spec: cls(cfg, sp),
                 inputs,
             )
-            spec = replace(spec, cost_channels=aggregator.out_channels)
+            self._adopt_shared(aggregator)
+            reg_spec = RegularizerSpec(**_fields(agg_spec), cost_channels=aggregator.out_channels)
             regularizer: Regularizer = _build(
                 registry,
                 model.regularizer,
                 "regularizer",
                 s,
-                lambda cls, cfg, sp=spec: cls(cfg, sp),
-                f"it gets {spec.cost_channels} cost channels from model.aggregator "
-                f"({model.aggregator.name}) and {spec.num_hypotheses} hypotheses from "
+                lambda cls, cfg, sp=reg_spec: cls(cfg, sp),
+                f"it gets {reg_spec.cost_channels} cost channels from model.aggregator "
+                f"({model.aggregator.name}) and {reg_spec.num_hypotheses} hypotheses from "
                 f"model.sampler ({model.sampler.name})",
             )
+            self._adopt_shared(regularizer)
             for slot, comp in (
                 ("sampler", sampler),
                 ("aggregator", aggregator),
@@ -145,17 +147,17 @@ class CascadeMVSNet(nn.Module):
             aggregators.append(aggregator)
             regularizers.append(regularizer)
             provides = ALWAYS_PROVIDED | {
-                f"previous.extras.{k}" for k in _provided(sampler, aggregator, regularizer)
+                ContextKey.extra(k) for k in _provided(sampler, aggregator, regularizer)
             }
             names = (
                 f"{model.sampler.name}, {model.aggregator.name} and "
                 f"{model.regularizer.name} (stage {s + 1})"
             )
             owners = {"*": names}
-            owners["previous.cost"] = f"{model.aggregator.name} (stage {s + 1} aggregator)"
+            owners[PREVIOUS_COST] = f"{model.aggregator.name} (stage {s + 1} aggregator)"
             if aggregator.cost_spec is not None:
-                provides = provides | {"previous.cost"}
-            previous = spec
+                provides = provides | {PREVIOUS_COST}
+            previous = reg_spec
         self.samplers = nn.ModuleList(samplers)
         self.aggregators = nn.ModuleList(aggregators)
         self.regularizers = nn.ModuleList(regularizers)
@@ -163,6 +165,13 @@ class CascadeMVSNet(nn.Module):
         for s, reg in enumerate(regularizers):
             multiple = math.lcm(multiple, infos[s].stride * reg.size_multiple)
         self.size_multiple = multiple
+
+    def _adopt_shared(self, component: Component) -> None:
+        """Builds the shared modules ``component`` declares that no earlier one did (right
+        after the component, so the order of random initialisation is the construction
+        order)."""
+        for key, factory in component.shared_modules().items():
+            self.shared.build(key, factory)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -229,6 +238,7 @@ class CascadeMVSNet(nn.Module):
             images=batch.images,
             size=(-(-H // stride), -(-W // stride)),
             previous=previous,
+            shared=self.shared,
         )
 
     def forward_stage(
@@ -339,17 +349,28 @@ def _build(
         raise AssemblyError(f"{where}: {exc}" + (f" ({inputs})" if inputs else "")) from exc
 
 
-def _provided(*components: Any) -> set[str]:
+def _fields(spec: Any) -> dict[str, Any]:
+    """The fields of a spec record, to build the next slot's spec from."""
+    return {f.name: getattr(spec, f.name) for f in fields(spec)}
+
+
+def _provided(*components: Component) -> set[str]:
     keys: set[str] = set()
     for comp in components:
-        keys |= set(getattr(comp, "provides", ()))
+        keys |= set(comp.provides)
     return keys
 
 
 def _check_requires(
     stage: int, slot: str, comp: Any, provides: frozenset[str], owners: dict[str, str], first: bool
 ) -> None:
-    missing = sorted(set(comp.requires) - provides)
+    try:
+        needs = {ContextKey(key) for key in comp.requires}
+    except ValueError as exc:
+        raise AssemblyError(
+            f"model.{slot} ({comp.component_name()}, stage {stage + 1}) declares {exc}"
+        ) from None
+    missing = sorted(needs - provides)
     if not missing:
         return
     name = comp.component_name()

@@ -139,9 +139,9 @@ def test_one_fusion_network_is_shared_by_the_stages() -> None:
     net = mvskit.build_network("geomvsnet")
     fusing = [a for a in net.aggregators if a.fuses]
     assert len(fusing) == 3
-    from mvskit.kernel.records import held
-
-    assert len({id(held(a, "fusion")) for a in fusing}) == 1
+    # every fusing stage declares the same shared key; the network builds it once
+    assert {tuple(a.shared_modules()) for a in fusing} == {("geo_fusion",)}
+    assert list(net.shared) == ["geo_fusion"]
     assert [a.tail for a in fusing] == [0, 1, 2]
     keys = [k for k in net.state_dict() if "geo_fusion" in k]
     assert keys and all(k.startswith("shared.geo_fusion.") for k in keys)

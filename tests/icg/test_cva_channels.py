@@ -11,7 +11,7 @@ from mvskit_icg.cva import CrossViewAggregation
 
 import mvskit
 from mvskit.kernel.config import ConfigError
-from mvskit.kernel.records import CostSpec, StageSpec
+from mvskit.kernel.records import AggregatorSpec, CostSpec, RegularizerSpec
 from mvskit.network import AssemblyError, CascadeMVSNet
 from mvskit.testing.conformance import BASE_MODEL, capture, tiny_batch
 
@@ -185,8 +185,10 @@ def test_sharing_branches_needs_two_branches_of_one_width(n_c: int, n_f: int) ->
 
 
 def test_coarse_channels_need_a_shared_previous_volume() -> None:
-    first = StageSpec(index=0, num_stages=2, stride=8, feature_channels=32, num_hypotheses=8)
-    spec = StageSpec(
+    first = RegularizerSpec(
+        index=0, num_stages=2, stride=8, feature_channels=32, num_hypotheses=8, cost_channels=8
+    )
+    spec = AggregatorSpec(
         index=1, num_stages=2, stride=4, feature_channels=32, num_hypotheses=8, previous=first
     )
     config = CrossViewAggregation.Config(coarse_channels=1, fine_channels=1)

@@ -8,8 +8,10 @@ import pytest
 import torch
 
 import mvskit
-from mvskit.components import GroupCorrelation, InverseDepthSampler
+from mvskit.components import CorrelationSettings, GroupCorrelation, InverseDepthSampler
 from mvskit.kernel.config import ComponentConfig
+from mvskit.kernel.interfaces import ALWAYS_PROVIDED, PREVIOUS_COST, ContextKey
+from mvskit.kernel.records import AggregatorSpec, RegularizerSpec, StageSpec
 from mvskit.kernel.registry import Registry, hookimpl
 from mvskit.network import AssemblyError
 from mvskit.testing.conformance import tiny_batch
@@ -40,8 +42,10 @@ class NeedsHalf(GroupCorrelation):
     def __init__(self, config, spec):
         super().__init__(config, spec)
         self.seen: list[torch.Tensor] = []
-        if not spec.is_first:
-            self.requires = frozenset({"previous.extras.half_depth"})
+
+    @property
+    def requires(self):
+        return frozenset() if self.spec.is_first else frozenset({"previous.extras.half_depth"})
 
     def forward(self, ref, warped, ctx):
         if ctx.previous is not None:
@@ -92,3 +96,46 @@ def test_missing_provider_fails_at_assembly(reg: Registry) -> None:
         r"previous.extras.half_depth",
     ):
         mvskit.build_network(_model("mvskit.inverse_depth"), registry=reg)
+
+
+class MisspeltNeeds(GroupCorrelation):
+    """Declares a context item that does not exist (``previous.costs``)."""
+
+    class Config(CorrelationSettings):
+        type: Literal["test.misspelt"] = "test.misspelt"
+
+    @property
+    def requires(self):
+        return frozenset({"previous.costs"})
+
+
+def test_an_unknown_context_item_is_refused_at_assembly(reg: Registry) -> None:
+    class Plugin:
+        @hookimpl
+        def mvskit_register(self, register):
+            register.component(MisspeltNeeds)
+
+    reg.add_plugin(Plugin(), "misspelt")
+    model = _model("mvskit.inverse_depth")
+    model["model"]["aggregator"] = {"type": "test.misspelt", "groups": 4}
+    with pytest.raises(AssemblyError, match=r"unknown context item 'previous.costs'"):
+        mvskit.build_network(model, registry=reg)
+
+
+def test_context_keys_name_the_vocabulary() -> None:
+    assert ContextKey.extra("half_depth") == "previous.extras.half_depth"
+    assert PREVIOUS_COST == "previous.cost" and PREVIOUS_COST not in ALWAYS_PROVIDED
+    with pytest.raises(ValueError, match="previous.<field>"):
+        ContextKey("next.depth")
+
+
+def test_each_slot_gets_its_own_complete_spec(reg: Registry) -> None:
+    net = mvskit.build_network(_model("test.half_depth"), registry=reg)
+    for s in range(4):
+        sampler, agg, regu = net.samplers[s], net.aggregators[s], net.regularizers[s]
+        assert type(sampler.spec) is StageSpec and sampler.spec.index == s
+        assert type(agg.spec) is AggregatorSpec and agg.spec.num_hypotheses == 4
+        assert type(regu.spec) is RegularizerSpec
+        assert regu.spec.cost_channels == agg.out_channels
+        assert (agg.spec.previous_cost is None) == (s == 0)
+        assert regu.spec.previous == (net.regularizers[s - 1].spec if s else None)

@@ -9,7 +9,7 @@ from typing import ClassVar
 from torch import Tensor, nn
 
 from mvskit.kernel.interfaces.component import Component, ComponentKind
-from mvskit.kernel.records import CostSpec, StageContext, StageSpec
+from mvskit.kernel.records import AggregatorSpec, CostSpec, StageContext
 from mvskit.kernel.settings import ComponentConfig
 
 
@@ -31,9 +31,10 @@ class AggregatedCost:
 class CostAggregator(nn.Module, Component, ABC):
     """Aggregates the views of one stage into a cost volume.
 
-    Construction: ``Aggregator(config, spec)``; ``spec.feature_channels``,
+    Construction: ``Aggregator(config, spec)`` with an
+    :class:`~mvskit.kernel.records.AggregatorSpec`: ``spec.feature_channels``,
     ``spec.num_hypotheses`` and ``spec.previous_cost`` (what the previous stage's aggregator
-    shares, or ``None``) are set.
+    shares, or ``None``).
 
     Contract of :meth:`forward`:
         ``ref`` :math:`(B, C, h, w)`, ``warped`` :math:`(B, S, C, D, h, w)` (source ``i`` is
@@ -44,7 +45,7 @@ class CostAggregator(nn.Module, Component, ABC):
 
     kind: ClassVar[ComponentKind] = ComponentKind.COST_AGGREGATOR
 
-    def __init__(self, config: ComponentConfig, spec: StageSpec) -> None:
+    def __init__(self, config: ComponentConfig, spec: AggregatorSpec) -> None:
         super().__init__()
         self.config = config
         self.spec = spec

@@ -8,15 +8,16 @@ from typing import ClassVar
 from torch import Tensor, nn
 
 from mvskit.kernel.interfaces.component import Component, ComponentKind
-from mvskit.kernel.records import StageContext, StageSpec
+from mvskit.kernel.records import RegularizerSpec, StageContext
 from mvskit.kernel.settings import ComponentConfig
 
 
 class Regularizer(nn.Module, Component, ABC):
     """Regularizes one stage's cost volume.
 
-    Construction: ``Regularizer(config, spec)``; ``spec.cost_channels`` is the aggregator's
-    declared :attr:`~mvskit.kernel.interfaces.CostAggregator.out_channels`.
+    Construction: ``Regularizer(config, spec)`` with a
+    :class:`~mvskit.kernel.records.RegularizerSpec`; ``spec.cost_channels`` is the
+    aggregator's declared :attr:`~mvskit.kernel.interfaces.CostAggregator.out_channels`.
 
     Contract of :meth:`forward`:
         ``cost`` :math:`(B, G, D, h, w)` with ``G = spec.cost_channels``, ``ctx`` ->
@@ -26,7 +27,7 @@ class Regularizer(nn.Module, Component, ABC):
 
     kind: ClassVar[ComponentKind] = ComponentKind.REGULARIZER
 
-    def __init__(self, config: ComponentConfig, spec: StageSpec) -> None:
+    def __init__(self, config: ComponentConfig, spec: RegularizerSpec) -> None:
         super().__init__()
         self.config = config
         self.spec = spec

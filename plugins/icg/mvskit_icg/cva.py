@@ -29,10 +29,9 @@ import torch
 from pydantic import Field
 from torch import Tensor, nn
 
-from mvskit.components import GroupCorrelation
-from mvskit.kernel.config import ComponentConfig
-from mvskit.kernel.interfaces import AggregatedCost
-from mvskit.kernel.records import StageContext, StageSpec
+from mvskit.components import CorrelationSettings, GroupCorrelation
+from mvskit.kernel.interfaces import PREVIOUS_COST, AggregatedCost, ContextKey
+from mvskit.kernel.records import AggregatorSpec, StageContext
 from mvskit.nn import ConvBnReLU2d, DeconvBnReLU2d
 
 
@@ -43,10 +42,8 @@ def _branch(in_ch: int, hidden: int, out_ch: int) -> nn.Sequential:
 class CrossViewAggregation(GroupCorrelation):
     """Group correlation plus cross-stage fusion with the previous stage's cost volume."""
 
-    class Config(ComponentConfig):
+    class Config(CorrelationSettings):
         type: Literal["icg.cva"] = "icg.cva"
-        groups: int = Field(8, ge=1, description="correlation groups G (must divide C)")
-        temperature: float = Field(2.0, gt=0, description="view-weight softmax temperature")
         coarse_channels: int = Field(
             1,
             ge=0,
@@ -63,8 +60,8 @@ class CrossViewAggregation(GroupCorrelation):
             False, description="use the coarse branch's layers for the fine branch too"
         )
 
-    def __init__(self, config: Config, spec: StageSpec) -> None:
-        super().__init__(config, spec)  # type: ignore[arg-type]
+    def __init__(self, config: Config, spec: AggregatorSpec) -> None:
+        super().__init__(config, spec)
         n_c, n_f = config.coarse_channels, config.fine_channels
         self.cross_view = spec.previous is not None and n_c + n_f > 0
         self.coarse_channels = n_c if self.cross_view else 0
@@ -98,7 +95,6 @@ class CrossViewAggregation(GroupCorrelation):
             coarse_d = previous.num_hypotheses
             self.upsample = DeconvBnReLU2d(coarse_ch, coarse_ch, 4, 2, 1)
             self.coarse = _branch(coarse_ch, n_c * coarse_d, n_c * fine_d)
-            self.requires = frozenset({"previous.cost"})
             if config.share_branches and (coarse_ch, coarse_d) != (fine_ch, fine_d):
                 raise ValueError(
                     f"share_branches needs equal coarse and fine volumes, got "
@@ -108,6 +104,11 @@ class CrossViewAggregation(GroupCorrelation):
             self.fine = _branch(fine_ch, n_f * fine_d, n_f * fine_d)
         out_ch = self.out_channels * fine_d
         self.output = nn.Conv2d(out_ch, out_ch, 1, bias=True)
+
+    @property
+    def requires(self) -> frozenset[ContextKey]:
+        """The previous stage's shared cost volume, where a coarse branch reads it."""
+        return frozenset({PREVIOUS_COST}) if self.coarse_channels else frozenset()
 
     @property
     def out_channels(self) -> int:

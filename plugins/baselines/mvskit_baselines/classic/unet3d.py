@@ -26,7 +26,7 @@ from torch import Tensor, nn
 
 from mvskit.kernel.config import ComponentConfig
 from mvskit.kernel.interfaces import Regularizer
-from mvskit.kernel.records import StageContext, StageSpec
+from mvskit.kernel.records import RegularizerSpec, StageContext
 
 
 class ConvBnReLU3d(nn.Module):
@@ -101,7 +101,7 @@ class UNet3d(Regularizer):
     #: A narrow instance for the conformance suite (float64 gradcheck).
     test_config: ClassVar[dict[str, Any]] = {"base_channels": 2}
 
-    def __init__(self, config: Config, spec: StageSpec) -> None:
+    def __init__(self, config: Config, spec: RegularizerSpec) -> None:
         super().__init__(config, spec)
         self.net = UNet3dNet(spec.cost_channels, config.base_channels, config.downsample_depth)
 

@@ -21,7 +21,7 @@ from torch import Tensor
 
 from mvskit.kernel.config import ComponentConfig
 from mvskit.kernel.interfaces import AggregatedCost, CostAggregator
-from mvskit.kernel.records import CostSpec, StageContext, StageSpec
+from mvskit.kernel.records import AggregatorSpec, CostSpec, StageContext
 from mvskit.utils.shapes import ShapeChecker
 
 
@@ -45,7 +45,7 @@ class VarianceAggregation(CostAggregator):
     class Config(ComponentConfig):
         type: Literal["baselines.variance"] = "baselines.variance"
 
-    def __init__(self, config: Config, spec: StageSpec) -> None:
+    def __init__(self, config: Config, spec: AggregatorSpec) -> None:
         super().__init__(config, spec)
 
     @property

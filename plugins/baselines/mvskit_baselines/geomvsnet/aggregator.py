@@ -19,15 +19,16 @@ through :func:`~mvskit_baselines.geomvsnet.filter.frequency_filter` with this st
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, ClassVar, Literal
 
 import torch.nn.functional as F
 from pydantic import Field
-from torch import Tensor
+from torch import Tensor, nn
 
 from mvskit.components import CorrelationSettings, GroupCorrelation
-from mvskit.kernel.interfaces import AggregatedCost
-from mvskit.kernel.records import StageContext, StageOutput, StageSpec, held, hold_shared
+from mvskit.kernel.interfaces import AggregatedCost, ContextKey
+from mvskit.kernel.records import AggregatorSpec, StageContext, StageOutput
 from mvskit_baselines.geomvsnet.filter import frequency_filter
 from mvskit_baselines.geomvsnet.fusion_net import GeometryFusion
 
@@ -64,16 +65,12 @@ class GeometryAwareAggregation(GroupCorrelation):
         "filter_rho": [9.0, 4.0, 2.0, 1.0],
     }
 
-    def __init__(self, config: Config, spec: StageSpec) -> None:
+    def __init__(self, config: Config, spec: AggregatorSpec) -> None:
         super().__init__(config, spec)
         self.fuses = config.fusion if config.fusion is not None else not spec.is_first
         self.rho = config.filter_rho
-        self.provides = frozenset({"depth_filtered"}) if self.rho is not None else frozenset()
-        if not self.fuses:
-            return
-        self.requires = frozenset({"previous.extras.depth_filtered"})
-        if spec.is_first:
-            return  # assembly reports the missing previous stage
+        if not self.fuses or spec.is_first:
+            return  # at the first stage, assembly reports the missing previous stage
         self.tail = config.fusion_tail if config.fusion_tail is not None else _tail(spec.stride)
         width = GeometryFusion.tail_channels[self.tail]
         if width != spec.feature_channels:
@@ -84,7 +81,18 @@ class GeometryAwareAggregation(GroupCorrelation):
                 f"{GeometryFusion.tail_channels} channels), a feature extractor whose "
                 f"widths match (e.g. base_channels 8), or fusion: false here"
             )
-        hold_shared(self, "fusion", spec.shared_module(SHARED_KEY, GeometryFusion))
+
+    @property
+    def requires(self) -> frozenset[ContextKey]:
+        return frozenset({ContextKey.extra("depth_filtered")}) if self.fuses else frozenset()
+
+    @property
+    def provides(self) -> frozenset[str]:
+        return frozenset({"depth_filtered"}) if self.rho is not None else frozenset()
+
+    def shared_modules(self) -> dict[str, Callable[[], nn.Module]]:
+        """One geometry-fusion network for every stage that fuses (``shared.geo_fusion``)."""
+        return {SHARED_KEY: GeometryFusion} if self.fuses else {}
 
     def previous_depth(self, ctx: StageContext, size: tuple[int, int]) -> Tensor:
         """The previous filtered depth upsampled to ``size``: :math:`(B, 1, h, w)`."""
@@ -99,7 +107,7 @@ class GeometryAwareAggregation(GroupCorrelation):
     def fuse(self, ref: Tensor, ctx: StageContext) -> Tensor:
         """The fused reference feature :math:`(B, C, h, w)`."""
         depth = self.previous_depth(ctx, (ref.shape[-2], ref.shape[-1])).to(ref.dtype)
-        fusion = held(self, "fusion")
+        fusion = ctx.shared[SHARED_KEY]
         return fusion(ctx.ref_image.to(ref.dtype), depth, ctx.depth_range, ref, self.tail)
 
     def forward(self, ref: Tensor, warped: Tensor, ctx: StageContext) -> AggregatedCost:

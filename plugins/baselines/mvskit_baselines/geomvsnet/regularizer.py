@@ -17,8 +17,8 @@ from pydantic import Field
 from torch import Tensor
 
 from mvskit.kernel.config import ComponentConfig
-from mvskit.kernel.interfaces import Regularizer
-from mvskit.kernel.records import StageContext, StageSpec
+from mvskit.kernel.interfaces import PREVIOUS_PROB, ContextKey, Regularizer
+from mvskit.kernel.records import RegularizerSpec, StageContext
 from mvskit_baselines.geomvsnet.regnet import GeoRegNet
 
 
@@ -37,12 +37,14 @@ class GeoReg2d(Regularizer):
     #: A narrow instance for the conformance suite (float64 gradcheck).
     test_config: ClassVar[dict[str, Any]] = {"base_channels": 2}
 
-    def __init__(self, config: Config, spec: StageSpec) -> None:
+    def __init__(self, config: Config, spec: RegularizerSpec) -> None:
         super().__init__(config, spec)
         self.uses_prior = config.prior if config.prior is not None else not spec.is_first
         self.net = GeoRegNet(spec.cost_channels, config.base_channels, self.uses_prior)
-        if self.uses_prior:
-            self.requires = frozenset({"previous.prob"})
+
+    @property
+    def requires(self) -> frozenset[ContextKey]:
+        return frozenset({PREVIOUS_PROB}) if self.uses_prior else frozenset()
 
     @property
     def size_multiple(self) -> int:
