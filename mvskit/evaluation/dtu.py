@@ -33,6 +33,7 @@ from scipy.spatial import cKDTree
 from mvskit.evaluation.spatial import morton_order
 from mvskit.evaluation.thinning import thin_points, thinning_order
 from mvskit.io import DataError, MissingFileError
+from mvskit.io.ply import write_ply
 
 
 @dataclass
@@ -69,6 +70,7 @@ def load_plane(path: str | os.PathLike[str]) -> np.ndarray:
 
 
 def _loadmat(path: str | os.PathLike[str], keys: tuple[str, ...]) -> dict[str, Any]:
+    # lazy: scipy.io is needed only to read the official ObsMask .mat files
     from scipy.io import loadmat
 
     path = Path(path)
@@ -285,8 +287,6 @@ def visualize(
     (the ground truth), coloured by distance: white at 0 to red at ``threshold`` and
     beyond, green from ``max_dist`` on (dropped), blue where not scored (outside the mask,
     below the plane). Needs a result computed with ``keep_distances=True``."""
-    from mvskit.io.ply import write_ply
-
     r = result
     if r.d2s is None or r.s2d is None or r.thinned is None or r.pred_index is None:
         raise ValueError("visualize needs a result computed with keep_distances=True")

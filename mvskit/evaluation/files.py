@@ -22,6 +22,7 @@ from mvskit.evaluation.depth import (
     depth_metrics_per_image,
     summarize_depth_metrics,
 )
+from mvskit.evaluation.dtu import ObsMask, dtu_eval, load_plane, visualize
 from mvskit.evaluation.phenomena import (
     phenomenon_mask_path,
     read_phenomenon_masks,
@@ -30,6 +31,7 @@ from mvskit.evaluation.phenomena import (
     summarize_regions,
 )
 from mvskit.io import DataError, MissingFileError, read_mask, read_pfm
+from mvskit.io.ply import read_ply
 
 _NUMBER = re.compile(r"(\d+)(?!.*\d)")
 
@@ -215,9 +217,6 @@ def evaluate_dtu_file(
     **options: Any,
 ) -> dict[str, Any]:
     """:func:`~mvskit.evaluation.dtu.dtu_eval` on files; ``options`` go to it."""
-    from mvskit.evaluation.dtu import ObsMask, dtu_eval, load_plane, visualize
-    from mvskit.io.ply import read_ply
-
     pred = read_ply(pred_path).xyz
     gt = read_ply(gt_path).xyz
     if len(pred) == 0:

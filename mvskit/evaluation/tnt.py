@@ -35,6 +35,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from mvskit.io import DataError, MissingFileError
+from mvskit.utils.atomic import atomic_write_text
 
 #: the toolbox's per-scene thresholds tau (m), training scenes
 SCENE_TAU: dict[str, float] = {
@@ -75,8 +76,6 @@ def read_log(path: str | os.PathLike[str]) -> list[np.ndarray]:
 
 def write_log(path: str | os.PathLike[str], poses: list[np.ndarray]) -> Path:
     """Writes camera-to-world poses as a ``.log`` trajectory (``i i 0`` metadata lines)."""
-    from mvskit.utils.atomic import atomic_write_text
-
     out = []
     for i, pose in enumerate(poses):
         out.append(f"{i} {i} 0")
@@ -105,6 +104,7 @@ def read_transform(path: str | os.PathLike[str]) -> np.ndarray:
 
 
 def _pcd(points: np.ndarray) -> Any:
+    # lazy: open3d (about 1 s and 190 MB at import) serves only these T&T steps
     import open3d as o3d
 
     pcd = o3d.geometry.PointCloud()
@@ -118,6 +118,7 @@ def _crop(pcd: Any, crop: Any | None) -> Any:
 
 def load_crop(path: str | os.PathLike[str]) -> Any:
     """Reads a crop volume (``<scene>.json``, open3d ``SelectionPolygonVolume``)."""
+    # lazy: open3d (about 1 s and 190 MB at import) serves only these T&T steps
     import open3d as o3d
 
     path = Path(path)
@@ -149,6 +150,7 @@ def trajectory_alignment(
         mapping: for trajectories of every movie frame, the 1-based frame of each reference
             pose (``<scene>_mapping_reference.txt``, second column).
     """
+    # lazy: open3d (about 1 s and 190 MB at import) serves only these T&T steps
     import open3d as o3d
 
     reg = o3d.pipelines.registration
@@ -183,6 +185,7 @@ def refine_alignment(
     recon: np.ndarray, gt: np.ndarray, init: np.ndarray, crop: Any | None, tau: float
 ) -> np.ndarray:
     """The toolbox's three ICP rounds (see the module notes); returns the 4x4 transform."""
+    # lazy: open3d (about 1 s and 190 MB at import) serves only these T&T steps
     import open3d as o3d
 
     reg = o3d.pipelines.registration

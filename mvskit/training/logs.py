@@ -15,6 +15,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from mvskit.utils.atomic import atomic_write_text
@@ -83,9 +84,6 @@ class TensorBoardLog:
     """Scalars to TensorBoard event files (``purge_step`` drops events after a resume)."""
 
     def __init__(self, folder: Path, resume_step: int | None = None) -> None:
-        # lazy: TensorBoard's writer imports tensorboard and protobuf (~1 s, ~60 MB)
-        from torch.utils.tensorboard import SummaryWriter
-
         purge = None if resume_step is None else resume_step + 1
         self.writer = SummaryWriter(log_dir=str(folder), purge_step=purge)
 
