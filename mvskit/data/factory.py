@@ -13,6 +13,7 @@ from mvskit.data.dtu import DTUTestDataset, DTUTrainDataset
 from mvskit.data.mvsnet import MVSNetDataset
 from mvskit.data.tanks import TanksDataset
 from mvskit.kernel.registry import DatasetEntry, get_registry
+from mvskit.utils.names import did_you_mean
 
 #: The dataset adapters core ships; core's plugin registers them (``data.kind``), and a
 #: plugin may register more through ``register.dataset``.
@@ -83,12 +84,8 @@ def build_dataset(kind: str, root: str | os.PathLike[str], **options: Any) -> MV
     valid = entry.options()
     unknown = [k for k in options if k not in valid]
     if unknown:
-        hints = []
-        for k in unknown:
-            close = difflib.get_close_matches(k, valid, n=1)
-            hints.append(f"{k!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
         raise ValueError(
             f"unknown option{'s' if len(unknown) > 1 else ''} "
-            f"{', '.join(hints)} for dataset {kind!r}; valid: {', '.join(valid)}"
+            f"{did_you_mean(unknown, valid)} for dataset {kind!r}; valid: {', '.join(valid)}"
         )
     return entry.cls(root, **options)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import difflib
 from dataclasses import dataclass
 from typing import Any
 
@@ -12,6 +11,7 @@ from mvskit.kernel.errors import ConfigError
 from mvskit.kernel.interfaces.component import ComponentKind
 from mvskit.kernel.registry import Registry, RegistryError
 from mvskit.kernel.settings import ComponentConfig
+from mvskit.utils.names import did_you_mean
 
 
 def _format_validation(exc: ValidationError) -> str:
@@ -95,12 +95,8 @@ class ComponentChoice:
         unknown = [k for k in raw if k not in config_cls.model_fields]
         if unknown:
             known = sorted(k for k in config_cls.model_fields if k != "type")
-            hints = []
-            for key in unknown:
-                close = difflib.get_close_matches(key, known, n=1)
-                hints.append(f"{key!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
             raise ConfigError(
-                f"{where}: unknown setting {', '.join(hints)} for {name}; "
+                f"{where}: unknown setting {did_you_mean(unknown, known)} for {name}; "
                 f"its settings are: {', '.join(known) or '(none)'}"
             )
         if num_stages is None:
