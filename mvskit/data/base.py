@@ -173,28 +173,36 @@ class MVSDataset(Dataset):
         return None
 
     def read_ground_truth(
-        self,
-        files: ViewFiles,
-        image_size: tuple[int, int],
-        scale: float,
-        depth_range: np.ndarray,
+        self, files: ViewFiles, image_size: tuple[int, int], scale: float, depth_range: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray] | None:
         """Reference depth and mask at the stored image's size, or ``None`` if there is
-        none. The default reads ``files.depth`` (PFM) and ``files.mask`` (PNG; without one,
-        positive finite depths are valid)."""
+        none: :meth:`read_depth` of ``files.depth`` and its :meth:`ground_truth_mask`."""
         path = self.depth_file(files)
         if path is None:
             return None
+        depth = self.read_depth(path, files, image_size, scale)
+        return depth, self.ground_truth_mask(depth, files, image_size, depth_range)
+
+    def read_depth(
+        self, path: Path, files: ViewFiles, image_size: tuple[int, int], scale: float
+    ) -> np.ndarray:
+        """The depth map at ``path`` (PFM) times ``scale``; the default checks that it has
+        the stored image's size."""
         depth = read_pfm(path)
         check_map_size(path, depth.shape[:2], files.image, image_size)
-        depth = depth * np.float32(scale) if scale != 1.0 else depth
+        return depth * np.float32(scale) if scale != 1.0 else depth
+
+    def ground_truth_mask(
+        self, depth: np.ndarray, files: ViewFiles, size: tuple[int, int], depth_range: np.ndarray
+    ) -> np.ndarray:
+        """The valid pixels of ``depth``; the default: ``files.mask`` (PNG) where there is
+        one, and positive finite depths."""
+        valid = np.isfinite(depth) & (depth > 0)
         if files.mask is not None and files.mask.is_file():
             mask = read_mask(files.mask)
-            check_map_size(files.mask, mask.shape, files.image, image_size)
-            mask &= np.isfinite(depth) & (depth > 0)
-        else:
-            mask = np.isfinite(depth) & (depth > 0)
-        return depth, mask
+            check_map_size(files.mask, mask.shape, files.image, size)
+            return mask & valid
+        return valid
 
     # --- building -------------------------------------------------------------------
     def _fail(self, err: DataError) -> None:

@@ -20,10 +20,9 @@ from typing import Any
 
 import numpy as np
 
-from mvskit.data.base import MVSDataset, ViewFiles, check_map_size, natural_key
+from mvskit.data.base import MVSDataset, ViewFiles, natural_key
 from mvskit.io.cam import read_cam
 from mvskit.io.pair import read_pair
-from mvskit.io.pfm import read_pfm
 
 
 class BlendedMVSDataset(MVSDataset):
@@ -69,19 +68,7 @@ class BlendedMVSDataset(MVSDataset):
             self._scales[scan] = 100.0 / cam.depth_min
         return self._scales[scan]
 
-    def read_ground_truth(
-        self,
-        files: ViewFiles,
-        image_size: tuple[int, int],
-        scale: float,
-        depth_range: np.ndarray,
-    ) -> tuple[np.ndarray, np.ndarray] | None:
-        path = self.depth_file(files)
-        if path is None:
-            return None
-        depth = read_pfm(path)
-        check_map_size(path, depth.shape[:2], files.image, image_size)
-        if scale != 1.0:
-            depth = depth * np.float32(scale)
-        mask = (depth >= depth_range[0]) & (depth <= depth_range[1])
-        return depth, mask
+    def ground_truth_mask(
+        self, depth: np.ndarray, files: ViewFiles, size: tuple[int, int], depth_range: np.ndarray
+    ) -> np.ndarray:
+        return (depth >= depth_range[0]) & (depth <= depth_range[1])

@@ -176,26 +176,23 @@ class DTUTrainDataset(MVSDataset):
         top, left = (h - th) // 2, (w - tw) // 2
         return np.ascontiguousarray(values[top : top + th, left : left + tw])
 
-    def read_ground_truth(
-        self,
-        files: ViewFiles,
-        image_size: tuple[int, int],
-        scale: float,
-        depth_range: np.ndarray,
-    ) -> tuple[np.ndarray, np.ndarray] | None:
-        path = self.depth_file(files)
-        if path is None:
-            return None
+    def read_depth(
+        self, path: Path, files: ViewFiles, image_size: tuple[int, int], scale: float
+    ) -> np.ndarray:
         depth = np.asarray(read_pfm(path), dtype=np.float32)
         if scale != 1.0:
             depth = depth * np.float32(scale)
-        depth = self._process(depth, path, files, image_size)
+        return self._process(depth, path, files, image_size)
+
+    def ground_truth_mask(
+        self, depth: np.ndarray, files: ViewFiles, size: tuple[int, int], depth_range: np.ndarray
+    ) -> np.ndarray:
         if files.mask is not None and files.mask.is_file():
             valid = read_mask(files.mask).astype(np.float32)
-            mask = self._process(valid, files.mask, files, image_size) > 0.5
+            mask = self._process(valid, files.mask, files, size) > 0.5
         else:
-            mask = np.ones(self._target_size(image_size), dtype=bool)
-        return depth, mask & np.isfinite(depth) & (depth > 0)
+            mask = np.ones(self._target_size(size), dtype=bool)
+        return mask & np.isfinite(depth) & (depth > 0)
 
     def prepare(
         self, image: np.ndarray, K: np.ndarray
