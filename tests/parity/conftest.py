@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -26,6 +28,15 @@ def fixture_dir(name: str) -> Path:
     if not path.is_dir():
         pytest.skip(f"reference fixture {path} not present (set MVSKIT_REFERENCE_DIR)")
     return path
+
+
+def fixture_case(name: str, file: str) -> dict[str, Any]:
+    """Every array of the ``.npz`` file ``file`` of fixture ``name``; skips when absent."""
+    path = fixture_dir(name) / file
+    if not path.is_file():
+        pytest.skip(f"{path} not present")
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files}
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

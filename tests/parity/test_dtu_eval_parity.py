@@ -19,18 +19,14 @@ from mvskit.evaluation.dtu import ObsMask, dtu_eval
 from mvskit.evaluation.files import evaluate_dtu_file
 from mvskit.evaluation.thinning import thin_points
 from mvskit.io.ply import write_ply
-from tests.parity.conftest import fixture_dir
+from tests.parity.conftest import fixture_case
 
 TOL = 1e-4  # mm
 
 
 @pytest.fixture(scope="module")
 def case() -> dict[str, Any]:
-    path = fixture_dir("fusion_eval") / "dtu_eval_case.npz"
-    if not path.is_file():
-        pytest.skip(f"{path} not present")
-    with np.load(path) as z:
-        return {k: z[k] for k in z.files}
+    return fixture_case("fusion_eval", "dtu_eval_case.npz")
 
 
 def _variants(case: dict[str, Any]) -> list[str]:

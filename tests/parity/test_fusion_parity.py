@@ -22,7 +22,7 @@ import torch
 from mvskit.evaluation import depth_metrics_per_image
 from mvskit.fusion import DynamicDTUFuser, DynamicTnTFuser, PcdFuser
 from mvskit.kernel.interfaces.fuser import Fuser, FusionView
-from tests.parity.conftest import fixture_dir
+from tests.parity.conftest import fixture_case, fixture_dir
 
 MASK_FRACTION = 5e-4
 XYZ_TOL = 1e-3
@@ -30,11 +30,7 @@ XYZ_TOL = 1e-3
 
 @pytest.fixture(scope="module")
 def case() -> dict[str, Any]:
-    path = fixture_dir("fusion_eval") / "dypcd_case.npz"
-    if not path.is_file():
-        pytest.skip(f"{path} not present")
-    with np.load(path) as z:
-        return {k: z[k] for k in z.files}
+    return fixture_case("fusion_eval", "dypcd_case.npz")
 
 
 def _params(case: dict[str, Any], key: str) -> dict[str, Any]:
@@ -57,18 +53,21 @@ def _views(case: dict[str, Any], with_stages: bool = False) -> list[FusionView]:
     ]
 
 
+def _dynamic(p: dict[str, Any]) -> dict[str, Any]:
+    """The dynamic-consistency settings both official dynamic fusions ran with."""
+    return {
+        "conf": p["conf"],
+        "start_level": p["s"],
+        "end_level": p["e"] - 1,
+        "dist_base": p["dist_base"],
+        "rel_diff_base": p["rel_diff_base"],
+    }
+
+
 def _dtu(case: dict[str, Any], remap: str) -> Fuser:
     p = _params(case, "params_dypcd")
     return DynamicDTUFuser(
-        DynamicDTUFuser.Config(
-            conf=p["conf"],
-            start_level=p["s"],
-            end_level=p["e"] - 1,
-            dist_base=p["dist_base"],
-            rel_diff_base=p["rel_diff_base"],
-            keep_confident=p["conf_override"],
-            remap=remap,
-        )
+        DynamicDTUFuser.Config(**_dynamic(p), keep_confident=p["conf_override"], remap=remap)
     )
 
 
@@ -76,16 +75,7 @@ def _tnt(case: dict[str, Any]) -> Fuser:
     p = _params(case, "params_tnt")
     assert p["rel_schedule"] == "i*rel_diff_base"
     assert "product" in p["confidence"]
-    return DynamicTnTFuser(
-        DynamicTnTFuser.Config(
-            conf=p["conf"],
-            start_level=p["s"],
-            end_level=p["e"] - 1,
-            dist_base=p["dist_base"],
-            rel_diff_base=p["rel_diff_base"],
-            confidence="stage_product",
-        )
-    )
+    return DynamicTnTFuser(DynamicTnTFuser.Config(**_dynamic(p), confidence="stage_product"))
 
 
 def _pcd(case: dict[str, Any]) -> Fuser:
