@@ -137,37 +137,27 @@ def main() -> int:
         for threads in args.threads:
             infer = _infer(ckpt, data / "mvs", tmp_path / f"out{threads}", args.views, threads)
             rows = []
+            forward = {
+                "threads": threads,
+                "size": (h, w),
+                "views": args.views,
+                "batch": 1,
+                "warmup": 1,
+                "repeats": 1,
+            }
             if args.config.startswith("icg"):
                 rows.append(
                     run_isolated(
                         {
                             "label": "reference-structure",
-                            "threads": threads,
-                            "size": (h, w),
-                            "views": args.views,
-                            "batch": 1,
-                            "warmup": 1,
-                            "repeats": 1,
+                            **forward,
                             "builder": "benchmarks.icg_reference:build_reference",
                             "builder_args": {"config": args.config},
                             "pythonpath": [str(Path(__file__).resolve().parents[1])],
                         }
                     )
                 )
-            rows.append(
-                run_isolated(
-                    {
-                        "label": "mvskit-forward",
-                        "threads": threads,
-                        "size": (h, w),
-                        "views": args.views,
-                        "batch": 1,
-                        "warmup": 1,
-                        "repeats": 1,
-                        "config": args.config,
-                    }
-                )
-            )
+            rows.append(run_isolated({"label": "mvskit-forward", **forward, "config": args.config}))
             base = rows[0]
             print(f"\n{args.config} inference, {h}x{w}, V={args.views}, {threads} thread(s)")
             print(f"{'row':<20} {'peak RSS MiB':>12} {'s/view':>8} {'peak/ref':>9} {'time/ref':>9}")

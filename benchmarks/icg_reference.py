@@ -82,6 +82,7 @@ def reg2d_3d(reg: nn.Module, x: Tensor) -> Tensor:
 
 def fpn_reference(fpn: nn.Module, image: Tensor) -> list[Tensor]:
     """The pyramid with out-of-place operations throughout (as the official code)."""
+    # reference structure: the official op order, kept apart from mvskit.nn.fpn on purpose
     c0 = fpn.conv0(image)
     c1 = fpn.conv1(c0)
     c2 = fpn.conv2(c1)
