@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import struct
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -127,6 +128,18 @@ def _content_lines(path: Path) -> list[tuple[int, str]]:
     return [(n, s) for n, s in enumerate(path.read_text(encoding="utf-8").splitlines(), 1)]
 
 
+def _skipped(text: str) -> bool:
+    """A blank line or a ``#`` comment."""
+    return not text.strip() or text.lstrip().startswith("#")
+
+
+def _records(path: Path) -> Iterator[tuple[int, list[str]]]:
+    """Line number and fields of every line that is neither blank nor a comment."""
+    for n, text in _content_lines(path):
+        if not _skipped(text):
+            yield n, text.split()
+
+
 def _parse(tokens: list[str], kinds: str, path: Path, line: int, what: str) -> list:
     if len(tokens) < len(kinds):
         raise DataError(
@@ -144,10 +157,7 @@ def _parse(tokens: list[str], kinds: str, path: Path, line: int, what: str) -> l
 
 def read_cameras_text(path: Path) -> dict[int, ColmapCamera]:
     cameras = {}
-    for n, text in _content_lines(path):
-        if not text.strip() or text.lstrip().startswith("#"):
-            continue
-        tok = text.split()
+    for n, tok in _records(path):
         cid, model, width, height = _parse(tok, "isii", path, n, "camera")
         if model not in MODEL_IDS:
             raise DataError(
@@ -168,7 +178,7 @@ def read_images_text(path: Path) -> dict[int, ColmapImage]:
     while k < len(lines):
         n, text = lines[k]
         k += 1
-        if not text.strip() or text.lstrip().startswith("#"):
+        if _skipped(text):
             continue
         tok = text.split()
         vals = _parse(tok, "ifffffffi", path, n, "image")
@@ -200,10 +210,7 @@ def read_images_text(path: Path) -> dict[int, ColmapImage]:
 
 def read_points_text(path: Path) -> dict[int, ColmapPoint]:
     points = {}
-    for n, text in _content_lines(path):
-        if not text.strip() or text.lstrip().startswith("#"):
-            continue
-        tok = text.split()
+    for n, tok in _records(path):
         vals = _parse(tok, "ifffiiif", path, n, "point")
         track = tok[8:]
         if len(track) % 2:
