@@ -15,13 +15,21 @@ from mvskit.kernel.registry import Registry, hookimpl
 from mvskit.testing import conformance
 
 
+class _CorrelationSettings(ComponentConfig):
+    groups: int = 8
+    temperature: float = 2.0
+
+
+class _SamplerSettings(ComponentConfig):
+    num_hypotheses: int = 4
+    interval_ratio: float = 0.5
+
+
 class OrderDependent(GroupCorrelation):
     """Weights sources by their position."""
 
-    class Config(ComponentConfig):
+    class Config(_CorrelationSettings):
         type: Literal["broken.order"] = "broken.order"
-        groups: int = 8
-        temperature: float = 2.0
 
     def forward(self, ref, warped, ctx):
         ramp = torch.arange(1, warped.shape[1] + 1, dtype=warped.dtype).view(1, -1, 1, 1, 1, 1)
@@ -32,10 +40,8 @@ class OrderDependent(GroupCorrelation):
 class WrongChannels(GroupCorrelation):
     """Declares more channels than it produces."""
 
-    class Config(ComponentConfig):
+    class Config(_CorrelationSettings):
         type: Literal["broken.channels"] = "broken.channels"
-        groups: int = 8
-        temperature: float = 2.0
 
     @property
     def out_channels(self) -> int:
@@ -45,10 +51,8 @@ class WrongChannels(GroupCorrelation):
 class Shuffled(InverseDepthSampler):
     """Returns hypotheses in no particular order."""
 
-    class Config(ComponentConfig):
+    class Config(_SamplerSettings):
         type: Literal["broken.shuffled"] = "broken.shuffled"
-        num_hypotheses: int = 4
-        interval_ratio: float = 0.5
 
     def forward(self, ctx):
         hyp = super().forward(ctx)
@@ -58,10 +62,8 @@ class Shuffled(InverseDepthSampler):
 class BatchCoupled(InverseDepthSampler):
     """Samples every item of the batch over the widest range of the batch."""
 
-    class Config(ComponentConfig):
+    class Config(_SamplerSettings):
         type: Literal["broken.coupled"] = "broken.coupled"
-        num_hypotheses: int = 4
-        interval_ratio: float = 0.5
 
     def forward(self, ctx):
         if ctx.previous is not None:
