@@ -11,8 +11,9 @@ from mvskit.components import GroupCorrelation, InverseDepthSampler
 from mvskit.geometry.hypotheses import inverse_uniform
 from mvskit.kernel.config import ComponentConfig
 from mvskit.kernel.interfaces import AggregatedCost
-from mvskit.kernel.registry import Registry, hookimpl
+from mvskit.kernel.registry import Registry
 from mvskit.testing import conformance
+from tests.unit.helpers import registry_with
 
 
 class _CorrelationSettings(ComponentConfig):
@@ -75,16 +76,7 @@ class BatchCoupled(InverseDepthSampler):
 
 @pytest.fixture
 def broken_registry() -> Registry:
-    reg = Registry.from_entry_points(strict=True, disable="")
-
-    class Plugin:
-        @hookimpl
-        def mvskit_register(self, register):
-            for cls in (OrderDependent, WrongChannels, Shuffled, BatchCoupled):
-                register.component(cls)
-
-    reg.add_plugin(Plugin(), "broken")
-    return reg
+    return registry_with("broken", OrderDependent, WrongChannels, Shuffled, BatchCoupled)
 
 
 def test_order_dependence_is_caught(broken_registry: Registry) -> None:

@@ -15,6 +15,7 @@ from mvskit.kernel.records import AggregatorSpec, RegularizerSpec, StageSpec
 from mvskit.kernel.registry import Registry, hookimpl
 from mvskit.network import AssemblyError
 from mvskit.testing.conformance import tiny_batch
+from tests.unit.helpers import registry_with
 
 
 class HalfDepth(InverseDepthSampler):
@@ -55,16 +56,7 @@ class NeedsHalf(GroupCorrelation):
 
 @pytest.fixture
 def reg() -> Registry:
-    r = Registry.from_entry_points(strict=True, disable="")
-
-    class Plugin:
-        @hookimpl
-        def mvskit_register(self, register):
-            register.component(HalfDepth)
-            register.component(NeedsHalf)
-
-    r.add_plugin(Plugin(), "test")
-    return r
+    return registry_with("test", HalfDepth, NeedsHalf)
 
 
 def _model(sampler: str) -> dict:
