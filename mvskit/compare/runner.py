@@ -1,81 +1,71 @@
-"""Running a comparison: train, test, fuse, score and profile every variant.
+"""The runs of a comparison: train, test, fuse and score one variant with one seed, and
+many such runs at once.
 
-Output folder::
+Output folder (with :func:`~mvskit.compare.comparison.run_comparison`)::
 
     spec.yaml                       the comparison spec as run
     <variant>/seed<k>/run/          the training run (config.yaml, logs, model.ckpt)
     <variant>/seed<k>/test/         inference on the test scans (MVSNet output layout)
     <variant>/seed<k>/clouds/       fused point clouds (with a fuser)
-    <variant>/seed<k>/result.json   every number of that run
-    results.json, results.csv       one row per variant (mean over seeds)
-    report.md                       the table, what each variant changes, the plots
-    plots/*.png                     training loss curves and metric bars
+    <variant>/seed<k>/result.json   every number of that run (per view, per scan)
+    results.json                    every run's numbers, the settings and the statistics
+    results.csv                     one row per variant (mean, std and interval over seeds)
+    report.md                       summary, tables with intervals and verdicts, plots
+    plots/*.png                     loss curves, means with intervals, paired differences
 
 A finished ``<variant>/seed<k>/result.json`` is reused when the comparison is run again
-into the same folder (``resume``), so an interrupted comparison continues where it
-stopped; one made by another resolved config of that run is refused, not reused.
+into the same folder, so an interrupted comparison continues where it stopped; one made by
+another resolved config of that run is refused, not reused. One of an older layout (without
+per-view numbers) is evaluated again from its checkpoint, without training.
+
+Variants and seeds are independent training runs: with ``jobs > 1`` they run in that many
+worker processes at once (``spawn``), each with ``torch.get_num_threads() // jobs`` torch
+threads (at least 1).
 """
 
 from __future__ import annotations
 
+import csv
 import json
-import math
+import multiprocessing
 import statistics
+import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 from typing import Any, cast
 
 import numpy as np
-import yaml
+import torch
 from torch.utils.data import Dataset
 
+from mvskit.compare.analysis import scan_summaries, view_summaries
 from mvskit.compare.data import ComparisonData
+from mvskit.compare.records import RESULT_FORMAT, RunResult, ScanRecord, ViewRecord
 from mvskit.compare.spec import ComparisonSpec
 from mvskit.data import collate
+from mvskit.evaluation import depth_metrics_by_region, read_phenomenon_masks
+from mvskit.evaluation.dtu import dtu_eval
+from mvskit.fusion.build import build_fuser
+from mvskit.fusion.run import fuse_to_ply
+from mvskit.fusion.scene import MVSNetScene
+from mvskit.inference import run_inference
+from mvskit.io import read_pair, read_pfm, read_ply
 from mvskit.kernel.config import ConfigError, config_differences, dump_config
-from mvskit.network.checkpoint import load_network
+from mvskit.losses.targets import stage_stride
+from mvskit.network import CascadeMVSNet
+from mvskit.network.checkpoint import load_network, save_network
 from mvskit.profiling.forward import run_isolated
+from mvskit.training.checkpoints import RunPaths
+from mvskit.training.run import train
+from mvskit.training.state import seed_everything
 from mvskit.utils.atomic import atomic_write_text
 
 Log = Callable[[str], None]
 
-
-@dataclass
-class RunResult:
-    """One variant trained with one seed, tested and scored."""
-
-    variant: str
-    seed: int
-    metrics: dict[str, float] = field(default_factory=dict)
-    curve: list[tuple[int, float]] = field(default_factory=list)  # (step, training loss)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "variant": self.variant,
-            "seed": self.seed,
-            "metrics": self.metrics,
-            "curve": [list(p) for p in self.curve],
-        }
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> RunResult:
-        return cls(
-            data["variant"],
-            int(data["seed"]),
-            dict(data["metrics"]),
-            [(int(s), float(v)) for s, v in data["curve"]],
-        )
-
-
-@dataclass
-class ComparisonResult:
-    spec: ComparisonSpec
-    out: Path
-    runs: list[RunResult]
-    rows: list[dict[str, Any]]
-    report: Path
+#: The per-run metrics that come from training (kept when a run is evaluated again).
+TRAINING_METRICS = ("train_seconds", "steps", "final_train_loss")
 
 
 def _batches(dataset: Any) -> Any:
@@ -85,10 +75,6 @@ def _batches(dataset: Any) -> Any:
 
 def _loss_curve(run_dir: Path) -> list[tuple[int, float]]:
     """``(step, loss)`` of every logged step, from the run's ``train_log.csv``."""
-    import csv
-
-    from mvskit.training.checkpoints import RunPaths
-
     path = RunPaths(run_dir).train_csv
     if not path.is_file():
         return []
@@ -103,13 +89,66 @@ def _loss_curve(run_dir: Path) -> list[tuple[int, float]]:
 
 
 def _pairs(test_root: Path, scans: list[str]) -> dict[str, Any]:
-    from mvskit.io import read_pair
-
     return {
         s: read_pair(test_root / s / "pair.txt")
         for s in scans
         if (test_root / s / "pair.txt").is_file()
     }
+
+
+def _fit(mask: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """``mask`` resampled (nearest pixel centre) to ``shape``: phenomenon masks are at the
+    stored ground truth's size, a dataset may resize it."""
+    if mask.shape == shape:
+        return mask
+    h, w = mask.shape
+    rows = np.minimum(((np.arange(shape[0]) + 0.5) * h / shape[0]).astype(np.int64), h - 1)
+    cols = np.minimum(((np.arange(shape[1]) + 0.5) * w / shape[1]).astype(np.int64), w - 1)
+    return mask[rows[:, None], cols[None, :]]
+
+
+def view_metrics(data: ComparisonData, infer_dir: Path) -> list[ViewRecord]:
+    """The depth metrics of every test view with ground truth, over all valid pixels and
+    over each phenomenon region of its scan (``read_phenomenon_masks``), from the depth
+    maps written under ``infer_dir`` (the same ground-truth sampling as the inference
+    report: the ground truth at the depth map's stride)."""
+    records: dict[tuple[str, int], ViewRecord] = {}
+    for i in range(len(data.test)):
+        sample = data.test[i]
+        if sample.depth is None:
+            continue
+        scan = str(sample.meta.get("scan", "scan"))
+        ids = sample.meta.get("view_ids")
+        view = int(ids[0]) if ids is not None else i
+        path = infer_dir / scan / "depth_est" / f"{view:08d}.pfm"
+        pred = torch.from_numpy(np.ascontiguousarray(read_pfm(path)))
+        H, W = (int(s) for s in sample.depth.shape)
+        stride = stage_stride((H, W), (int(pred.shape[0]), int(pred.shape[1])))
+        valid = sample.mask if sample.mask is not None else sample.depth > 0
+        masks = {
+            name: torch.from_numpy(np.ascontiguousarray(_fit(m, (H, W))[::stride, ::stride]))
+            for name, m in read_phenomenon_masks(data.test_root / scan, view).items()
+        }
+        regions = depth_metrics_by_region(
+            pred,
+            sample.depth[::stride, ::stride].float(),
+            valid[::stride, ::stride].bool(),
+            masks,
+        )
+        if (scan, view) in records:
+            raise ValueError(
+                f"test view {view} of scan {scan!r} appears twice in the test set: the "
+                f"paired statistics need each test view once"
+            )
+        records[(scan, view)] = ViewRecord(
+            scan,
+            view,
+            {
+                region: {k: float(v) for k, v in values.items() if k != "images"}
+                for region, values in regions.items()
+            },
+        )
+    return list(records.values())
 
 
 def _score_clouds(
@@ -118,23 +157,12 @@ def _score_clouds(
     out_dir: Path,
     clouds: dict[str, Path],
     log: Log,
-) -> dict[str, float]:
+) -> list[ScanRecord]:
     """Fuses each test scan with ``fuser_spec`` (anything :func:`build_fuser` takes) and
     scores it against its ground-truth cloud (DTU protocol without observation masks:
     0.2-unit thinning, distances of 20 and more dropped)."""
-    from mvskit.evaluation.dtu import dtu_eval
-    from mvskit.fusion.build import build_fuser
-    from mvskit.fusion.run import fuse_to_ply
-    from mvskit.fusion.scene import MVSNetScene
-    from mvskit.io import read_ply
-
     fuser = build_fuser(fuser_spec)
-    scores: dict[str, list[float]] = {
-        "accuracy": [],
-        "completeness": [],
-        "overall": [],
-        "points": [],
-    }
+    out = []
     for scan, gt_path in clouds.items():
         folder = infer_dir / scan
         if not folder.is_dir():
@@ -146,14 +174,59 @@ def _score_clouds(
             log(f"  {scan}: fusion kept no points")
             continue
         result = dtu_eval(pred_xyz, gt_xyz)
-        for key in ("accuracy", "completeness", "overall"):
-            scores[key].append(getattr(result, key))
-        scores["points"].append(float(report.points))
-    return {f"cloud_{k}": float(np.mean(v)) for k, v in scores.items() if v}
+        out.append(
+            ScanRecord(
+                scan,
+                {
+                    "accuracy": float(result.accuracy),
+                    "completeness": float(result.completeness),
+                    "overall": float(result.overall),
+                    "points": float(report.points),
+                },
+            )
+        )
+    return out
 
 
 def untrained_label(variant: str) -> str:
     return f"{variant}_untrained"
+
+
+def _evaluate(
+    spec: ComparisonSpec,
+    config: Any,
+    checkpoint: Path,
+    data: ComparisonData,
+    folder: Path,
+    label: str,
+    seed: int,
+    log: Log,
+) -> tuple[dict[str, float], list[ViewRecord], list[ScanRecord]]:
+    """Tests, fuses and scores one trained network."""
+    net = load_network(checkpoint)
+    metrics: dict[str, float] = {"parameters": float(sum(p.numel() for p in net.parameters()))}
+    log(f"[{label} seed {seed}] testing on {len(data.test)} views")
+    scans = sorted({str(data.test[i].meta.get("scan", "scan")) for i in range(len(data.test))})
+    report = run_inference(
+        net,
+        _batches(data.test),
+        folder / "test",
+        device="cpu",
+        pairs=_pairs(data.test_root, scans),
+        previews=False,
+        progress=False,
+        total=len(data.test),
+    )
+    metrics["test_seconds_per_view"] = report.seconds / max(1, report.views)
+    views = view_metrics(data, folder / "test")
+    metrics.update(view_summaries(views))
+    records: list[ScanRecord] = []
+    fuser = spec.fuser if spec.fuser is not None else config.fusion
+    if fuser is not None and data.clouds:
+        log(f"[{label} seed {seed}] fusing and scoring {len(data.clouds)} point clouds")
+        records = _score_clouds(fuser, folder / "test", folder / "clouds", data.clouds, log)
+        metrics.update(scan_summaries(records))
+    return metrics, views, records
 
 
 def run_one(
@@ -169,35 +242,44 @@ def run_one(
 ) -> RunResult:
     """Trains (unless ``untrained``: the random initialisation of the same seed), tests,
     fuses and scores one variant; the result is stored and reused."""
-    from mvskit.inference import run_inference
-    from mvskit.network import CascadeMVSNet
-    from mvskit.network.checkpoint import save_network
-    from mvskit.training.run import train
-    from mvskit.training.state import seed_everything
-
     label = untrained_label(variant) if untrained else variant
     folder = out / label / f"seed{seed}"
     cached = folder / "result.json"
     config = spec.variant_config(variant, seed)
     resolved = dump_config(config)
+    checkpoint = folder / "run" / "model.ckpt"
     if cached.is_file():
-        stored = json.loads(cached.read_text(encoding="utf-8"))
-        changed = config_differences(stored.get("config", resolved), resolved)
-        if changed:
-            raise ConfigError(
-                f"{cached} was produced by another config of {label} (it differs in "
-                f"{', '.join(changed)}): run into another --out folder, or delete {folder}"
-            )
-        log(f"[{label} seed {seed}] reusing {cached}")
-        return RunResult.from_dict(stored)
+        try:
+            stored = json_load(cached)
+        except ConfigError:
+            stored = None
+            log(f"[{label} seed {seed}] {cached} is not readable: running it again")
+        if stored is not None:
+            changed = config_differences(stored.get("config", resolved), resolved)
+            if changed:
+                raise ConfigError(
+                    f"{cached} was produced by another config of {label} (it differs in "
+                    f"{', '.join(changed)}): run into another --out folder, or delete {folder}"
+                )
+            old = RunResult.from_dict(stored, str(cached))
+            if stored.get("format") == RESULT_FORMAT:
+                log(f"[{label} seed {seed}] reusing {cached}")
+                return old
+            if checkpoint.is_file():
+                log(f"[{label} seed {seed}] {cached} has no per-view numbers: evaluating again")
+                again, views, scans = _evaluate(
+                    spec, config, checkpoint, data, folder, label, seed, log
+                )
+                kept = {k: old.metrics[k] for k in TRAINING_METRICS if k in old.metrics}
+                result = RunResult(label, seed, {**again, **kept}, old.curve, views, scans)
+                _store(cached, result, resolved)
+                return result
     metrics: dict[str, float] = {}
     curve: list[tuple[int, float]] = []
     if untrained:
         seed_everything(seed)  # what a training run does before building the network
         checkpoint = save_network(
-            CascadeMVSNet(config),
-            folder / "run" / "model.ckpt",
-            meta={"untrained": True, "seed": seed},
+            CascadeMVSNet(config), checkpoint, meta={"untrained": True, "seed": seed}
         )
         metrics["steps"] = 0.0
     else:
@@ -220,32 +302,29 @@ def run_one(
             tail = [v for _, v in curve[-max(1, len(curve) // 10) :]]
             metrics["final_train_loss"] = float(statistics.fmean(tail))
         checkpoint = trained.checkpoint
-    net = load_network(checkpoint)
-    metrics["parameters"] = float(sum(p.numel() for p in net.parameters()))
-    log(f"[{label} seed {seed}] testing on {len(data.test)} views")
-    scans = sorted({str(data.test[i].meta.get("scan", "scan")) for i in range(len(data.test))})
-    report = run_inference(
-        net,
-        _batches(data.test),
-        folder / "test",
-        device="cpu",
-        pairs=_pairs(data.test_root, scans),
-        previews=False,
-        progress=False,
-        total=len(data.test),
-    )
-    metrics.update({f"test_{k}": float(v) for k, v in report.metrics.items()})
-    metrics["test_seconds_per_view"] = report.seconds / max(1, report.views)
-    fuser = spec.fuser if spec.fuser is not None else config.fusion
-    if fuser is not None and data.clouds:
-        log(f"[{label} seed {seed}] fusing and scoring {len(data.clouds)} point clouds")
-        metrics.update(_score_clouds(fuser, folder / "test", folder / "clouds", data.clouds, log))
-    result = RunResult(label, seed, metrics, curve)
-    atomic_write_text(cached, json.dumps({**result.to_dict(), "config": resolved}, indent=2))
+    evaluated, views, scans = _evaluate(spec, config, checkpoint, data, folder, label, seed, log)
+    result = RunResult(label, seed, {**metrics, **evaluated}, curve, views, scans)
+    _store(cached, result, resolved)
     return result
 
 
-def _profile(
+def json_load(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"cannot read {path}: {exc}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a JSON mapping")
+    return data
+
+
+def _store(path: Path, result: RunResult, resolved: dict[str, Any]) -> None:
+    atomic_write_text(
+        path, json.dumps({**result.to_dict(), "config": resolved}, indent=1, allow_nan=False)
+    )
+
+
+def profile(
     spec: ComparisonSpec, checkpoint: Path, size: tuple[int, int], views: int
 ) -> dict[str, float]:
     r = run_isolated(
@@ -267,76 +346,91 @@ def _profile(
     }
 
 
-def aggregate(spec: ComparisonSpec, runs: list[RunResult]) -> list[dict[str, Any]]:
-    """One row per variant: mean (and standard deviation over seeds) of every metric."""
-    rows = []
-    first = next(iter(spec.variants))
-    labels = {v: "; ".join(o) or "(reference)" for v, o in spec.variants.items()}
-    if spec.untrained:
-        labels[untrained_label(first)] = "random initialisation, not trained"
-    for variant, changes in labels.items():
-        mine = [r for r in runs if r.variant == variant]
-        if not mine:
-            continue
-        keys = sorted({k for r in mine for k in r.metrics})
-        row: dict[str, Any] = {"variant": variant, "seeds": len(mine), "changes": changes}
-        for key in keys:
-            values = [
-                r.metrics[key] for r in mine if key in r.metrics and not math.isnan(r.metrics[key])
-            ]
-            if not values:
-                continue
-            row[key] = statistics.fmean(values)
-            if len(values) > 1:
-                row[f"{key}_std"] = statistics.stdev(values)
-        rows.append(row)
-    return rows
+# ---------------------------------------------------------------- parallel runs
+
+Task = tuple[str, int, bool]  # (variant, seed, untrained)
+
+_WORKER_LOG: Any = None
 
 
-def run_comparison(
+def _init_worker(threads: int, queue: Any, start_method: str) -> None:
+    global _WORKER_LOG
+    torch.set_num_threads(threads)
+    # a spawned process inherits "spawn" as its default start method; give the training's
+    # data-loader workers the parent's (re-importing torch for each of them costs seconds)
+    multiprocessing.set_start_method(start_method, force=True)
+    _WORKER_LOG = queue
+
+
+def _worker_log(message: str) -> None:
+    _WORKER_LOG.put(message)
+
+
+def _worker_run(spec: ComparisonSpec, data: ComparisonData, out: Path, task: Task) -> RunResult:
+    variant, seed, untrained = task
+    return run_one(
+        spec, variant, seed, data, out, progress=False, log=_worker_log, untrained=untrained
+    )
+
+
+def threads_per_job(jobs: int, total: int | None = None) -> int:
+    """Torch threads of each of ``jobs`` parallel runs: the process's threads split
+    between them, at least one."""
+    total = torch.get_num_threads() if total is None else total
+    return max(1, total // max(1, jobs))
+
+
+def run_all(
     spec: ComparisonSpec,
     data: ComparisonData,
-    out: str | Path,
+    out: Path,
+    tasks: list[Task],
     *,
+    jobs: int = 1,
+    threads: int | None = None,
     progress: bool = True,
     log: Log = print,
-) -> ComparisonResult:
-    """Runs every variant and seed of ``spec`` on ``data`` and writes the report."""
-    from mvskit.compare.report import write_report
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    for variant in spec.variants:  # fail fast: every config resolves before any training
-        spec.variant_config(variant, spec.seeds[0])
-    if spec.fuser is not None:
-        from mvskit.fusion.build import build_fuser
-
-        build_fuser(spec.fuser)
-    atomic_write_text(
-        out / "spec.yaml", yaml.safe_dump(spec.model_dump(mode="json"), sort_keys=False)
-    )
-    runs = [
-        run_one(spec, v, seed, data, out, progress=progress, log=log)
-        for v in spec.variants
-        for seed in spec.seeds
-    ]
-    if spec.untrained:
-        first = next(iter(spec.variants))
-        runs += [
-            run_one(spec, first, seed, data, out, progress=progress, log=log, untrained=True)
-            for seed in spec.seeds
+) -> list[RunResult]:
+    """Runs ``tasks`` (in order, or ``jobs`` at a time in worker processes, each with
+    ``threads`` torch threads, default :func:`threads_per_job`); the results are in the
+    order of ``tasks`` either way."""
+    if jobs < 1:
+        raise ValueError(f"jobs must be at least 1, got {jobs}")
+    if threads is not None and threads < 1:
+        raise ValueError(f"threads must be at least 1, got {threads}")
+    if jobs == 1 or len(tasks) <= 1:
+        return [
+            run_one(spec, v, seed, data, out, progress=progress, log=log, untrained=u)
+            for v, seed, u in tasks
         ]
-    if spec.bench.enabled and len(data.test):
-        sample = data.test[0]
-        size = spec.bench.size or (int(sample.images.shape[-2]), int(sample.images.shape[-1]))
-        views = spec.bench.views or int(sample.images.shape[0])
-        for variant in spec.variants:
-            ckpt = out / variant / f"seed{spec.seeds[0]}" / "run" / "model.ckpt"
-            log(f"[{variant}] forward benchmark at {size[0]}x{size[1]}, V={views}")
-            prof = _profile(spec, ckpt, size, views)
-            for r in runs:  # measured on the first seed's network only
-                if r.variant == variant and r.seed == spec.seeds[0]:
-                    r.metrics.update(prof)
-    rows = aggregate(spec, runs)
-    report = write_report(spec, data, runs, rows, out)
-    return ComparisonResult(spec, out, runs, rows, report)
+    workers = min(jobs, len(tasks))
+    threads = threads or threads_per_job(jobs)
+    log(f"running {len(tasks)} runs, {workers} at a time, {threads} torch thread(s) each")
+    ctx = multiprocessing.get_context("spawn")
+    queue = ctx.Queue()
+
+    def relay() -> None:
+        while (message := queue.get()) is not None:
+            log(message)
+
+    reader = threading.Thread(target=relay, daemon=True)
+    reader.start()
+    try:
+        with ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=ctx,
+            initializer=_init_worker,
+            initargs=(threads, queue, multiprocessing.get_start_method()),
+        ) as pool:
+            futures: list[Future[RunResult]] = [
+                pool.submit(_worker_run, spec, data, out, task) for task in tasks
+            ]
+            try:
+                return [f.result() for f in futures]
+            except BaseException:
+                for f in futures:
+                    f.cancel()
+                raise
+    finally:
+        queue.put(None)
+        reader.join(timeout=10)

@@ -13,6 +13,7 @@ variants:                         # the first one is the reference of the deltas
 seeds: [0]
 fuser: {type: mvskit.dynamic_dtu}  # optional: fuse and score point clouds
 bench: {repeats: 3}               # forward time and memory at the test image size
+statistics: {confidence: 0.95, resamples: 2000, seed: 0}   # the report's intervals
 ```
 
 A comparison is controlled: every variant trains on the same samples in the same order
@@ -31,6 +32,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from mvskit.kernel.config import Config, ConfigError, config_differences, dump_config, load_config
 from mvskit.kernel.config.choice import _format_validation
+from mvskit.kernel.registry import UnknownComponentError, get_registry
 
 UNCONTROLLED_PREFIXES = ("train.", "data.")
 
@@ -47,6 +49,16 @@ class BenchSpec(BaseModel):
     repeats: int = Field(3, ge=1)
 
 
+class StatisticsSpec(BaseModel):
+    """How the report's intervals are computed (see ``docs/compare.md``)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    confidence: float = Field(0.95, ge=0.5, lt=1.0)
+    resamples: int = Field(2000, ge=100, description="paired-bootstrap resamples")
+    seed: int = Field(0, ge=0, description="seed of the bootstrap's random generator")
+
+
 class ComparisonSpec(BaseModel):
     """A module-swap comparison (see the module docstring)."""
 
@@ -60,6 +72,7 @@ class ComparisonSpec(BaseModel):
     seeds: list[int] = Field(default_factory=lambda: [0])
     fuser: dict[str, Any] | str | None = None
     bench: BenchSpec = Field(default_factory=BenchSpec)
+    statistics: StatisticsSpec = Field(default_factory=StatisticsSpec)
     allow_training_changes: bool = False
     untrained: bool = Field(
         True,
@@ -86,10 +99,24 @@ class ComparisonSpec(BaseModel):
         return value
 
     @classmethod
-    def load(cls, path: str | Path) -> ComparisonSpec:
-        path = Path(path)
+    def load(cls, spec: str | Path) -> ComparisonSpec:
+        """A spec file, or the name of a comparison a plugin registers (``mvskit
+        compare icg_modules``); an existing path wins over a registered name."""
+        path = Path(spec)
+        if path.exists():
+            return cls._load_text(path, path)
         try:
-            data = yaml.safe_load(path.read_text(encoding="utf-8"))
+            file = get_registry().comparison(str(spec))
+        except UnknownComponentError as exc:
+            raise ConfigError(
+                f"cannot read comparison spec {spec}: no such file, and {exc}"
+            ) from None
+        return cls._load_text(file, Path(str(file)))
+
+    @classmethod
+    def _load_text(cls, file: Any, path: Path) -> ComparisonSpec:
+        try:
+            data = yaml.safe_load(file.read_text(encoding="utf-8"))
         except OSError as exc:
             raise ConfigError(f"cannot read comparison spec {path}: {exc}") from None
         except yaml.YAMLError as exc:

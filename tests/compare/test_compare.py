@@ -90,24 +90,36 @@ def test_spec_errors_name_the_file(tmp_path: Path) -> None:
         ComparisonSpec.load(bad)
 
 
-def test_markdown_table_deltas() -> None:
+def test_markdown_table_shows_intervals_or_not_tested() -> None:
     rows = [
-        {"variant": "a", "test_ade": 10.0},
-        {"variant": "b", "test_ade": 8.0, "test_ade_std": 0.5},
+        {"variant": "a", "seeds": 1, "test_ade": 10.0},
+        {
+            "variant": "b",
+            "seeds": 3,
+            "test_ade": 8.0,
+            "test_ade_ci_low": 7.5,
+            "test_ade_ci_high": 8.5,
+        },
+        {
+            "variant": "c",
+            "seeds": 3,
+            "test_ade": 8.0,
+            "test_ade_ci_low": 8.0,
+            "test_ade_ci_high": 8.0,
+        },
     ]
     table = markdown_table(rows)
-    assert "| b | 8.00 ± 0.50 | -20.0 % |" in table
+    assert "| a | 1 | 10.00 (not tested) |" in table
+    assert "| b | 3 | 8.00 [7.50, 8.50] |" in table
+    assert "| c | 3 | 8.00 (every seed) |" in table
 
 
 def test_shipped_variants_change_only_the_swapped_component() -> None:
     """Settings both components have keep the base's values: a type change must not reset
     them to the new component's defaults (e.g. groups 8 at every stage)."""
-    from importlib import resources
-
     from mvskit.kernel.config import dump_config
 
-    path = resources.files("mvskit") / "comparisons" / "icg_modules.yaml"
-    spec = ComparisonSpec.load(Path(str(path)))
+    spec = ComparisonSpec.load("icg_modules")  # a registered name
     first = dump_config(spec.variant_config(next(iter(spec.variants)), 0))
     for variant in spec.variants:
         mine = dump_config(spec.variant_config(variant, 0))
