@@ -93,27 +93,29 @@ def test_fusion_widths_must_match_the_feature_extractor() -> None:
     assert "model.feature gives 64 channels" in msg and "(32, 16, 8)" in msg
 
 
-def test_fusion_at_the_first_stage_is_refused() -> None:
-    with pytest.raises(
-        AssemblyError,
-        match=r"baselines\.geo_aggregator, stage 1\) needs "
-        r"previous\.extras\.depth_filtered",
-    ):
-        mvskit.build_network("geomvsnet", ["model.aggregator.fusion=true"])
-
-
-def test_fusion_needs_the_previous_stage_to_hand_on_its_filtered_depth() -> None:
-    with pytest.raises(AssemblyError, match=r"stage 3\) needs previous\.extras\.depth_filtered"):
-        mvskit.build_network("geomvsnet", ["model.aggregator.filter_rho=[9.0, null, 2.0, 1.0]"])
-
-
-def test_probability_prior_at_the_first_stage_is_refused() -> None:
-    with pytest.raises(
-        AssemblyError,
-        match=r"baselines\.geo_reg2d, stage 1\) needs "
-        r"previous\.prob",
-    ):
-        mvskit.build_network("geomvsnet", ["model.regularizer.prior=true"])
+@pytest.mark.parametrize(
+    ("override", "match"),
+    [
+        pytest.param(
+            "model.aggregator.fusion=true",
+            r"baselines\.geo_aggregator, stage 1\) needs previous\.extras\.depth_filtered",
+            id="fusion-at-the-first-stage",
+        ),
+        pytest.param(
+            "model.aggregator.filter_rho=[9.0, null, 2.0, 1.0]",
+            r"stage 3\) needs previous\.extras\.depth_filtered",
+            id="fusion-without-the-previous-filtered-depth",
+        ),
+        pytest.param(
+            "model.regularizer.prior=true",
+            r"baselines\.geo_reg2d, stage 1\) needs previous\.prob",
+            id="probability-prior-at-the-first-stage",
+        ),
+    ],
+)
+def test_a_stage_without_what_it_needs_is_refused(override: str, match: str) -> None:
+    with pytest.raises(AssemblyError, match=match):
+        mvskit.build_network("geomvsnet", [override])
 
 
 def test_auto_fusion_and_prior_follow_the_previous_stage() -> None:
