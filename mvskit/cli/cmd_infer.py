@@ -7,8 +7,8 @@ from pathlib import Path
 
 from mvskit.cli.common import (
     CLIError,
+    add_checkpoint_run_arguments,
     add_command,
-    add_dataset_arguments,
     dataset_options,
     scan_pairs,
 )
@@ -75,9 +75,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "dataset folder. Writes OUT/<scan>/{depth_est,confidence}/%%08d.pfm, "
         "cams/%%08d_cam.txt, images/%%08d.jpg, pair.txt and previews/*.png.",
     )
-    p.add_argument("checkpoint", metavar="CHECKPOINT", help="mvskit checkpoint")
-    add_dataset_arguments(p)
-    p.add_argument("--out", required=True, metavar="OUT", help="output folder")
+    add_checkpoint_run_arguments(p)
     p.add_argument(
         "--confidence",
         choices=("last", "product"),

@@ -10,8 +10,8 @@ from typing import Any
 
 from mvskit.cli.common import (
     CLIError,
+    add_checkpoint_run_arguments,
     add_command,
-    add_dataset_arguments,
     add_overrides,
     dataset_options,
     print_table,
@@ -158,9 +158,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "the depth maps (ade, tde) and the clouds (accuracy, completeness, overall, DTU "
         "protocol). Writes OUT/reconstruct.json.",
     )
-    p.add_argument("checkpoint", metavar="CHECKPOINT", help="mvskit checkpoint")
-    add_dataset_arguments(p)
-    p.add_argument("--out", required=True, metavar="OUT", help="output folder")
+    add_checkpoint_run_arguments(p)
     p.add_argument(
         "--confidence",
         choices=("last", "product"),

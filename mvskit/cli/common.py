@@ -102,6 +102,14 @@ def add_dataset_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_checkpoint_run_arguments(p: argparse.ArgumentParser) -> None:
+    """``CHECKPOINT``, the dataset selection (:func:`add_dataset_arguments`) and ``--out``:
+    what every command that runs a checkpoint over a dataset folder reads."""
+    p.add_argument("checkpoint", metavar="CHECKPOINT", help="mvskit checkpoint")
+    add_dataset_arguments(p)
+    p.add_argument("--out", required=True, metavar="OUT", help="output folder")
+
+
 def dataset_options(args: argparse.Namespace) -> dict[str, Any]:
     """The ``build_dataset`` options of :func:`add_dataset_arguments`' arguments."""
     options: dict[str, Any] = {}
