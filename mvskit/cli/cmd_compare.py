@@ -77,8 +77,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "spec",
         nargs="?",
-        help="comparison spec: a YAML file, or the name of a registered comparison "
-        "(`mvskit plugins` lists them; a file of that name wins)",
+        help="comparison spec: a YAML file, or the name of a comparison a plugin registers "
+        "(an unknown name lists them; a file of that name wins)",
     )
     p.add_argument(
         "--data",
