@@ -40,6 +40,21 @@ def sample_inverse_depth(depth: np.ndarray, u: np.ndarray, v: np.ndarray):
     return np.where(ok, 1.0 / inv, 0.0), ok
 
 
+def project(scan: Path, i: int, j: int):
+    """Reference pixels of view i moved into view j: (u, v, z in j) and i's depth, with
+    an MVSNet reader of the camera files written here."""
+    Ki, Ei, _ = official_cam(scan / "cams" / f"{i:08d}_cam.txt")
+    Kj, Ej, _ = official_cam(scan / "cams" / f"{j:08d}_cam.txt")
+    di = read_pfm(scan / "depths" / f"{i:08d}.pfm").astype(np.float64)
+    H, W = di.shape
+    v, u = np.mgrid[0:H, 0:W]
+    pix = np.stack([u.ravel(), v.ravel(), np.ones(H * W)])
+    world = Ei[:3, :3].T @ (np.linalg.inv(Ki) @ pix * di.ravel() - Ei[:3, 3:])
+    cam = Ej[:3, :3] @ world + Ej[:3, 3:]
+    p = Kj @ cam
+    return p[0] / p[2], p[1] / p[2], cam[2], di, world
+
+
 def test_depth_is_consistent_across_views(synth: SynthDataset) -> None:
     for scan in synth.scans:
         root = synth.mvs / scan
@@ -70,22 +85,15 @@ def test_views_are_photo_consistent(synth: SynthDataset) -> None:
     """Where a reference pixel is visible in a source, the colours agree far better than
     random pixel pairs (texture in world space, Lambertian shading)."""
     root = synth.mvs / synth.scans[0]
-    K0, E0, _ = official_cam(root / "cams" / "00000000_cam.txt")
-    K1, E1, _ = official_cam(root / "cams" / "00000001_cam.txt")
-    d0 = read_pfm(root / "depths" / "00000000.pfm").astype(np.float64)
+    u, v, z, d0, _ = project(root, 0, 1)
     d1 = read_pfm(root / "depths" / "00000001.pfm").astype(np.float64)
     im0 = read_image(root / "images" / "00000000.png").astype(np.float64)
     im1 = read_image(root / "images" / "00000001.png").astype(np.float64)
     H, W = d0.shape
-    v, u = np.mgrid[0:H, 0:W]
-    pix = np.stack([u.ravel(), v.ravel(), np.ones(H * W)])
-    world = E0[:3, :3].T @ (np.linalg.inv(K0) @ pix * d0.ravel() - E0[:3, 3:])
-    cam = E1[:3, :3] @ world + E1[:3, 3:]
-    p = K1 @ cam
-    uj, vj = np.round(p[0] / p[2]).astype(int), np.round(p[1] / p[2]).astype(int)
+    uj, vj = np.round(u).astype(int), np.round(v).astype(int)
     inside = (uj >= 0) & (uj < W) & (vj >= 0) & (vj < H)
     uj, vj = np.clip(uj, 0, W - 1), np.clip(vj, 0, H - 1)
-    visible = inside & (np.abs(d1[vj, uj] - cam[2]) < 0.005 * cam[2])
+    visible = inside & (np.abs(d1[vj, uj] - z) < 0.005 * z)
     matched = np.abs(im0.reshape(-1, 3) - im1[vj, uj]).mean(axis=1)[visible]
     shuffled = np.abs(
         im0.reshape(-1, 3) - np.random.default_rng(0).permutation(im1.reshape(-1, 3))

@@ -12,7 +12,7 @@ from mvskit.cli import main
 from mvskit.evaluation import PHENOMENA, read_phenomenon_masks
 from mvskit.io import read_image, read_mask, read_pfm
 from mvskit.synth import SynthDataset, generate
-from tests.data.test_synth import official_cam, sample_inverse_depth
+from tests.data.test_synth import official_cam, project, sample_inverse_depth
 
 SIZE = (48, 64)
 VIEWS = 4
@@ -43,21 +43,6 @@ def _info(data: SynthDataset) -> dict:
 
 def _grey(path: Path) -> np.ndarray:
     return read_image(path).astype(np.float64).mean(axis=2)
-
-
-def _project(scan: Path, i: int, j: int):
-    """Reference pixels of view i moved into view j: (u, v, z in j) and i's depth, with
-    an MVSNet reader of the camera files written here."""
-    Ki, Ei, _ = official_cam(scan / "cams" / f"{i:08d}_cam.txt")
-    Kj, Ej, _ = official_cam(scan / "cams" / f"{j:08d}_cam.txt")
-    di = read_pfm(scan / "depths" / f"{i:08d}.pfm").astype(np.float64)
-    H, W = di.shape
-    v, u = np.mgrid[0:H, 0:W]
-    pix = np.stack([u.ravel(), v.ravel(), np.ones(H * W)])
-    world = Ei[:3, :3].T @ (np.linalg.inv(Ki) @ pix * di.ravel() - Ei[:3, 3:])
-    cam = Ej[:3, :3] @ world + Ej[:3, 3:]
-    p = Kj @ cam
-    return p[0] / p[2], p[1] / p[2], cam[2], di, world
 
 
 def test_layout_metadata_and_resolution(sets: dict[str, SynthDataset]) -> None:
@@ -91,7 +76,7 @@ def test_ground_truth_stays_exact(sets: dict[str, SynthDataset]) -> None:
         for j in range(VIEWS):
             if i == j:
                 continue
-            u, v, z, di, _ = _project(scan, i, j)
+            u, v, z, di, _ = project(scan, i, j)
             dj = read_pfm(scan / "depths" / f"{j:08d}.pfm").astype(np.float64)
             sampled, ok = sample_inverse_depth(dj, u, v)
             rel = np.abs(sampled - z) / z
@@ -206,7 +191,7 @@ def test_occlusion_pixels_are_next_to_discontinuities_or_hidden(
             near_jump |= padded[band + dy : band + dy + H, band + dx : band + dx + W]
     hidden = np.zeros(H * W, bool)
     for j in range(1, VIEWS):
-        u, v, z, _, _ = _project(scan, 0, j)
+        u, v, z, _, _ = project(scan, 0, j)
         dj = read_pfm(scan / "depths" / f"{j:08d}.pfm").astype(np.float64)
         ui, vi = np.round(u), np.round(v)
         inside = (ui >= 0) & (ui < W) & (vi >= 0) & (vi < H) & (depth.ravel() > 0)
@@ -233,7 +218,7 @@ def test_thin_pixels_are_on_the_rods(sets: dict[str, SynthDataset]) -> None:
         p, d = np.array(rod["point"]), np.array(rod["direction"])
         distance = np.linalg.norm(np.cross(centre - p, d))
         assert 2 * rod["radius"] * K[0, 0] / distance < 2.0
-    *_, world = _project(scan, 0, 1)
+    *_, world = project(scan, 0, 1)
     mask = read_mask(scan / "masks" / "thin" / "00000000.png").ravel()
     pts = world[:, mask].T
     dist = np.full(len(pts), np.inf)
@@ -259,7 +244,7 @@ def test_specular_highlights_break_the_lambertian_model(sets: dict[str, SynthDat
     H, W = SIZE
     changed = []
     for j in range(1, VIEWS):
-        u, v, z, di, _ = _project(glossy, 0, j)
+        u, v, z, di, _ = project(glossy, 0, j)
         dj = read_pfm(glossy / "depths" / f"{j:08d}.pfm").astype(np.float64)
         ui, vi = np.round(u).astype(int), np.round(v).astype(int)
         inside = (ui >= 0) & (ui < W) & (vi >= 0) & (vi < H) & (di.ravel() > 0)
