@@ -122,12 +122,12 @@ class Register:
             )
         existing = self._registry._components.get(name)
         if existing is not None:
-            raise DuplicateComponentError(
-                f"component {name!r} is registered twice: by {existing.plugin.distribution} "
-                f"{existing.plugin.version} (plugin {existing.plugin.name!r}, "
-                f"{existing.cls.__module__}.{existing.cls.__qualname__}) and by "
-                f"{self.plugin.distribution} {self.plugin.version} (plugin "
-                f"{self.plugin.name!r}, {cls.__module__}.{cls.__qualname__})"
+            raise self._twice(
+                f"component {name!r}",
+                existing.plugin,
+                f" (plugin {existing.plugin.name!r}, "
+                f"{existing.cls.__module__}.{existing.cls.__qualname__})",
+                f" (plugin {self.plugin.name!r}, {cls.__module__}.{cls.__qualname__})",
             )
         self._registry._components[name] = ComponentEntry(name, kind, cls, self.plugin)
         return cls
@@ -161,13 +161,18 @@ class Register:
             raise InvalidComponentError(f"dataset {cls.__qualname__} has no 'kind' name")
         existing = self._registry._datasets.get(kind)
         if existing is not None:
-            raise DuplicateComponentError(
-                f"dataset kind {kind!r} is registered twice: by "
-                f"{existing.plugin.distribution} {existing.plugin.version} and by "
-                f"{self.plugin.distribution} {self.plugin.version}"
-            )
+            raise self._twice(f"dataset kind {kind!r}", existing.plugin)
         self._registry._datasets[kind] = DatasetEntry(kind, cls, self.plugin)
         return cls
+
+    def _twice(
+        self, what: str, owner: PluginInfo, before: str = "", now: str = ""
+    ) -> DuplicateComponentError:
+        """``<what> is registered twice: by <owner><before> and by <this plugin><now>``."""
+        return DuplicateComponentError(
+            f"{what} is registered twice: by {owner.distribution} {owner.version}{before} "
+            f"and by {self.plugin.distribution} {self.plugin.version}{now}"
+        )
 
     def _yaml_directory(
         self,
@@ -183,11 +188,7 @@ class Register:
             name = item.name.rsplit(".", 1)[0]
             if name in known:
                 path, owner = known[name]
-                raise DuplicateComponentError(
-                    f"{what} {name!r} is registered twice: by {owner.distribution} "
-                    f"{owner.version} ({path}) and by {self.plugin.distribution} "
-                    f"{self.plugin.version} ({item})"
-                )
+                raise self._twice(f"{what} {name!r}", owner, f" ({path})", f" ({item})")
             known[name] = (item, self.plugin)
 
     def converter(
