@@ -16,6 +16,7 @@ import yaml
 
 from mvskit.cli import main as cli
 from mvskit.compare import ComparisonData, ComparisonSpec, rewrite_report, run_comparison
+from mvskit.compare.runner import run_one
 from mvskit.compare.stats import (
     NO_DIFFERENCE,
     NOT_TESTED,
@@ -530,3 +531,22 @@ def test_specs_load_by_registered_name_and_path_wins(tmp_path: Path, monkeypatch
     assert ComparisonSpec.load("icg_modules").name == "stats"
     with pytest.raises(ConfigError, match="no such file, and unknown comparison 'icg_modles'"):
         ComparisonSpec.load("icg_modles")
+
+
+def test_a_result_without_per_view_numbers_is_evaluated_again(
+    serial: Path, data_dir: Path, tmp_path: Path
+) -> None:
+    folder = tmp_path / "out" / "icg" / "seed0"
+    shutil.copytree(serial / "icg" / "seed0", folder)
+    stored = json.loads((folder / "result.json").read_text())
+    old = {k: v for k, v in stored.items() if k not in ("format", "views", "scans")}
+    old["metrics"] = {k: v for k, v in old["metrics"].items() if "@" not in k}
+    (folder / "result.json").write_text(json.dumps(old))
+    spec = ComparisonSpec.load(serial.parent / "spec.yaml")
+    seen: list[str] = []
+    data = ComparisonData.from_synthetic(data_dir)
+    again = run_one(spec, "icg", 0, data, tmp_path / "out", progress=False, log=seen.append)
+    assert any("evaluating again" in m for m in seen) and not any("training" in m for m in seen)
+    assert again.to_dict()["views"] == stored["views"]
+    assert again.metrics["train_seconds"] == stored["metrics"]["train_seconds"]
+    assert json.loads((folder / "result.json").read_text())["format"] == 2
