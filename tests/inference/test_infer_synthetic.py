@@ -18,26 +18,8 @@ from mvskit.io import read_cam, read_image, read_pair, read_pfm
 @pytest.fixture(scope="module")
 def scene(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     root = tmp_path_factory.mktemp("infer")
-    assert (
-        main(
-            [
-                "synth",
-                str(root / "data"),
-                "--scenes",
-                "1",
-                "--views",
-                "3",
-                "--size",
-                "70x90",
-                "--seed",
-                "2",
-                "--lights",
-                "1",
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+    options = "--scenes 1 --views 3 --size 70x90 --seed 2 --lights 1 --quiet"
+    assert main(["synth", str(root / "data"), *options.split()]) == 0
     torch.manual_seed(0)
     ckpt = root / "random.ckpt"
     save_network(CascadeMVSNet(load_config("icg_mvsnet")), ckpt)

@@ -42,26 +42,8 @@ def _untrained(seed: int, val) -> dict[str, float]:
 @pytest.mark.slow
 def test_training_lowers_the_validation_error(tmp_path: Path) -> None:
     data = tmp_path / "data"
-    assert (
-        main(
-            [
-                "synth",
-                str(data),
-                "--scenes",
-                "6",
-                "--views",
-                "3",
-                "--size",
-                "64x80",
-                "--seed",
-                "2",
-                "--lights",
-                "1",
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+    options = "--scenes 6 --views 3 --size 64x80 --seed 2 --lights 1 --quiet"
+    assert main(["synth", str(data), *options.split()]) == 0
     val = build_dataset("mvsnet", data / "mvs", scans="../lists/val.txt", num_views=3)
     # the run initialises with train.seed (0); two other draws of random weights as well
     untrained = [_untrained(seed, val) for seed in (0, 1, 2)]
