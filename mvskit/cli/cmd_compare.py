@@ -9,6 +9,7 @@ from mvskit.cli.common import CLIError, add_command
 
 
 def compare(args: argparse.Namespace) -> int:
+    # lazy: a command imports its job's packages only when it runs (fast --help)
     from mvskit.compare import (
         ComparisonData,
         ComparisonSpec,

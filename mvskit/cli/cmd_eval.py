@@ -12,7 +12,10 @@ from mvskit.cli.common import CLIError, add_command, print_table
 
 def _write_json(path: str | None, data: Any) -> None:
     if path:
+        # lazy: a command imports its job's packages only when it runs (fast --help)
         from mvskit.evaluation.files import jsonable
+
+        # lazy: a command imports its job's packages only when it runs (fast --help)
         from mvskit.utils.atomic import atomic_write_text
 
         atomic_write_text(path, json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n")
@@ -30,6 +33,7 @@ def _thresholds(text: str) -> tuple[float, ...]:
 
 
 def eval_depth(args: argparse.Namespace) -> int:
+    # lazy: a command imports its job's packages only when it runs (fast --help)
     from mvskit.evaluation.files import depth_pairs, evaluate_depth_files, find_region_scan
     from mvskit.evaluation.phenomena import scan_phenomena
 
@@ -69,6 +73,7 @@ def eval_depth(args: argparse.Namespace) -> int:
 
 
 def eval_dtu(args: argparse.Namespace) -> int:
+    # lazy: a command imports its job's packages only when it runs (fast --help)
     from mvskit.evaluation.dtu import DTUScanFiles
     from mvskit.evaluation.files import evaluate_dtu_file, file_number
 
@@ -131,6 +136,7 @@ def eval_dtu(args: argparse.Namespace) -> int:
 
 
 def eval_tnt(args: argparse.Namespace) -> int:
+    # lazy: a command imports its job's packages only when it runs (fast --help)
     from mvskit.evaluation import tnt
     from mvskit.io.ply import read_ply
 

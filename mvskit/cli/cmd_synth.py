@@ -22,6 +22,7 @@ def _settings(text: str | None) -> dict[str, str]:
 
 
 def synth(args: argparse.Namespace) -> int:
+    # lazy: a command imports its job's packages only when it runs (fast --help)
     from mvskit.synth import generate
     from mvskit.synth.phenomena import PhenomenaSettings, parse_phenomena
 

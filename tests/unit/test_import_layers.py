@@ -80,7 +80,7 @@ def test_an_added_upward_import_breaks_the_contract(
 
 def _function_imports(path: Path) -> list[tuple[int, str]]:
     """(line, text) of every import inside a function that has no ``# lazy:`` reason on
-    its line or in the comment lines directly above it."""
+    its line or above it in the same block of imports (one reason serves a block)."""
     lines = path.read_text(encoding="utf-8").splitlines()
     bad = []
     for fn in ast.walk(ast.parse("\n".join(lines))):
@@ -99,7 +99,11 @@ def _function_imports(path: Path) -> list[tuple[int, str]]:
                 if text.startswith("# lazy:"):
                     reason = True
                     break
-                if text.startswith(("import ", "from ", "#", ")")) or text.endswith(","):
+                if (
+                    not text
+                    or text.startswith(("import ", "from ", "#", ")"))
+                    or text.endswith(",")
+                ):
                     j -= 1
                     continue
                 break
@@ -119,3 +123,24 @@ def test_imports_inside_functions_give_their_reason() -> None:
         "give the reason (an optional heavy dependency, a command's start-up) in a "
         "'# lazy: ...' comment:\n" + "\n".join(problems)
     )
+
+
+def test_an_unexplained_function_import_is_reported(tmp_path: Path) -> None:
+    source = tmp_path / "mod.py"
+    source.write_text(
+        "def explained():\n"
+        "    # lazy: a heavy optional dependency\n"
+        "    import json\n"
+        "\n"
+        "    from os import path\n"
+        "    return json, path\n"
+        "\n"
+        "\n"
+        "def unexplained():\n"
+        '    """Docstring."""\n'
+        "\n"
+        "    import csv\n"
+        "    return csv\n",
+        encoding="utf-8",
+    )
+    assert _function_imports(source) == [(12, "import csv")]
