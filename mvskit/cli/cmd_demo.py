@@ -44,8 +44,6 @@ class Recipe:
 
 def demo(args: argparse.Namespace) -> int:
     # lazy: a command imports its job's packages only when it runs (fast --help)
-    import torch
-
     from mvskit.compare import ComparisonData, ComparisonSpec, run_comparison
     from mvskit.kernel.registry import get_registry
     from mvskit.synth import generate
@@ -58,7 +56,6 @@ def demo(args: argparse.Namespace) -> int:
     registry = get_registry()
     name = args.spec or registry.demo()
     recipe = Recipe.for_budget(args.budget, args.steps, args.scenes)
-    torch.set_num_threads(max(1, args.threads // args.jobs))
     out = Path(args.out)
     start = time.perf_counter()
     data_dir = out / "data"
@@ -92,10 +89,15 @@ def demo(args: argparse.Namespace) -> int:
         f"{args.jobs} at a time) on {data.description}"
     )
     result = run_comparison(
-        spec, data, out / "comparison", jobs=args.jobs, progress=not args.quiet and args.jobs == 1
+        spec,
+        data,
+        out / "comparison",
+        jobs=args.jobs,
+        threads=max(1, args.threads // args.jobs),
+        progress=not args.quiet and args.jobs == 1,
     )
     print()
-    print(result.report.read_text(encoding="utf-8").split("## Variants")[0].strip())
+    print(result.report.read_text(encoding="utf-8").split("## Mean")[0].strip())
     print(
         f"\nreport: {result.report} (plots in {result.out / 'plots'}); "
         f"{time.perf_counter() - start:.0f} s in all"
