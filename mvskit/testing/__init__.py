@@ -4,6 +4,6 @@ Third-party plugins run the same checks on their components as mvskit does on it
 (see :mod:`mvskit.testing.conformance`).
 """
 
-from mvskit.testing import conformance, strategies
+from mvskit.testing import batches, conformance, strategies
 
-__all__ = ["conformance", "strategies"]
+__all__ = ["batches", "conformance", "strategies"]

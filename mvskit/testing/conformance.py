@@ -4,26 +4,41 @@ Each stage component is checked inside a tiny cascade network in which it replac
 component of its slot (the rest: ``mvskit.fpn`` with base width 8, ``mvskit.inverse_depth``,
 ``mvskit.group_correlation``, ``mvskit.reg2d``), so it receives real contexts, previous
 stages and sizes from assembly. A component may set ``Component.test_config`` (settings
-for such a tiny instance) when its defaults do not fit.
+for such a tiny instance) when its defaults do not fit. Every check runs on a batch of two
+samples that differ in images, intrinsics, poses and depth range (:func:`mixed_batch`).
 
-Checks (each a function ``check_*(name, registry=None)`` raising ``AssertionError``):
+Checks (each a function ``check_*(name, registry=None)`` raising ``AssertionError``; the
+kinds each applies to are in :data:`APPLIES_TO`, and calling one on another kind raises
+:class:`NotApplicable`):
 
-- :func:`check_contract`: assembles, runs in eval and train mode, and every output has the
-  documented shape; declared channels and strides match what the extractor produces.
-- :func:`check_batch_independence`: in eval mode a sample's outputs do not depend on the
-  other samples of the batch.
-- :func:`check_gradients`: float64 ``gradcheck`` (fast mode) of the component on the inputs
-  it received in the network.
-- :func:`check_source_permutation`: aggregators are invariant to the order of the sources.
-- :func:`check_hypotheses`: samplers are strictly monotonic along D, and inside the depth
-  range at the first stage.
+- :func:`check_contract` (every kind): assembles, runs in eval and train mode, and every
+  output has the documented shape; declared channels and strides match what the extractor
+  produces.
+- :func:`check_batch_independence` (every kind): in eval mode each sample's outputs equal
+  those of the same sample run alone, and do not depend on its position in the batch.
+- :func:`check_gradients` (extractors, aggregators, regularizers): float64 ``gradcheck``
+  (fast mode) of the component on the inputs it received in the network.
+- :func:`check_grad_paths` (extractors, aggregators, regularizers): the component gives
+  the same result with and without autograd (many have a separate in-place path for
+  inference).
+- :func:`check_source_permutation` (aggregators): invariant to the order of the sources.
+- :func:`check_responds_to_sources` (aggregators): moving one source of one sample to
+  the wrong depth (its warped volume shifted by one plane) changes that sample's cost and
+  no other sample's.
+- :func:`check_hypotheses` (samplers): strictly monotonic along D at every stage; at the
+  first stage the same planes at every pixel, the extreme planes exactly at the sample's
+  near and far bounds, and independent of the images.
+- :func:`check_features` (extractors): ``num_stages`` maps, coarse to fine, each with its
+  declared channels and stride at several input sizes.
 
-Use them from a plugin's own tests::
+Use them from a plugin's own tests; :func:`cases` lists only the checks that apply to each
+component, so no case passes without checking anything::
 
     from mvskit.testing import conformance
 
-    @pytest.mark.parametrize("name", conformance.component_names(distribution="my-plugin"))
-    @pytest.mark.parametrize("check", conformance.STAGE_CHECKS)
+    @pytest.mark.parametrize(
+        ("name", "check"), conformance.cases(distribution="my-plugin"), ids=conformance.case_id
+    )
     def test_conformance(name, check):
         check(name)
 """
@@ -31,6 +46,8 @@ Use them from a plugin's own tests::
 from __future__ import annotations
 
 import copy
+import itertools
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from typing import Any
@@ -38,12 +55,12 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from mvskit.geometry.camera import invert_rigid
 from mvskit.kernel.interfaces.component import ComponentKind
 from mvskit.kernel.records import MVSBatch, StageContext
 from mvskit.kernel.registry import Registry, get_registry
 from mvskit.kernel.slots import SLOTS, slot_of
 from mvskit.network import CascadeMVSNet
+from mvskit.testing.strategies import rigid_inverse
 
 BASE_MODEL: dict[str, Any] = {
     "num_stages": 4,
@@ -54,6 +71,15 @@ BASE_MODEL: dict[str, Any] = {
 }
 
 IMAGE_SIZE = (64, 64)
+
+
+def _explain(what: str) -> Callable[[str], str]:
+    """An ``assert_close`` message: ``what``, then the comparison's own report."""
+    return lambda report: f"{what}\n{report}"
+
+
+class NotApplicable(Exception):
+    """A check was called on a component of a kind it does not apply to."""
 
 
 def component_names(
@@ -86,30 +112,94 @@ def tiny_network(
     return net.to(dtype)
 
 
+def _orbit_rig(
+    num_views: int, distance: float, step: float, axis: Tensor, world: tuple[Tensor, Tensor]
+) -> Tensor:
+    """``cam_from_world`` :math:`(V, 4, 4)` of views orbiting the point ``distance`` ahead
+    of the reference about ``axis``, by ``step * v * (-1)^v`` radians for view ``v``, in
+    the world frame ``world_from_ref = [R_w | t_w]`` (composed and inverted in closed form)."""
+    R_w, t_w = world
+    target = torch.tensor([0.0, 0.0, distance], dtype=torch.float64)
+    a = axis / axis.norm()
+    cross = torch.tensor(
+        [[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]], dtype=torch.float64
+    )
+    poses = []
+    for v in range(num_views):
+        angle = step * v * (-1) ** v
+        R = (
+            torch.eye(3, dtype=torch.float64)
+            + math.sin(angle) * cross
+            + (1 - math.cos(angle)) * cross @ cross
+        )
+        centre = target - R @ target
+        poses.append(rigid_inverse(R_w @ R, R_w @ centre + t_w))
+    return torch.stack(poses)
+
+
 def tiny_batch(
     batch_size: int = 2, num_views: int = 3, dtype: torch.dtype = torch.float32, seed: int = 0
 ) -> MVSBatch:
-    """A random but geometrically sensible batch: sources orbit a point 600 units ahead."""
+    """A random but geometrically sensible batch: sources orbit a point 600 units ahead.
+
+    Every sample has the same cameras and depth range (only the images differ); the checks
+    use :func:`mixed_batch`, whose samples differ in everything.
+    """
     gen = torch.Generator().manual_seed(seed)
     H, W = IMAGE_SIZE
     K = torch.tensor([[80.0, 0, (W - 1) / 2], [0, 80.0, (H - 1) / 2], [0, 0, 1]])
-    poses = []
-    for v in range(num_views):
-        angle = torch.tensor(0.06 * v * (-1) ** v)
-        c, s = torch.cos(angle), torch.sin(angle)
-        R = torch.tensor([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-        target = torch.tensor([0.0, 0, 600])
-        ref_from_cam = torch.eye(4)
-        ref_from_cam[:3, :3] = R
-        ref_from_cam[:3, 3] = target - R @ target
-        poses.append(invert_rigid(ref_from_cam))
-    E = torch.stack(poses)
+    world = (torch.eye(3, dtype=torch.float64), torch.zeros(3, dtype=torch.float64))
+    E = _orbit_rig(num_views, 600.0, 0.06, torch.tensor([0.0, 1.0, 0.0]), world).float()
     return MVSBatch(
         images=torch.rand(batch_size, num_views, 3, H, W, generator=gen),
         intrinsics=K.expand(batch_size, num_views, 3, 3).clone(),
         cam_from_world=E.expand(batch_size, num_views, 4, 4).clone(),
         depth_range=torch.tensor([[400.0, 900.0]]).expand(batch_size, 2).clone(),
     ).to(dtype=dtype)
+
+
+def mixed_batch(
+    batch_size: int = 2, num_views: int = 3, dtype: torch.dtype = torch.float32, seed: int = 0
+) -> MVSBatch:
+    """A batch whose samples differ in images, intrinsics, poses and depth range.
+
+    Sample ``b`` looks at a point ``600 (1 + 0.4 b)`` ahead with its own focal length and
+    principal point, its sources orbit that point about their own axis by their own angle,
+    its world frame is its own rigid transform of the reference camera, and its depth range
+    ``[400, 900] (1 + 0.4 b)`` brackets the point. Sample 0 is :func:`tiny_batch`'s.
+    """
+    gen = torch.Generator().manual_seed(seed)
+    H, W = IMAGE_SIZE
+    Ks, Es, ranges = [], [], []
+    for b in range(batch_size):
+        scale = 1 + 0.4 * b
+        f = 80.0 * (1 + 0.15 * b)
+        cx, cy = (W - 1) / 2 + 2.5 * b, (H - 1) / 2 - 1.5 * b
+        Ks.append(torch.tensor([[f, 0, cx], [0, f * (1 + 0.05 * b), cy], [0, 0, 1]]))
+        axis = torch.tensor([0.3 * b, 1.0, -0.2 * b], dtype=torch.float64)
+        c, s = math.cos(0.5 * b), math.sin(0.5 * b)
+        R_w = torch.tensor([[c, -s, 0], [s, c, 0], [0, 0, 1]], dtype=torch.float64)
+        t_w = torch.tensor([30.0 * b, -50.0 * b, 20.0 * b], dtype=torch.float64)
+        Es.append(_orbit_rig(num_views, 600.0 * scale, 0.06 * (1 + 0.3 * b), axis, (R_w, t_w)))
+        ranges.append(torch.tensor([400.0 * scale, 900.0 * scale]))
+    return MVSBatch(
+        images=torch.rand(batch_size, num_views, 3, H, W, generator=gen),
+        intrinsics=torch.stack(Ks)[:, None].expand(batch_size, num_views, 3, 3).clone(),
+        cam_from_world=torch.stack(Es).float(),
+        depth_range=torch.stack(ranges),
+    ).to(dtype=dtype)
+
+
+def select(batch: MVSBatch, samples: Sequence[int]) -> MVSBatch:
+    """The samples ``samples`` of ``batch``, in that order."""
+    idx = torch.tensor(list(samples))
+    return replace(
+        batch,
+        images=batch.images[idx],
+        intrinsics=batch.intrinsics[idx],
+        cam_from_world=batch.cam_from_world[idx],
+        depth_range=batch.depth_range[idx],
+    )
 
 
 def _entry(name: str, registry: Registry) -> Any:
@@ -136,6 +226,14 @@ def _stage_component(net: CascadeMVSNet, slot: str, stage: int) -> Any:
     }[slot][stage]
 
 
+def _require(check: Callable[..., None], name: str, registry: Registry | None) -> ComponentKind:
+    """The kind of ``name``; raises :class:`NotApplicable` where ``check`` does not apply."""
+    kind: ComponentKind = _entry(name, registry or get_registry()).kind
+    if kind not in APPLIES_TO[check.__name__]:
+        raise NotApplicable(f"{check.__name__} does not apply to {name} (a {kind.value})")
+    return kind
+
+
 def capture(net: CascadeMVSNet, slot: str, batch: MVSBatch) -> list[tuple[tuple, StageContext]]:
     """The positional inputs each stage's ``slot`` component received in one forward."""
     seen: list[tuple[tuple, StageContext]] = []
@@ -158,30 +256,31 @@ def capture(net: CascadeMVSNet, slot: str, batch: MVSBatch) -> list[tuple[tuple,
 
 
 def check_contract(name: str, registry: Registry | None = None) -> None:
+    _require(check_contract, name, registry)
     net = tiny_network(name, registry)
-    batch = tiny_batch()
-    H, W = batch.image_size
+    batch = mixed_batch()
+    B, (H, W) = batch.batch_size, batch.image_size
     for train in (False, True):
         net.train(train)
         out = net(batch)
-        assert out.depth.shape == (2, H, W), f"{name}: final depth {tuple(out.depth.shape)}"
-        assert out.confidence.shape == (2, H, W)
+        assert out.depth.shape == (B, H, W), f"{name}: final depth {tuple(out.depth.shape)}"
+        assert out.confidence.shape == (B, H, W)
         for s, (stage, stride) in enumerate(zip(out.stages, net.strides)):
             h, w = H // stride, W // stride
             D = net.samplers[s].num_hypotheses
             where = f"{name} ({'train' if train else 'eval'}), stage {s + 1}"
-            assert stage.hypotheses.shape == (2, D, h, w), f"{where}: hypotheses"
-            assert stage.prob.shape == (2, D, h, w), f"{where}: prob"
-            assert stage.depth.shape == (2, h, w) and stage.confidence.shape == (2, h, w)
+            assert stage.hypotheses.shape == (B, D, h, w), f"{where}: hypotheses"
+            assert stage.prob.shape == (B, D, h, w), f"{where}: prob"
+            assert stage.depth.shape == (B, h, w) and stage.confidence.shape == (B, h, w)
             assert torch.isfinite(stage.prob).all(), f"{where}: non-finite probabilities"
-            torch.testing.assert_close(stage.prob.sum(1), torch.ones(2, h, w))
+            torch.testing.assert_close(stage.prob.sum(1), torch.ones(B, h, w))
             agg, sampler, reg = (
                 _stage_component(net, slot, s) for slot in ("aggregator", "sampler", "regularizer")
             )
             spec = agg.cost_spec
             if spec is not None:
                 assert stage.cost is not None and stage.cost.shape == (
-                    2,
+                    B,
                     spec.channels,
                     spec.num_hypotheses,
                     h,
@@ -204,51 +303,59 @@ def check_contract(name: str, registry: Registry | None = None) -> None:
         )
 
 
-def check_batch_independence(name: str, registry: Registry | None = None) -> None:
-    net = tiny_network(name, registry).eval()
-    batch = tiny_batch()
-    # sample 1 gets other images, cameras and depth range; sample 0 must not notice
-    other = replace(
-        batch,
-        images=batch.images.clone(),
-        intrinsics=batch.intrinsics.clone(),
-        cam_from_world=batch.cam_from_world.clone(),
-        depth_range=batch.depth_range.clone(),
-    )
-    other.images[1] = torch.rand_like(other.images[1])
-    other.intrinsics[1, :, :2, :2] *= 1.1
-    other.cam_from_world[1, :, :3, 3] += torch.tensor([5.0, -3.0, 20.0], dtype=batch.images.dtype)
-    other.depth_range[1] = torch.tensor([100.0, 2000.0], dtype=batch.images.dtype)
-    with torch.no_grad():
-        a, b = net(batch), net(other)
-    for s, (x, y) in enumerate(zip(a.stages, b.stages)):
-        torch.testing.assert_close(
-            x.prob[0],
-            y.prob[0],
-            rtol=1e-5,
-            atol=1e-6,
-            msg=f"{name}: stage {s + 1} sample 0 depends on sample 1",
-        )
-        for what in ("hypotheses", "depth"):
+def _same_sample(
+    name: str, got: Any, want: Any, i: int, what: str, tol: tuple[float, float]
+) -> None:
+    for s, (x, y) in enumerate(zip(got.stages, want.stages)):
+        for field in ("hypotheses", "prob", "depth", "confidence"):
             torch.testing.assert_close(
-                getattr(x, what)[0],
-                getattr(y, what)[0],
-                msg=f"{name}: stage {s + 1} {what} of sample 0 depend on sample 1",
+                getattr(x, field),
+                getattr(y, field),
+                rtol=tol[0],
+                atol=tol[1],
+                msg=_explain(f"{name}: stage {s + 1} {field} of sample {i} {what}"),
             )
 
 
-def check_gradients(name: str, registry: Registry | None = None) -> None:
-    registry = registry or get_registry()
-    kind = _entry(name, registry).kind
+def check_batch_independence(name: str, registry: Registry | None = None) -> None:
+    _require(check_batch_independence, name, registry)
     net = tiny_network(name, registry, dtype=torch.float64).eval()
-    batch = tiny_batch(batch_size=1, dtype=torch.float64)
+    batch = mixed_batch(dtype=torch.float64)  # two samples that differ in everything
+    tol = (1e-7, 1e-9)
+    with torch.no_grad():
+        both = net(batch)
+        swapped = net(select(batch, [1, 0]))
+        for i in range(2):
+            alone = net(select(batch, [i]))
+            _same_sample(name, _pick(both, i), alone, i, f"depend on sample {1 - i}", tol)
+            _same_sample(
+                name, _pick(swapped, 1 - i), alone, i, "depend on its position in the batch", tol
+            )
+
+
+def _pick(out: Any, i: int) -> Any:
+    stages = [
+        replace(
+            st,
+            hypotheses=st.hypotheses[i : i + 1],
+            prob=st.prob[i : i + 1],
+            depth=st.depth[i : i + 1],
+            confidence=st.confidence[i : i + 1],
+        )
+        for st in out.stages
+    ]
+    return replace(out, stages=stages)
+
+
+def check_gradients(name: str, registry: Registry | None = None) -> None:
+    kind = _require(check_gradients, name, registry)
+    net = tiny_network(name, registry, dtype=torch.float64).eval()
+    batch = mixed_batch(dtype=torch.float64)
     if kind == ComponentKind.FEATURE_EXTRACTOR:
         x = batch.images[:, 0, :, :16, :16].clone().requires_grad_(True)
         fn: Callable[..., Any] = lambda img: tuple(net.feature(img))  # noqa: E731
         assert torch.autograd.gradcheck(fn, (x,), fast_mode=True), name
         return
-    if kind == ComponentKind.DEPTH_SAMPLER:
-        return  # hypotheses are geometry: they carry no gradient by contract
     slot = _slot(kind)
     for s, (args, ctx) in enumerate(capture(net, slot, batch)):
         comp = _stage_component(net, slot, s)
@@ -268,6 +375,48 @@ def check_gradients(name: str, registry: Registry | None = None) -> None:
         )
 
 
+def _result(out: Any) -> Tensor:
+    return out.volume if hasattr(out, "volume") else out
+
+
+def check_grad_paths(name: str, registry: Registry | None = None) -> None:
+    kind = _require(check_grad_paths, name, registry)
+    net = tiny_network(name, registry, dtype=torch.float64).eval()
+    batch = mixed_batch(dtype=torch.float64)
+
+    def both_paths(fn: Callable[..., Any], args: Sequence[Tensor]) -> tuple[Any, Any]:
+        with torch.no_grad():
+            plain = fn(*(a.detach().clone() for a in args))
+        with torch.enable_grad():
+            tracked = fn(*(a.detach().clone().requires_grad_(True) for a in args))
+        return plain, tracked
+
+    if kind == ComponentKind.FEATURE_EXTRACTOR:
+        plain, tracked = both_paths(net.feature, [batch.images[:, 0]])
+        for s, (p, t) in enumerate(zip(plain, tracked)):
+            assert t.requires_grad, f"{name}: level {s + 1} carries no gradient"
+            torch.testing.assert_close(
+                p,
+                t.detach(),
+                rtol=1e-9,
+                atol=1e-10,
+                msg=_explain(f"{name}: level {s + 1} differs with autograd on"),
+            )
+        return
+    slot = _slot(kind)
+    for s, (args, ctx) in enumerate(capture(net, slot, batch)):
+        comp = _stage_component(net, slot, s)
+        plain, tracked = both_paths(lambda *xs, comp=comp, ctx=ctx: _result(comp(*xs, ctx)), args)
+        assert tracked.requires_grad, f"{name}: stage {s + 1} output carries no gradient"
+        torch.testing.assert_close(
+            plain,
+            tracked.detach(),
+            rtol=1e-9,
+            atol=1e-12,
+            msg=_explain(f"{name}: stage {s + 1} differs with autograd on"),
+        )
+
+
 def _permuted_context(ctx: StageContext, order: Sequence[int]) -> StageContext:
     views = torch.tensor([0, *[i + 1 for i in order]])
     return replace(
@@ -279,51 +428,176 @@ def _permuted_context(ctx: StageContext, order: Sequence[int]) -> StageContext:
 
 
 def check_source_permutation(name: str, registry: Registry | None = None) -> None:
-    registry = registry or get_registry()
-    if _entry(name, registry).kind != ComponentKind.COST_AGGREGATOR:
-        return
+    _require(check_source_permutation, name, registry)
     net = tiny_network(name, registry, dtype=torch.float64).eval()
-    batch = tiny_batch(num_views=4, dtype=torch.float64)
+    batch = mixed_batch(num_views=4, dtype=torch.float64)
     for s, ((ref, warped), ctx) in enumerate(capture(net, "aggregator", batch)):
         comp = net.aggregators[s]
         with torch.no_grad():
             base = comp(ref, warped, ctx)
-            order = [2, 0, 1]
-            perm = comp(ref, warped[:, order], _permuted_context(ctx, order))
+            for order in ([2, 0, 1], [1, 2, 0], [0, 2, 1]):
+                perm = comp(ref, warped[:, order], _permuted_context(ctx, order))
+                torch.testing.assert_close(
+                    perm.volume,
+                    base.volume,
+                    rtol=1e-9,
+                    atol=1e-12,
+                    msg=f"{name}: stage {s + 1} depends on the source order",
+                )
+
+
+def check_responds_to_sources(name: str, registry: Registry | None = None) -> None:
+    _require(check_responds_to_sources, name, registry)
+    net = tiny_network(name, registry, dtype=torch.float64).eval()
+    batch = mixed_batch(dtype=torch.float64)
+    for s, ((ref, warped), ctx) in enumerate(capture(net, "aggregator", batch)):
+        comp = net.aggregators[s]
+        moved = warped.clone()
+        # sample 1's first source at the wrong depth: its planes shifted by one
+        moved[1, 0] = warped[1, 0].roll(1, dims=1)
+        with torch.no_grad():
+            base = comp(ref, warped, ctx).volume
+            other = comp(ref, moved, ctx).volume
+        change = (other[1] - base[1]).abs().max()
+        scale = base[1].abs().max()
+        assert change > 1e-6 * scale, (
+            f"{name}: stage {s + 1} cost does not change when a source moves to the wrong "
+            f"depth (largest change {float(change):.3g}, cost scale {float(scale):.3g})"
+        )
         torch.testing.assert_close(
-            perm.volume,
-            base.volume,
-            rtol=1e-9,
-            atol=1e-12,
-            msg=f"{name}: stage {s + 1} depends on the source order",
+            other[0],
+            base[0],
+            rtol=1e-12,
+            atol=1e-15,
+            msg=f"{name}: stage {s + 1} cost of sample 0 depends on sample 1's sources",
         )
 
 
 def check_hypotheses(name: str, registry: Registry | None = None) -> None:
-    registry = registry or get_registry()
-    if _entry(name, registry).kind != ComponentKind.DEPTH_SAMPLER:
-        return
-    net = tiny_network(name, registry).eval()
-    batch = tiny_batch()
+    _require(check_hypotheses, name, registry)
+    net = tiny_network(name, registry, dtype=torch.float64).eval()
+    batch = mixed_batch(dtype=torch.float64)
     with torch.no_grad():
         out = net(batch)
+        other = net(replace(batch, images=batch.images.flip(-1).roll(5, -2)))
     for s, stage in enumerate(out.stages):
-        diff = stage.hypotheses[:, 1:] - stage.hypotheses[:, :-1]
-        assert (diff > 0).all() or (diff < 0).all(), (
-            f"{name}: stage {s + 1} hypotheses are not strictly monotonic along D"
+        assert torch.isfinite(stage.hypotheses).all() and (stage.hypotheses > 0).all(), (
+            f"{name}: stage {s + 1} hypotheses are not finite positive depths"
         )
+        for b in range(batch.batch_size):
+            diff = stage.hypotheses[b, 1:] - stage.hypotheses[b, :-1]
+            assert (diff > 0).all() or (diff < 0).all(), (
+                f"{name}: stage {s + 1} hypotheses are not strictly monotonic along D"
+            )
     first = out.stages[0].hypotheses
-    near, far = batch.depth_range[:, :1, None, None], batch.depth_range[:, 1:, None, None]
-    tol = 1e-5 * far
-    assert ((first >= near - tol) & (first <= far + tol)).all(), (
-        f"{name}: first-stage hypotheses leave the depth range"
+    torch.testing.assert_close(
+        first,
+        first[:, :, :1, :1].expand_as(first),
+        rtol=0,
+        atol=0,
+        msg=f"{name}: first-stage hypotheses differ between pixels",
+    )
+    torch.testing.assert_close(
+        other.stages[0].hypotheses,
+        first,
+        rtol=0,
+        atol=0,
+        msg=f"{name}: first-stage hypotheses depend on the images",
+    )
+    near, far = batch.depth_range[:, 0], batch.depth_range[:, 1]
+    tol = 1e-9 * far[:, None, None, None]
+    inside = (first >= near[:, None, None, None] - tol) & (first <= far[:, None, None, None] + tol)
+    assert inside.all(), f"{name}: first-stage hypotheses leave the depth range"
+    low, high = first.amin(1)[:, 0, 0], first.amax(1)[:, 0, 0]
+    torch.testing.assert_close(
+        torch.stack([low, high], 1),
+        batch.depth_range,
+        rtol=1e-9,
+        atol=0,
+        msg=f"{name}: the extreme first-stage planes are not each sample's near and far",
     )
 
+
+def check_features(name: str, registry: Registry | None = None) -> None:
+    _require(check_features, name, registry)
+    net = tiny_network(name, registry).eval()
+    extractor = net.feature
+    info = extractor.feature_info
+    assert len(info) == net.num_stages, (
+        f"{name}: declares {len(info)} levels for {net.num_stages} stages"
+    )
+    strides = [i.stride for i in info]
+    assert all(a > b for a, b in itertools.pairwise(strides)), (
+        f"{name}: declared strides {strides} are not coarse to fine"
+    )
+    m = extractor.size_multiple
+    assert all(m % st == 0 for st in strides), (
+        f"{name}: size_multiple {m} is not a multiple of every stride {strides}"
+    )
+    gen = torch.Generator().manual_seed(1)
+    for rows, cols in ((2, 3), (3, 1)):
+        H, W = m * rows, m * cols
+        with torch.no_grad():
+            feats = extractor(torch.rand(2, 3, H, W, generator=gen))
+        assert len(feats) == len(info), f"{name}: {len(feats)} maps for {len(info)} levels"
+        for level, (f, i) in enumerate(zip(feats, info)):
+            want = (2, i.channels, H // i.stride, W // i.stride)
+            assert tuple(f.shape) == want, (
+                f"{name}: level {level + 1} of a {H}x{W} input is {tuple(f.shape)}, declared {want}"
+            )
+
+
+_STAGE = {ComponentKind.COST_AGGREGATOR, ComponentKind.REGULARIZER}
+_LEARNED = _STAGE | {ComponentKind.FEATURE_EXTRACTOR}
+_ALL = _LEARNED | {ComponentKind.DEPTH_SAMPLER}
+
+#: The component kinds each check applies to (a sampler's hypotheses are geometry: they
+#: carry no gradient by contract, so the gradient checks do not apply to samplers).
+APPLIES_TO: dict[str, frozenset[ComponentKind]] = {
+    "check_contract": frozenset(_ALL),
+    "check_batch_independence": frozenset(_ALL),
+    "check_gradients": frozenset(_LEARNED),
+    "check_grad_paths": frozenset(_LEARNED),
+    "check_source_permutation": frozenset({ComponentKind.COST_AGGREGATOR}),
+    "check_responds_to_sources": frozenset({ComponentKind.COST_AGGREGATOR}),
+    "check_hypotheses": frozenset({ComponentKind.DEPTH_SAMPLER}),
+    "check_features": frozenset({ComponentKind.FEATURE_EXTRACTOR}),
+}
 
 STAGE_CHECKS: list[Callable[..., None]] = [
     check_contract,
     check_batch_independence,
     check_gradients,
+    check_grad_paths,
     check_source_permutation,
+    check_responds_to_sources,
     check_hypotheses,
+    check_features,
 ]
+"""Every check; :func:`cases` pairs each component with those that apply to it."""
+
+
+def applies(check: Callable[..., None], kind: ComponentKind | str) -> bool:
+    """Whether ``check`` applies to components of ``kind``."""
+    return ComponentKind(kind) in APPLIES_TO[check.__name__]
+
+
+def cases(
+    kind: ComponentKind | str | None = None,
+    *,
+    distribution: str | None = None,
+    registry: Registry | None = None,
+) -> list[tuple[str, Callable[..., None]]]:
+    """``(name, check)`` for every registered stage component (optionally of one kind or
+    distribution) and every check that applies to its kind."""
+    registry = registry or get_registry()
+    out: list[tuple[str, Callable[..., None]]] = []
+    for name in component_names(kind, distribution=distribution, registry=registry):
+        entry_kind = _entry(name, registry).kind
+        out.extend((name, c) for c in STAGE_CHECKS if applies(c, entry_kind))
+    return out
+
+
+def case_id(value: Any) -> str:
+    """A readable pytest id for a :func:`cases` item (names as they are, checks by name)."""
+    return value if isinstance(value, str) else getattr(value, "__name__", str(value))

@@ -2,7 +2,9 @@
 
 Everything is built from bounded floats drawn by hypothesis (rotations from normalised
 quaternions), never from a global random generator, so failures shrink and replay.
-Tensors are float64 unless stated.
+Tensors are float64 unless stated. Rigs are composed and inverted in closed form here
+(``[R^T | -R^T t]``), not with :mod:`mvskit.geometry`, so tests of the geometry do not
+build their inputs with the code under test.
 """
 
 from __future__ import annotations
@@ -11,8 +13,6 @@ import math
 
 import torch
 from hypothesis import strategies as st
-
-from mvskit.geometry.camera import invert_rigid
 
 
 def quaternion_to_matrix(q: torch.Tensor) -> torch.Tensor:
@@ -36,9 +36,11 @@ def quaternion_to_matrix(q: torch.Tensor) -> torch.Tensor:
 
 
 @st.composite
-def rotations(draw: st.DrawFn, max_angle: float | None = None) -> torch.Tensor:
-    """A rotation matrix :math:`(3, 3)`; with ``max_angle`` (radians), at most that far
-    from the identity."""
+def rotations(
+    draw: st.DrawFn, max_angle: float | None = None, min_angle: float = 0.0
+) -> torch.Tensor:
+    """A rotation matrix :math:`(3, 3)`; with ``max_angle`` (radians), between
+    ``min_angle`` and ``max_angle`` from the identity."""
     if max_angle is None:
         comps = draw(
             st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(
@@ -51,7 +53,7 @@ def rotations(draw: st.DrawFn, max_angle: float | None = None) -> torch.Tensor:
             lambda v: sum(c * c for c in v) > 1e-2
         )
     )
-    angle = draw(st.floats(-max_angle, max_angle))
+    angle = draw(st.floats(min_angle, max_angle)) * draw(st.sampled_from([1.0, -1.0]))
     a = torch.tensor(axis, dtype=torch.float64)
     a = a / a.norm()
     q = torch.cat(
@@ -71,10 +73,16 @@ def intrinsics(draw: st.DrawFn, height: int, width: int) -> torch.Tensor:
 
 
 def rigid(R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+    """The 4x4 transform ``[R | t]``."""
     T = torch.eye(4, dtype=R.dtype)
     T[:3, :3] = R
     T[:3, 3] = t
     return T
+
+
+def rigid_inverse(R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+    """The inverse of ``[R | t]`` in closed form, ``[R^T | -R^T t]``."""
+    return rigid(R.transpose(0, 1), -(R.transpose(0, 1) @ t))
 
 
 @st.composite
@@ -84,39 +92,77 @@ def rigs(
     height: int = 24,
     width: int = 32,
     distance: tuple[float, float] = (400.0, 900.0),
+    min_angle: float = math.radians(1.0),
 ) -> dict[str, torch.Tensor]:
     """A reference and ``num_views - 1`` sources looking at a common point.
 
-    Returns a dict with ``K`` :math:`(V, 3, 3)`, ``cam_from_world`` :math:`(V, 4, 4)` and
-    ``depth_range`` :math:`(2,)` bracketing the look-at point. The world frame is an
-    arbitrary rigid transform of the reference camera.
+    Returns a dict with ``K`` :math:`(V, 3, 3)`, ``cam_from_world`` :math:`(V, 4, 4)`,
+    ``depth_range`` :math:`(2,)` bracketing the look-at point and ``distance`` (the
+    look-at point's depth in the reference, a 0-d tensor). The world frame is an arbitrary
+    rigid transform of the reference camera; each source orbits the look-at point by
+    ``min_angle`` to 12 degrees, so every source has a baseline.
     """
     d = draw(st.floats(*distance))
-    world_from_ref = rigid(
-        draw(rotations()),
-        torch.tensor(
-            draw(st.lists(st.floats(-500, 500), min_size=3, max_size=3)), dtype=torch.float64
-        ),
+    R_w = draw(rotations())
+    t_w = torch.tensor(
+        draw(st.lists(st.floats(-500, 500), min_size=3, max_size=3)), dtype=torch.float64
     )
     target_ref = torch.tensor([0.0, 0.0, d], dtype=torch.float64)
     poses, Ks = [], []
     for v in range(num_views):
         K = draw(intrinsics(height, width))
         if v == 0:
-            ref_from_cam = torch.eye(4, dtype=torch.float64)
+            R, centre = torch.eye(3, dtype=torch.float64), torch.zeros(3, dtype=torch.float64)
         else:
-            # orbit the target: rotate about an axis through it by a small angle
-            R = draw(rotations(max_angle=math.radians(12)))
+            # orbit the target: rotate about an axis through it
+            R = draw(rotations(max_angle=math.radians(12), min_angle=min_angle))
             centre = target_ref - R @ target_ref
-            ref_from_cam = rigid(R, centre)
-        cam_from_world = invert_rigid(world_from_ref @ ref_from_cam)
-        poses.append(cam_from_world)
+        # world_from_cam = [R_w R | R_w centre + t_w], inverted in closed form
+        poses.append(rigid_inverse(R_w @ R, R_w @ centre + t_w))
         Ks.append(K)
     return {
         "K": torch.stack(Ks),
         "cam_from_world": torch.stack(poses),
         "depth_range": torch.tensor([0.6 * d, 1.6 * d], dtype=torch.float64),
+        "distance": torch.tensor(d, dtype=torch.float64),
     }
+
+
+@st.composite
+def batched_rigs(
+    draw: st.DrawFn,
+    batch_size: tuple[int, int] = (2, 3),
+    num_views: int = 3,
+    height: int = 24,
+    width: int = 32,
+    distance: tuple[float, float] = (400.0, 900.0),
+) -> dict[str, torch.Tensor]:
+    """``B`` independent :func:`rigs` (``batch_size`` bounds B), stacked: ``K``
+    :math:`(B, V, 3, 3)`, ``cam_from_world`` :math:`(B, V, 4, 4)`, ``depth_range``
+    :math:`(B, 2)`, ``distance`` :math:`(B,)`.
+
+    Sample ``b``'s look-at distance is drawn from ``distance`` scaled by ``1.3^b``, so no
+    two samples share their cameras or their depth range (a computation that used one
+    sample's cameras or range for the whole batch changes every other sample's result).
+    """
+    B = draw(st.integers(*batch_size))
+    samples = [
+        draw(
+            rigs(
+                num_views,
+                height,
+                width,
+                (distance[0] * 1.3**b, distance[1] * 1.3**b),
+            )
+        )
+        for b in range(B)
+    ]
+    return {k: torch.stack([r[k] for r in samples]) for k in samples[0]}
+
+
+def sample(rig: dict[str, torch.Tensor], b: int) -> dict[str, torch.Tensor]:
+    """Sample ``b`` of a :func:`batched_rigs` draw, as a batch of one."""
+    return {k: v[b : b + 1] for k, v in rig.items()}
 
 
 @st.composite
