@@ -14,6 +14,7 @@ set:
   - train.deterministic=true
   - train.checkpoint_every=0
   - train.log_every=5
+  - train.validate_every=0
 variants:
   icg: []
   without_ivf: [model.feature.type=mvskit.fpn]

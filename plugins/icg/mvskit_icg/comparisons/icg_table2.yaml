@@ -17,6 +17,7 @@ set:
   - train.deterministic=true
   - train.checkpoint_every=0
   - train.log_every=5
+  - train.validate_every=0
 variants:
   baseline: []
   with_ivf: [model.feature.type=icg.ivf_fpn]

@@ -20,6 +20,7 @@ set:
   - train.deterministic=true
   - train.checkpoint_every=0
   - train.log_every=5
+  - train.validate_every=0
 variants:
   c0_f0: [model.aggregator.coarse_channels=0, model.aggregator.fine_channels=0, model.aggregator.share_branches=false]
   c0_f1: [model.aggregator.coarse_channels=0, model.aggregator.fine_channels=1, model.aggregator.share_branches=false]
