@@ -100,7 +100,7 @@ def rigs(
     ``depth_range`` :math:`(2,)` bracketing the look-at point and ``distance`` (the
     look-at point's depth in the reference, a 0-d tensor). The world frame is an arbitrary
     rigid transform of the reference camera; each source orbits the look-at point by
-    ``min_angle`` to 12 degrees, so every source has a baseline.
+    ``min_angle`` to 12 degrees about an axis through it.
     """
     d = draw(st.floats(*distance))
     R_w = draw(rotations())

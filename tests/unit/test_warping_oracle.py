@@ -1,0 +1,148 @@
+"""Ray-cast oracle for the plane sweep: warping at the true depth reproduces the reference.
+
+A textured plane is rendered with numpy into every view of random rigs (batches whose
+samples have their own cameras), at every stage stride of a cascade network: a stage of
+stride ``s`` sees the image through ``K`` with rows 0 and 1 divided by ``s`` (the
+convention in :mod:`mvskit.geometry.camera`). The network's own stage context then warps
+each rendered source onto the reference at the rendered reference depth; where the point
+is seen by the source, the warp must give the reference's texture, up to the error of
+bilinear interpolation of a texture whose wavelength is 16 stage pixels or more.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+import torch
+from hypothesis import given
+from hypothesis import strategies as st
+
+from mvskit.geometry import plane_sweep
+from mvskit.kernel.records import MVSBatch
+from mvskit.network import CascadeMVSNet
+from mvskit.testing.conformance import tiny_network
+from mvskit.testing.strategies import batched_rigs
+
+H, W = 64, 96
+WAVELENGTH = 16.0  # stage pixels or more in every view, at the look-at distance
+# bilinear interpolation of this texture errs by ~0.003 on average and, where a wide
+# field of view and the tilt compress it most, by up to ~0.05
+MAX_ERROR = 0.07
+MEAN_ERROR = 0.01
+
+
+def _render(K: np.ndarray, E: np.ndarray, size: tuple[int, int], plane: dict) -> tuple:
+    """Texture ``(3, h, w)``, z-depth ``(h, w)`` and the world points ``(h w, 3)`` of the
+    plane seen through camera ``K``, ``E`` (cam_from_world)."""
+    h, w = size
+    y, x = np.meshgrid(np.arange(h, dtype=float), np.arange(w, dtype=float), indexing="ij")
+    pix = np.stack([x.ravel(), y.ravel(), np.ones(h * w)])
+    R, t = E[:3, :3], E[:3, 3]
+    centre = -R.T @ t
+    rays = R.T @ np.linalg.solve(K, pix)  # world directions
+    n, p0 = plane["normal"], plane["point"]
+    lam = (n @ (p0 - centre)) / (n @ rays)
+    X = centre[:, None] + lam * rays
+    depth = (R @ X + t[:, None])[2]
+    rel = (X - p0[:, None]).T
+    a, b = rel @ plane["u"], rel @ plane["v"]
+    k = plane["k"]
+    tex = np.stack(
+        [0.5 + 0.2 * np.sin(k * a + ph) + 0.2 * np.cos(k * b + 2 * ph) for ph in (0.3, 1.7, 4.1)]
+    )
+    return tex.reshape(3, h, w), depth.reshape(h, w), X.T
+
+
+def _plane(world_from_ref: np.ndarray, distance: float, tilt: tuple[float, float], k: float):
+    n_ref = np.array([tilt[0], tilt[1], -1.0])
+    n_ref /= np.linalg.norm(n_ref)
+    u_ref = np.cross(n_ref, [0.0, 1.0, 0.0])
+    u_ref /= np.linalg.norm(u_ref)
+    v_ref = np.cross(n_ref, u_ref)
+    Rw = world_from_ref[:3, :3]
+    return {
+        "normal": Rw @ n_ref,
+        "point": world_from_ref[:3, :3] @ np.array([0.0, 0.0, distance]) + world_from_ref[:3, 3],
+        "u": Rw @ u_ref,
+        "v": Rw @ v_ref,
+        "k": k,
+    }
+
+
+@functools.cache
+def _network() -> CascadeMVSNet:
+    return tiny_network("mvskit.fpn", dtype=torch.float64)
+
+
+@given(
+    rig=batched_rigs(num_views=3, height=H, width=W),
+    tilts=st.lists(st.tuples(st.floats(-0.4, 0.4), st.floats(-0.4, 0.4)), min_size=3, max_size=3),
+)
+def test_warp_at_the_true_depth_reproduces_the_reference(rig, tilts) -> None:
+    for stride, (worst, mean, seen) in warp_errors(rig, tilts).items():
+        assert seen > 0.15, f"stride {stride}: the sources see too little of the plane"
+        assert worst < MAX_ERROR and mean < MEAN_ERROR, (
+            f"stride {stride}: the warp at the true depth misses the reference texture by "
+            f"{worst:.3f} at most and {mean:.4f} on average (tolerances {MAX_ERROR}, "
+            f"{MEAN_ERROR})"
+        )
+
+
+def warp_errors(rig: dict, tilts: list) -> dict[int, tuple[float, float]]:
+    """Per stride: the largest and the mean error where a source sees the plane, and the
+    fraction of pixels where it does."""
+    net = _network()
+    errors = {}
+    B, V = rig["K"].shape[:2]
+    # one camera model per sample (each sample its own)
+    intrinsics = rig["K"][:, :1].expand(B, V, 3, 3).contiguous()
+    K, E = intrinsics.numpy(), rig["cam_from_world"].numpy()
+    batch = MVSBatch(
+        images=torch.zeros(B, V, 3, H, W, dtype=torch.float64),
+        intrinsics=intrinsics,
+        cam_from_world=rig["cam_from_world"],
+        depth_range=rig["depth_range"],
+    )
+    for stage, stride in enumerate(net.strides):
+        ctx = net.stage_context(stage, batch, None)
+        size = (math.ceil(H / stride), math.ceil(W / stride))
+        images = np.zeros((B, V, 3, *size))
+        ref_depth = np.zeros((B, 1, *size))
+        valid = np.ones((B, V - 1, *size), dtype=bool)
+        for b in range(B):
+            # the wavelength is WAVELENGTH pixels or more in every view, at the look-at point
+            focal = min(K[b, :, 0, 0].min(), K[b, :, 1, 1].min()) / stride
+            distance = float(rig["distance"][b])
+            k = 2 * math.pi * focal / (WAVELENGTH * distance)
+            plane = _plane(np.linalg.inv(E[b, 0]), distance, tilts[b], k)
+            for v in range(V):
+                Kv = K[b, v].copy()
+                Kv[:2] /= stride
+                images[b, v], depth, points = _render(Kv, E[b, v], size, plane)
+                if v == 0:
+                    ref_depth[b, 0], ref_points = depth, points
+            for s in range(1, V):
+                Kv = K[b, s].copy()
+                Kv[:2] /= stride
+                cam = E[b, s, :3, :3] @ ref_points.T + E[b, s, :3, 3:]
+                uv = (Kv @ cam)[:2] / (Kv @ cam)[2]
+                inside = (
+                    (cam[2] > 0)
+                    & (uv[0] >= 1)
+                    & (uv[0] <= size[1] - 2)
+                    & (uv[1] >= 1)
+                    & (uv[1] <= size[0] - 2)
+                )
+                valid[b, s - 1] = inside.reshape(size)
+        warped = plane_sweep(
+            torch.from_numpy(images[:, 1:]), ctx.proj_src_from_ref, torch.from_numpy(ref_depth)
+        )[:, :, :, 0].numpy()
+        error = np.abs(warped - images[:, :1]).max(axis=2)  # (B, S, h, w)
+        errors[stride] = (
+            float(error[valid].max()),
+            float(error[valid].mean()),
+            float(valid.mean()),
+        )
+    return errors
