@@ -127,7 +127,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="compute minutes to spend; scales seeds, steps and scenes (default 15)",
     )
     p.add_argument("--scenes", type=int, default=10, help="scenes of the 15-minute recipe")
-    p.add_argument("--steps", type=int, default=200, help="steps of the 15-minute recipe")
+    p.add_argument("--steps", type=int, default=100, help="steps of the 15-minute recipe")
     p.add_argument(
         "--size",
         default=(64, 128),
