@@ -2,7 +2,9 @@
 
 The fixture root is ``$MVSKIT_REFERENCE_DIR`` (default ``../shared/reference`` relative to
 the repository root). Every size is read from the fixture files, so any fixture folder of
-the same layout can be dropped in.
+the same layout can be dropped in. A missing fixture folder skips its tests, except in CI
+(``CI=true``), where it fails them: a clone without fixtures must not pass with parity
+untested.
 """
 
 from __future__ import annotations
@@ -22,11 +24,19 @@ def reference_root() -> Path:
     return root if root.is_absolute() else (REPO_ROOT / root).resolve()
 
 
+def in_ci() -> bool:
+    return os.environ.get("CI", "").strip().lower() in ("true", "1", "yes")
+
+
 def fixture_dir(name: str) -> Path:
-    """The fixture folder ``name`` under the reference root; skips when it is absent."""
+    """The fixture folder ``name`` under the reference root; skips when it is absent, and
+    fails in CI."""
     path = reference_root() / name
     if not path.is_dir():
-        pytest.skip(f"reference fixture {path} not present (set MVSKIT_REFERENCE_DIR)")
+        reason = f"reference fixture {path} not present (set MVSKIT_REFERENCE_DIR)"
+        if in_ci():
+            pytest.fail(f"{reason}; CI=true runs parity and needs the fixtures", pytrace=False)
+        pytest.skip(reason)
     return path
 
 
