@@ -128,7 +128,7 @@ def test_disable_selected_plugin() -> None:
     assert "icg" not in names and "baselines" in names
 
 
-def test_duplicate_names_hard_error(fake_entry_points) -> None:
+def test_duplicate_names_refuse_the_second_plugin(fake_entry_points) -> None:
     _module(
         "mvskit_test_dup",
         """
@@ -148,8 +148,17 @@ def mvskit_register(register):
     )
     fake_entry_points.append(_entry_point("dup", "mvskit_test_dup", "copycat-dist"))
     with pytest.raises(DuplicateComponentError) as err:
-        Registry.from_entry_points(strict=False, disable="")
+        Registry.from_entry_points(strict=True, disable="")
     assert "mvskit-icg" in str(err.value) and "copycat-dist" in str(err.value)
+    # outside strict mode the second registration refuses that plugin alone: plugins load
+    # core first, then by entry-point name, so "dup" holds the name and "icg" is refused
+    with pytest.warns(RuntimeWarning, match="'icg'.*registered twice"):
+        reg = Registry.from_entry_points(strict=False, disable="")
+    (failed,) = reg.failed_plugins
+    assert failed.name == "icg" and "mvskit-icg" in failed.error and "copycat-dist" in failed.error
+    assert reg.get("cost_aggregator", "icg.cva").plugin.distribution == "copycat-dist"
+    assert {"core", "dup", "baselines"} <= {p.name for p in reg.loaded_plugins}
+    assert "icg.ivf_fpn" not in {e.name for e in reg.components()}  # refused whole
 
 
 def test_unknown_name_suggests_and_lists_plugins(registry: Registry) -> None:

@@ -146,8 +146,10 @@ class Registry:
             self._demo = demo_before
             with contextlib.suppress(Exception):
                 self.pm.unregister(obj)
-            if isinstance(exc, DuplicateComponentError):
-                raise  # always a hard error
+            if self.strict and isinstance(exc, DuplicateComponentError):
+                raise
+            # a name another plugin already holds refuses this plugin alone: it is reported
+            # as failed (both distributions named) and every other plugin still loads
             self._fail(info, "registration failed", exc)
             return
         self.plugins.append(info)
