@@ -211,7 +211,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="ade and tde(X) of depth maps (PFM) against ground truth",
         description="Match prediction and ground-truth PFM files (or folders of "
         "them) by view number and report ade (mean |error|, depth units) and "
-        "tde_X (%% of valid pixels with |error| > X), averaged over images.",
+        "tde_X (% of valid pixels with |error| > X), averaged over images.",
     )
     d.set_defaults(eval_handler=eval_depth)
     d.add_argument("pred", help="predicted depth .pfm, or a folder of them (depth_est/)")

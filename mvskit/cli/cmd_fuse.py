@@ -97,8 +97,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "fuse",
         fuse,
         "fuse a scene's depth maps (MVSNet output layout) into a coloured point cloud",
-        description="Read SCENE/{depth_est,confidence}/%%08d.pfm, cams/%%08d_cam.txt, "
-        "images/%%08d.jpg and pair.txt (what `mvskit infer` writes) and fuse every "
+        description="Read SCENE/{depth_est,confidence}/%08d.pfm, cams/%08d_cam.txt, "
+        "images/%08d.jpg and pair.txt (what `mvskit infer` writes) and fuse every "
         "reference view with a registered fuser into a binary PLY, written atomically. "
         "Fusers: mvskit.dynamic_dtu (default), mvskit.dynamic_tnt (--set scene=Horse, or "
         "scene=auto for the scene of each folder's name), "

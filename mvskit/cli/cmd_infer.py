@@ -72,8 +72,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         infer,
         "write depth and confidence maps of every view (MVSNet output layout, previews)",
         description="Run a checkpoint (trained, or converted with `mvskit convert`) over a "
-        "dataset folder. Writes OUT/<scan>/{depth_est,confidence}/%%08d.pfm, "
-        "cams/%%08d_cam.txt, images/%%08d.jpg, pair.txt and previews/*.png.",
+        "dataset folder. Writes OUT/<scan>/{depth_est,confidence}/%08d.pfm, "
+        "cams/%08d_cam.txt, images/%08d.jpg, pair.txt and previews/*.png.",
     )
     add_checkpoint_run_arguments(p)
     p.add_argument(
