@@ -10,4 +10,8 @@ echo "[test] ruff check, ruff format --check, mypy"
 .venv/bin/ruff format --check mvskit plugins tests benchmarks
 .venv/bin/mypy
 export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
+# the property tests once more with a fresh random seed (printed; replay with HYPOTHESIS_SEED)
+echo "[test] property tests, randomised profile"
+HYPOTHESIS_PROFILE=random .venv/bin/python -m pytest -p no:xdist -q \
+  tests/property tests/unit/test_warping_oracle.py
 exec .venv/bin/python -m pytest -n "${MVSKIT_TEST_WORKERS:-2}" "$@"
