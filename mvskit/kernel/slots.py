@@ -3,10 +3,10 @@ generated catalogue and the conformance suite read.
 
 A slot is a key under ``model:`` that holds one component choice. ``per_stage`` slots get
 one component instance per stage (their settings may be lists with one value per stage)
-and are constructed with ``(config, spec)``, where ``spec`` is the slot's typed record of
-what assembly knows at that point (:mod:`mvskit.kernel.records`); the feature extractor is
-constructed once with ``(config, num_stages)``. The order is the order of construction
-within a stage.
+and are constructed with ``(config, spec)``, where ``spec`` is an instance of the slot's
+typed record of what assembly knows at that point (:mod:`mvskit.kernel.records`); the
+feature extractor is constructed once with ``(config, num_stages)``. The order is the order
+of construction within a stage.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from mvskit.kernel.interfaces.component import ComponentKind
+from mvskit.kernel.records import AggregatorSpec, RegularizerSpec, StageSpec
 
 
 @dataclass(frozen=True)
@@ -23,8 +24,9 @@ class Slot:
     name: str
     kind: ComponentKind
     per_stage: bool
-    #: what the component's constructor receives besides its config
-    receives: str
+    #: the typed spec the constructor receives besides its config (``None``: the feature
+    #: extractor, which receives ``num_stages``)
+    spec: type[StageSpec] | None
 
     @property
     def where(self) -> str:
@@ -33,10 +35,10 @@ class Slot:
 
 
 SLOTS: tuple[Slot, ...] = (
-    Slot("feature", ComponentKind.FEATURE_EXTRACTOR, False, "num_stages"),
-    Slot("sampler", ComponentKind.DEPTH_SAMPLER, True, "StageSpec"),
-    Slot("aggregator", ComponentKind.COST_AGGREGATOR, True, "StageSpec"),
-    Slot("regularizer", ComponentKind.REGULARIZER, True, "StageSpec"),
+    Slot("feature", ComponentKind.FEATURE_EXTRACTOR, False, None),
+    Slot("sampler", ComponentKind.DEPTH_SAMPLER, True, StageSpec),
+    Slot("aggregator", ComponentKind.COST_AGGREGATOR, True, AggregatorSpec),
+    Slot("regularizer", ComponentKind.REGULARIZER, True, RegularizerSpec),
 )
 
 #: Components configured outside ``model:``, at the top of a config.

@@ -13,6 +13,7 @@ from mvskit.kernel.config import ComponentConfig
 from mvskit.kernel.interfaces import ALWAYS_PROVIDED, PREVIOUS_COST, ContextKey
 from mvskit.kernel.records import AggregatorSpec, RegularizerSpec, StageSpec
 from mvskit.kernel.registry import Registry, hookimpl
+from mvskit.kernel.slots import slot
 from mvskit.network import AssemblyError
 from mvskit.testing.conformance import tiny_batch
 from tests.unit.helpers import registry_with
@@ -125,9 +126,10 @@ def test_each_slot_gets_its_own_complete_spec(reg: Registry) -> None:
     net = mvskit.build_network(_model("test.half_depth"), registry=reg)
     for s in range(4):
         sampler, agg, regu = net.samplers[s], net.aggregators[s], net.regularizers[s]
-        assert type(sampler.spec) is StageSpec and sampler.spec.index == s
-        assert type(agg.spec) is AggregatorSpec and agg.spec.num_hypotheses == 4
-        assert type(regu.spec) is RegularizerSpec
+        assert type(sampler.spec) is StageSpec is slot("sampler").spec
+        assert type(agg.spec) is AggregatorSpec is slot("aggregator").spec
+        assert type(regu.spec) is RegularizerSpec is slot("regularizer").spec
+        assert sampler.spec.index == s and agg.spec.num_hypotheses == 4
         assert regu.spec.cost_channels == agg.out_channels
         assert (agg.spec.previous_cost is None) == (s == 0)
         assert regu.spec.previous == (net.regularizers[s - 1].spec if s else None)
