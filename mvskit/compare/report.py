@@ -105,16 +105,24 @@ def difference_table(
     analysis: Analysis, table: dict[tuple[str, str], Difference], keys: list[str]
 ) -> str:
     present = [q for q in keys if any((v, q) in table for v in analysis.variants)]
-    body = []
+    body = _difference_rows(analysis, table, present)
+    return "\n".join(_table(["variant", *(M.title(q) for q in present)], body))
+
+
+def _difference_rows(
+    analysis: Analysis, table: dict[tuple[str, str], Difference], keys: list[str]
+) -> list[list[str]]:
+    """One row per variant but the reference: its name, then a cell per key."""
+    rows = []
     for name in analysis.variants:
         if name == analysis.reference:
             continue
         cells = [name]
-        for q in present:
+        for q in keys:
             diff = table.get((name, q))
             cells.append(difference_cell(diff) if diff is not None else "-")
-        body.append(cells)
-    return "\n".join(_table(["variant", *(M.title(q) for q in present)], body))
+        rows.append(cells)
+    return rows
 
 
 def region_tables(analysis: Analysis) -> list[str]:
@@ -172,15 +180,7 @@ def region_tables(analysis: Analysis) -> list[str]:
             ("paired difference over seeds", analysis.seeds),
             ("paired bootstrap over test views", analysis.bootstrap),
         ):
-            body = []
-            for name in analysis.variants:
-                if name == analysis.reference:
-                    continue
-                cells = [name]
-                for q in qs:
-                    diff = table.get((name, q))
-                    cells.append(difference_cell(diff) if diff is not None else "-")
-                body.append(cells)
+            body = _difference_rows(analysis, table, qs)
             if body:
                 lines += [
                     f"{m.title}, {label} against `{analysis.reference}`:",
