@@ -12,17 +12,7 @@ import yaml
 from mvskit.compare import ComparisonData, ComparisonSpec, markdown_table, run_comparison
 from mvskit.kernel.config import ConfigError
 from mvskit.synth import generate
-
-TINY = [
-    "train.epochs=100",
-    "train.max_steps=2",
-    "train.batch_size=1",
-    "train.schedule.warmup_iters=1",
-    "train.schedule.milestones=[]",
-    "train.checkpoint_every=0",
-    "train.log_every=1",
-    "train.deterministic=true",
-]
+from tests.compare.common import TINY
 
 
 @pytest.fixture(scope="module")

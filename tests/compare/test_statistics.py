@@ -27,17 +27,8 @@ from mvskit.compare.stats import (
 )
 from mvskit.kernel.config import ConfigError
 from mvskit.synth import generate
+from tests.compare.common import TINY
 
-TINY = [
-    "train.epochs=100",
-    "train.max_steps=2",
-    "train.batch_size=1",
-    "train.schedule.warmup_iters=1",
-    "train.schedule.milestones=[]",
-    "train.checkpoint_every=0",
-    "train.log_every=1",
-    "train.deterministic=true",
-]
 FPN = "model.feature.type=mvskit.fpn"
 
 #: Two-sided 95 % Student-t quantiles t(0.975, df), typed from a printed table.
