@@ -14,7 +14,9 @@ stamp_src() {
 }
 
 ensure_libusb() {
-  if ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then return; fi
+  # grep reads all of ldconfig's output: with -q it would stop early and pipefail would
+  # count ldconfig's broken pipe as "not installed"
+  if ldconfig -p 2>/dev/null | grep 'libusb-1.0.so.0' >/dev/null; then return; fi
   echo "[setup] installing libusb-1.0-0 (needed by open3d)"
   local sudo=""
   [ "$(id -u)" -eq 0 ] || sudo="sudo"
