@@ -413,6 +413,31 @@ def report_text(results: ComparisonResults, analysis: Analysis, plots: list[Path
 # ---------------------------------------------------------------- plots
 
 
+def _interval_point(ax: Any, x: float, interval: Any, color: str) -> None:
+    """An estimate with its interval as an error bar, or a hollow point labelled "not
+    tested" where there is no interval (never a bar of zero height)."""
+    if interval.tested:
+        ax.errorbar(
+            [x],
+            [interval.estimate],
+            yerr=[[interval.estimate - interval.low], [interval.high - interval.estimate]],
+            fmt="o",
+            color=color,
+            capsize=5,
+            zorder=3,
+        )
+        return
+    ax.plot([x], [interval.estimate], "o", mfc="white", color=color, zorder=3)
+    ax.annotate(
+        NOT_TESTED,
+        (x, interval.estimate),
+        textcoords="offset points",
+        xytext=(0, 8),
+        ha="center",
+        fontsize=7,
+    )
+
+
 def _save(fig: Any, path: Path) -> Path:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
@@ -466,26 +491,7 @@ def _plots(results: ComparisonResults, analysis: Analysis, folder: Path) -> list
                     for i in range(len(seeds))
                 ]
                 ax.scatter(jitter, seeds, s=10, color="#999999", zorder=2)
-                if s.tested:
-                    ax.errorbar(
-                        [x],
-                        [s.estimate],
-                        yerr=[[s.estimate - s.low], [s.high - s.estimate]],
-                        fmt="o",
-                        color="#4c72b0",
-                        capsize=5,
-                        zorder=3,
-                    )
-                else:
-                    ax.plot([x], [s.estimate], "o", mfc="white", color="#4c72b0", zorder=3)
-                    ax.annotate(
-                        NOT_TESTED,
-                        (x, s.estimate),
-                        textcoords="offset points",
-                        xytext=(0, 8),
-                        ha="center",
-                        fontsize=7,
-                    )
+                _interval_point(ax, x, s, "#4c72b0")
             ax.set_xticks(range(len(names)), names, rotation=30, fontsize=8)
             ax.set_xlim(-0.6, len(names) - 0.4)
             ax.set_title(f"{M.title(key)}, mean and {conf} CI", fontsize=9)
@@ -509,26 +515,7 @@ def _plots(results: ComparisonResults, analysis: Analysis, folder: Path) -> list
                     diff = table.get((name, key))
                     if diff is None or not math.isfinite(diff.interval.estimate):
                         continue
-                    i = diff.interval
-                    if i.tested:
-                        ax.errorbar(
-                            [x + dx],
-                            [i.estimate],
-                            yerr=[[i.estimate - i.low], [i.high - i.estimate]],
-                            fmt="o",
-                            color=color,
-                            capsize=5,
-                        )
-                    else:
-                        ax.plot([x + dx], [i.estimate], "o", mfc="white", color=color)
-                        ax.annotate(
-                            NOT_TESTED,
-                            (x + dx, i.estimate),
-                            textcoords="offset points",
-                            xytext=(0, 8),
-                            ha="center",
-                            fontsize=7,
-                        )
+                    _interval_point(ax, x + dx, diff.interval, color)
             ax.set_xticks(range(len(names)), names, rotation=30, fontsize=8)
             ax.set_xlim(-0.6, len(names) - 0.4)
             ax.set_title(f"Δ {M.title(key)} vs {analysis.reference}", fontsize=9)
