@@ -38,6 +38,11 @@ def fuse(args: argparse.Namespace) -> int:
         if not s.is_dir():
             raise CLIError(f"{s}: not a scene folder")
     out = Path(args.out)
+    if len(scenes) > 1 and out.suffix.lower() == ".ply" and not out.is_dir():
+        raise CLIError(
+            f"--out {out}: {len(scenes)} scenes are written to a folder (one <scene>.ply "
+            f"each), not to one .ply file; give a folder, e.g. --out {out.with_suffix('')}"
+        )
     to_folder = len(scenes) > 1 or out.is_dir() or args.out.endswith(("/", os.sep))
     if not to_folder and out.suffix.lower() != ".ply":
         raise CLIError(f"--out {out}: expected a .ply file (or a folder for several scenes)")

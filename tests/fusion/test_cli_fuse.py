@@ -105,6 +105,17 @@ def test_scenes_of_one_name_are_not_fused_into_one_file(
     assert not (tmp_path / "plys").exists()
 
 
+def test_several_scenes_are_not_written_to_a_ply_path(
+    folder: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    other = tmp_path / "scan8"
+    shutil.copytree(folder, other)
+    code = main(["fuse", str(folder), str(other), "--out", str(tmp_path / "two.ply")])
+    err = capsys.readouterr().err
+    assert code == 2 and "2 scenes are written to a folder" in err and "two.ply" in err
+    assert not (tmp_path / "two.ply").exists()
+
+
 def test_a_fuser_name_and_a_config_file_are_not_both_taken(
     folder: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
