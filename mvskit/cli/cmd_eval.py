@@ -38,7 +38,7 @@ def eval_depth(args: argparse.Namespace) -> int:
     from mvskit.evaluation.phenomena import scan_phenomena
 
     thresholds = _thresholds(args.thresholds)
-    pairs = depth_pairs(args.pred, args.gt, args.mask)
+    pairs = depth_pairs(args.pred, args.gt, args.mask, partial=args.partial)
     if args.regions and args.no_regions:
         raise CLIError("give either --regions DIR or --no-regions, not both")
     regions = None
@@ -219,6 +219,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     d.add_argument("--mask", help="validity masks (PNG > 10, or PFM > 0.5); default gt > 0")
     d.add_argument("--thresholds", default="1,2,4,8,16", help="X values (default 1,2,4,8,16)")
     d.add_argument("--per-view", action="store_true", help="also print every view")
+    d.add_argument(
+        "--partial",
+        action="store_true",
+        help="score only the views that have a prediction (default: every ground-truth view "
+        "needs one)",
+    )
     d.add_argument(
         "--regions",
         metavar="SCAN",

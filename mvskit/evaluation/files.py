@@ -87,9 +87,16 @@ def _indexed(folder: Path, suffixes: tuple[str, ...]) -> dict[int, Path]:
 
 
 def depth_pairs(
-    pred: str | os.PathLike[str], gt: str | os.PathLike[str], mask: str | os.PathLike[str] | None
+    pred: str | os.PathLike[str],
+    gt: str | os.PathLike[str],
+    mask: str | os.PathLike[str] | None,
+    *,
+    partial: bool = False,
 ) -> list[tuple[int, Path, Path, Path | None]]:
-    """``(view, pred, gt, mask)`` for single files or folders matched by view number."""
+    """``(view, pred, gt, mask)`` for single files or folders matched by view number.
+
+    Every ground-truth view of a folder needs its prediction (a missing one is an error
+    naming the views), unless ``partial``: then only the views both folders have count."""
     pred, gt = Path(pred), Path(gt)
     if pred.is_file():
         if not gt.is_file():
@@ -110,6 +117,14 @@ def depth_pairs(
     common = sorted(set(preds) & set(gts))
     if not common:
         raise DataError(pred, f"no view number is shared by the .pfm files here and in {gt}")
+    missing = sorted(set(gts) - set(preds))
+    if missing and not partial:
+        raise MissingFileError(
+            pred,
+            f"no prediction for {len(missing)} of the {len(gts)} ground-truth views "
+            f"(views {missing[:10]}); pass --partial to score only the {len(common)} views "
+            f"both folders have",
+        )
     if mask is not None:
         lacking = [v for v in common if v not in masks]
         if lacking:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mvskit.evaluation.files import depth_pairs
-from mvskit.io import DataError, write_mask, write_pfm
+from mvskit.io import DataError, MissingFileError, write_mask, write_pfm
 
 
 def _dtu_layout(root: Path, views: int = 3) -> None:
@@ -42,3 +42,12 @@ def test_two_files_of_one_kind_for_a_view_are_refused(tmp_path: Path) -> None:
     write_mask(tmp_path / "raw" / "other_0001.png", np.ones((6, 8), dtype=bool))
     with pytest.raises(DataError, match="view 1 matches two files"):
         depth_pairs(tmp_path / "pred", tmp_path / "raw", tmp_path / "raw")
+
+
+def test_a_missing_prediction_is_refused_unless_partial(tmp_path: Path) -> None:
+    _dtu_layout(tmp_path, views=5)
+    (tmp_path / "pred" / "00000003.pfm").unlink()
+    with pytest.raises(MissingFileError, match=r"no prediction for 1 of the 5 .*views \[3\]"):
+        depth_pairs(tmp_path / "pred", tmp_path / "raw", tmp_path / "raw")
+    pairs = depth_pairs(tmp_path / "pred", tmp_path / "raw", tmp_path / "raw", partial=True)
+    assert [v for v, *_ in pairs] == [0, 1, 2, 4]
