@@ -90,7 +90,11 @@ def add_dataset_arguments(p: argparse.ArgumentParser) -> None:
     dataset selection shared by the commands that read a dataset folder."""
     p.add_argument("--data", required=True, metavar="DIR", help="dataset folder")
     p.add_argument("--kind", default="auto", help="dataset layout (default: detect)")
-    p.add_argument("--num-views", type=int, help="views per sample, reference included")
+    p.add_argument(
+        "--num-views",
+        type=int,
+        help="views per sample, reference included (0: every listed source)",
+    )
     p.add_argument("--scans", help="comma-separated scan names, or a list file")
     p.add_argument("--resize", help="resolution policy, e.g. official:864x1152 (docs/data.md)")
     p.add_argument(
@@ -122,7 +126,12 @@ def dataset_options(args: argparse.Namespace) -> dict[str, Any]:
         except yaml.YAMLError as exc:
             raise CLIError(f"--option {item!r}: value is not valid YAML: {exc}") from None
     if args.num_views is not None:
-        options["num_views"] = args.num_views
+        if args.num_views == 1 or args.num_views < 0:
+            raise CLIError(
+                f"--num-views {args.num_views}: expected 2 or more (the reference and at "
+                f"least one source), or 0 for every listed source"
+            )
+        options["num_views"] = args.num_views or None
     if args.scans:
         options["scans"] = args.scans.split(",") if "," in args.scans else args.scans
     if args.resize:
