@@ -25,7 +25,12 @@ def presets(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser("config", help="show resolved configs and list presets")
+    parser = sub.add_parser(
+        "config",
+        help="show resolved configs and list presets",
+        description="Show a config resolved from a preset or file with --set overrides, "
+        "or list the presets of the installed plugins.",
+    )
     actions = parser.add_subparsers(dest="action", metavar="ACTION")
     actions.required = True
     s = add_command(

@@ -115,9 +115,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     inner = p.add_subparsers(dest="data_command", metavar="ACTION")
     inner.required = True
-    c = inner.add_parser("check", help="report every problem of a dataset (exit 1 on errors)")
+    c = inner.add_parser(
+        "check",
+        help="report every problem of a dataset (exit 1 on errors)",
+        description="Read every camera, pair list, image and depth map of a dataset folder "
+        "and report each problem with its file (malformed or non-finite cameras, singular "
+        "intrinsics, inverted depth ranges, pairs naming missing views, missing or "
+        "mis-sized images and depths). Exit 1 if there are errors.",
+    )
     _common(c)
     c.set_defaults(data_handler=check)
-    i = inner.add_parser("info", help="layout, scans, samples and the first sample's shapes")
+    i = inner.add_parser(
+        "info",
+        help="layout, scans, samples and the first sample's shapes",
+        description="Detect (or take) the layout of a dataset folder and print its scans, "
+        "the number of samples and the shapes and depth range of the first sample.",
+    )
     _common(i)
     i.set_defaults(data_handler=info)

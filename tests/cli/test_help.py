@@ -29,6 +29,8 @@ def _parsers() -> list[tuple[str, argparse.ArgumentParser]]:
 def test_help_has_no_literal_escapes(name: str, parser: argparse.ArgumentParser) -> None:
     text = parser.format_help()
     assert "%%" not in text, f"`{name} --help` shows a literal %%:\n{text}"
+    if name != "mvskit":
+        assert parser.description, f"`{name} --help` has no description"
 
 
 @pytest.mark.parametrize("command", ["infer", "reconstruct"])
