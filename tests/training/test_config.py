@@ -6,6 +6,7 @@ import pytest
 
 from mvskit.kernel.config import ConfigError, config_from_dict, dump_config, load_config
 from mvskit.kernel.config.jobs import DataConfig, TrainConfig
+from mvskit.kernel.registry import Registry, hookimpl
 
 
 def test_icg_preset_holds_the_official_recipe() -> None:
@@ -61,3 +62,26 @@ def test_data_section_checks_option_names() -> None:
         DataConfig(kind="mvsnet", options={"num_view": 3})
     with pytest.raises(ValueError, match="unknown dataset kind 'mvsnett'"):
         DataConfig(kind="mvsnett")
+
+
+def test_data_section_knows_the_datasets_of_the_registry_it_is_validated_with() -> None:
+    class MyLayout:
+        kind = "my_layout"
+
+        def __init__(self, root, *, frames: int = 3) -> None:
+            self.root, self.frames = root, frames
+
+    class Plugin:
+        @hookimpl
+        def mvskit_register(self, register):
+            register.dataset(MyLayout)
+
+    reg = Registry.from_entry_points(strict=True, disable="")
+    reg.add_plugin(Plugin(), "layouts")
+    data = {"kind": "my_layout", "options": {"frames": 5}}
+    checked = DataConfig.model_validate(data, context={"registry": reg})
+    assert checked.split_options("train") == {"frames": 5}
+    with pytest.raises(ValueError, match="unknown option.*framez"):
+        DataConfig.model_validate({**data, "options": {"framez": 5}}, context={"registry": reg})
+    with pytest.raises(ValueError, match="unknown dataset kind 'my_layout'"):
+        DataConfig.model_validate(data)  # the installed plugins have no such layout

@@ -13,9 +13,16 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, model_validator
 
-from mvskit.kernel.registry import get_registry
+from mvskit.kernel.registry import Registry, get_registry
+
+
+def context_registry(info: ValidationInfo) -> Registry:
+    """The registry a config is validated against: ``context={"registry": r}`` of
+    ``model_validate``, else the registry of the installed plugins."""
+    registry = (info.context or {}).get("registry")
+    return registry if isinstance(registry, Registry) else get_registry()
 
 
 class _Section(BaseModel):
@@ -237,10 +244,10 @@ class DataConfig(_Section):
     val: dict[str, Any] | None = None
 
     @model_validator(mode="after")
-    def _known_options(self) -> DataConfig:
+    def _known_options(self, info: ValidationInfo) -> DataConfig:
         if self.kind == "auto":
             return self
-        datasets = get_registry().datasets()
+        datasets = context_registry(info).datasets()
         if self.kind not in datasets:
             raise ValueError(
                 f"unknown dataset kind {self.kind!r} (known: {', '.join(datasets)}, auto)"

@@ -12,17 +12,10 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, ValidationInfo, model_validator
 
 from mvskit.kernel.config.choice import ComponentChoice
-from mvskit.kernel.config.jobs import DataConfig, TrainConfig
-from mvskit.kernel.registry import Registry, get_registry
+from mvskit.kernel.config.jobs import DataConfig, TrainConfig, context_registry
 from mvskit.kernel.slots import SLOTS, TOP_LEVEL
 
 Choice = Annotated[ComponentChoice, PlainSerializer(ComponentChoice.to_dict, return_type=dict)]
-
-
-def _registry(info: ValidationInfo) -> Registry:
-    context = info.context or {}
-    registry = context.get("registry")
-    return registry if isinstance(registry, Registry) else get_registry()
 
 
 class ModelConfig(BaseModel):
@@ -63,7 +56,7 @@ class ModelConfig(BaseModel):
     def _resolve_components(cls, data: Any, info: ValidationInfo) -> Any:
         if not isinstance(data, dict):
             return data
-        registry = _registry(info)
+        registry = context_registry(info)
         data = dict(data)
         stages = data.get("num_stages", cls.model_fields["num_stages"].default)
         if not isinstance(stages, int) or stages < 1:
@@ -102,6 +95,6 @@ class Config(BaseModel):
         for key, kind in TOP_LEVEL.items():
             if data.get(key) is not None:
                 data[key] = ComponentChoice.parse(
-                    data[key], kind, where=key, registry=_registry(info)
+                    data[key], kind, where=key, registry=context_registry(info)
                 )
         return data
