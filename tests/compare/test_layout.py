@@ -1,5 +1,6 @@
 """The compare package's internal layering: records, statistics and the report below the
-runs, and no import inside a function unless it says why it is lazy."""
+runs (imports inside functions are checked for the whole tree in
+tests/unit/test_import_layers.py)."""
 
 from __future__ import annotations
 
@@ -45,15 +46,3 @@ def test_modules_import_only_downwards() -> None:
         "numpy",
         "scipy",
     }
-
-
-def test_imports_inside_functions_say_why() -> None:
-    for path in sorted(PACKAGE.glob("*.py")):
-        lines = path.read_text().splitlines()
-        tree = ast.parse("\n".join(lines))
-        for func in ast.walk(tree):
-            if not isinstance(func, ast.FunctionDef | ast.AsyncFunctionDef):
-                continue
-            for node, module in _imports(func):
-                line = lines[node.lineno - 1]
-                assert "# lazy: " in line, f"{path.name}:{node.lineno} imports {module} lazily"
