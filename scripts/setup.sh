@@ -39,6 +39,11 @@ pip=("$venv/bin/python" -m pip install --disable-pip-version-check -q)
 # (the braces keep grep's "nothing left" status from hiding a pip failure)
 "${pip[@]}" "torch==2.14.1" "torchvision==0.29.1" 2>&1 | { grep -v 'is ignored' || true; }
 "${pip[@]}" -e ".[dev]" -e plugins/icg -e plugins/baselines 2>&1 | { grep -v 'is ignored' || true; }
+# The ONNX tools have wheels for every platform mvskit supports; pycolmap may not: without
+# it everything but `mvskit sfm` works, and that command says what is missing.
+"${pip[@]}" -e ".[onnx]" 2>&1 | { grep -v 'is ignored' || true; }
+"${pip[@]}" -e ".[sfm]" 2>&1 | { grep -v 'is ignored' || true; } \
+  || echo "[setup] pycolmap is not available here: \`mvskit sfm\` will not run" >&2
 # triton is torch.compile's GPU code generator, which mvskit does not use; the ICG plugin's
 # timm import would load it through torchvision (~80 MB resident per process, 0.9 GB disk).
 "$venv/bin/python" -m pip uninstall -y -q triton 2>/dev/null || true
