@@ -17,14 +17,14 @@ from mvskit.nn.fpn import FPN4
 class FPN(FeatureExtractor):
     """Four-level FPN: 8b, 4b, 2b, b channels at strides 8, 4, 2, 1 (see mvskit.nn.fpn)."""
 
+    produces_stages = 4
+
     class Config(ComponentConfig):
         type: Literal["mvskit.fpn"] = "mvskit.fpn"
         base_channels: int = Field(8, ge=1, description="width b of the finest level")
 
     def __init__(self, config: Config, num_stages: int) -> None:
         super().__init__(config, num_stages)
-        if num_stages != 4:
-            raise ValueError(f"{config.type} produces 4 stages, the network has {num_stages}")
         self.fpn = FPN4(config.base_channels, self.lateral_factory(config))
 
     def lateral_factory(self, config: ComponentConfig) -> Callable[[int], nn.Module] | None:

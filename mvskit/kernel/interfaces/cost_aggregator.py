@@ -6,11 +6,11 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import ClassVar
 
-from torch import Tensor, nn
+from torch import Tensor
 
-from mvskit.kernel.interfaces.component import Component, ComponentKind
+from mvskit.kernel.interfaces.component import ComponentKind
+from mvskit.kernel.interfaces.module import ComponentModule
 from mvskit.kernel.records import AggregatorSpec, CostSpec, StageContext
-from mvskit.kernel.settings import ComponentConfig
 
 
 @dataclass
@@ -28,7 +28,7 @@ class AggregatedCost:
     shared: Tensor | None = None
 
 
-class CostAggregator(nn.Module, Component, ABC):
+class CostAggregator(ComponentModule[AggregatorSpec], ABC):
     """Aggregates the views of one stage into a cost volume.
 
     Construction: ``Aggregator(config, spec)`` with an
@@ -44,11 +44,6 @@ class CostAggregator(nn.Module, Component, ABC):
     """
 
     kind: ClassVar[ComponentKind] = ComponentKind.COST_AGGREGATOR
-
-    def __init__(self, config: ComponentConfig, spec: AggregatorSpec) -> None:
-        super().__init__()
-        self.config = config
-        self.spec = spec
 
     @property
     @abstractmethod

@@ -5,14 +5,14 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from typing import ClassVar
 
-from torch import Tensor, nn
+from torch import Tensor
 
-from mvskit.kernel.interfaces.component import Component, ComponentKind
+from mvskit.kernel.interfaces.component import ComponentKind
+from mvskit.kernel.interfaces.module import ComponentModule
 from mvskit.kernel.records import StageContext, StageSpec
-from mvskit.kernel.settings import ComponentConfig
 
 
-class DepthSampler(nn.Module, Component, ABC):
+class DepthSampler(ComponentModule[StageSpec], ABC):
     """Produces the hypotheses of one stage.
 
     Construction: ``Sampler(config, spec)`` with the stage's :class:`StageSpec`.
@@ -25,11 +25,6 @@ class DepthSampler(nn.Module, Component, ABC):
     """
 
     kind: ClassVar[ComponentKind] = ComponentKind.DEPTH_SAMPLER
-
-    def __init__(self, config: ComponentConfig, spec: StageSpec) -> None:
-        super().__init__()
-        self.config = config
-        self.spec = spec
 
     @property
     @abstractmethod

@@ -5,14 +5,15 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from typing import ClassVar
 
-from torch import Tensor, nn
+from torch import Tensor
 
-from mvskit.kernel.interfaces.component import Component, ComponentKind
+from mvskit.kernel.interfaces.component import ComponentKind
+from mvskit.kernel.interfaces.module import StagesModule
 from mvskit.kernel.records import FeatureInfo
 from mvskit.kernel.settings import ComponentConfig
 
 
-class FeatureExtractor(nn.Module, Component, ABC):
+class FeatureExtractor(StagesModule, ABC):
     """Extracts per-stage features from a batch of images.
 
     Construction: ``Extractor(config, num_stages)``. After construction
@@ -27,11 +28,14 @@ class FeatureExtractor(nn.Module, Component, ABC):
     """
 
     kind: ClassVar[ComponentKind] = ComponentKind.FEATURE_EXTRACTOR
+    #: how many stages the extractor produces when that number is fixed (``None``: any)
+    produces_stages: ClassVar[int | None] = None
 
     def __init__(self, config: ComponentConfig, num_stages: int) -> None:
-        super().__init__()
-        self.config = config
-        self.num_stages = num_stages
+        super().__init__(config, num_stages)
+        fixed = self.produces_stages
+        if fixed is not None and num_stages != fixed:
+            raise ValueError(f"{config.type} produces {fixed} stages, the network has {num_stages}")
 
     @property
     @abstractmethod

@@ -6,11 +6,11 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import ClassVar
 
-from torch import Tensor, nn
+from torch import Tensor
 
-from mvskit.kernel.interfaces.component import Component, ComponentKind
+from mvskit.kernel.interfaces.component import ComponentKind
+from mvskit.kernel.interfaces.module import StagesModule
 from mvskit.kernel.records import MVSBatch, MVSOutput
-from mvskit.kernel.settings import ComponentConfig
 
 
 @dataclass
@@ -22,7 +22,7 @@ class LossOutput:
     terms: dict[str, Tensor] = field(default_factory=dict)
 
 
-class Loss(nn.Module, Component, ABC):
+class Loss(StagesModule, ABC):
     """Training objective. Construction: ``Loss(config, num_stages)``.
 
     Contract of :meth:`forward`: ``output`` of a network with ``num_stages`` stages and the
@@ -32,11 +32,6 @@ class Loss(nn.Module, Component, ABC):
     """
 
     kind: ClassVar[ComponentKind] = ComponentKind.LOSS
-
-    def __init__(self, config: ComponentConfig, num_stages: int) -> None:
-        super().__init__()
-        self.config = config
-        self.num_stages = num_stages
 
     @abstractmethod
     def forward(self, output: MVSOutput, batch: MVSBatch) -> LossOutput: ...

@@ -5,14 +5,14 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from typing import ClassVar
 
-from torch import Tensor, nn
+from torch import Tensor
 
-from mvskit.kernel.interfaces.component import Component, ComponentKind
+from mvskit.kernel.interfaces.component import ComponentKind
+from mvskit.kernel.interfaces.module import ComponentModule
 from mvskit.kernel.records import RegularizerSpec, StageContext
-from mvskit.kernel.settings import ComponentConfig
 
 
-class Regularizer(nn.Module, Component, ABC):
+class Regularizer(ComponentModule[RegularizerSpec], ABC):
     """Regularizes one stage's cost volume.
 
     Construction: ``Regularizer(config, spec)`` with a
@@ -26,11 +26,6 @@ class Regularizer(nn.Module, Component, ABC):
     """
 
     kind: ClassVar[ComponentKind] = ComponentKind.REGULARIZER
-
-    def __init__(self, config: ComponentConfig, spec: RegularizerSpec) -> None:
-        super().__init__()
-        self.config = config
-        self.spec = spec
 
     @property
     def size_multiple(self) -> int:

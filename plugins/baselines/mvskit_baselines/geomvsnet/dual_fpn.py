@@ -24,14 +24,14 @@ from mvskit.nn import FPN4
 class DualFPN(FeatureExtractor):
     """A coarse FPN for stride 8 and a fine FPN for strides 4, 2, 1 (8b, 4b, 2b, b channels)."""
 
+    produces_stages = 4
+
     class Config(ComponentConfig):
         type: Literal["baselines.geo_dual_fpn"] = "baselines.geo_dual_fpn"
         base_channels: int = Field(8, ge=1, description="width b of the finest level")
 
     def __init__(self, config: Config, num_stages: int) -> None:
         super().__init__(config, num_stages)
-        if num_stages != 4:
-            raise ValueError(f"{config.type} produces 4 stages, the network has {num_stages}")
         self.coarse = FPN4(config.base_channels)
         self.fine = FPN4(config.base_channels)
 
