@@ -68,46 +68,29 @@ METRICS: tuple[Metric, ...] = (
 
 BY_KEY = {m.key: m for m in METRICS}
 
+#: Metric groups the column lists below are made of.
+DEPTH_COLUMNS = ("test_ade", "test_tde_2", "test_tde_8")
+CLOUD_COLUMNS = ("cloud_accuracy", "cloud_completeness", "cloud_overall")
+COST_COLUMNS = ("forward_seconds", "forward_peak_mib")
+
 #: Columns of the table of means, in order (absent ones are left out).
 SUMMARY_COLUMNS = (
     "parameters",
     "final_train_loss",
-    "test_ade",
-    "test_tde_2",
-    "test_tde_8",
-    "cloud_accuracy",
-    "cloud_completeness",
-    "cloud_overall",
-    "forward_seconds",
-    "forward_peak_mib",
+    *DEPTH_COLUMNS,
+    *CLOUD_COLUMNS,
+    *COST_COLUMNS,
     "train_seconds",
 )
 
 #: Columns of the paired differences over seeds.
-DIFFERENCE_COLUMNS = (
-    "final_train_loss",
-    "test_ade",
-    "test_tde_2",
-    "test_tde_8",
-    "cloud_accuracy",
-    "cloud_completeness",
-    "cloud_overall",
-    "forward_seconds",
-    "forward_peak_mib",
-)
+DIFFERENCE_COLUMNS = ("final_train_loss", *DEPTH_COLUMNS, *CLOUD_COLUMNS, *COST_COLUMNS)
 
 #: Columns of the paired bootstrap over test views and scans.
-BOOTSTRAP_COLUMNS = (
-    "test_ade",
-    "test_tde_2",
-    "test_tde_8",
-    "cloud_accuracy",
-    "cloud_completeness",
-    "cloud_overall",
-)
+BOOTSTRAP_COLUMNS = (*DEPTH_COLUMNS, *CLOUD_COLUMNS)
 
 #: Depth metrics shown per phenomenon region (results.json has every one).
-REGION_COLUMNS = ("test_ade", "test_tde_2", "test_tde_8")
+REGION_COLUMNS = DEPTH_COLUMNS
 
 #: Headline metrics of the summary paragraph and the plots.
 HEADLINE = ("test_ade", "test_tde_8", "cloud_overall")

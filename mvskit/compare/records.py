@@ -13,13 +13,13 @@ Non-finite numbers are stored as ``null`` (JSON has no NaN) and read back as NaN
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from mvskit.kernel.config import ConfigError
+from mvskit.kernel.documents import read_mapping
 
 #: Version of the ``result.json`` / ``results.json`` layout; per-run files of an older
 #: layout (no per-view records) are evaluated again from their checkpoint, not retrained.
@@ -333,13 +333,7 @@ class ComparisonResults:
     @classmethod
     def load(cls, path: str | Path) -> ComparisonResults:
         path = Path(path)
-        try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise ConfigError(f"cannot read comparison results {path}: {exc}") from None
-        except json.JSONDecodeError as exc:
-            raise ConfigError(f"{path}: not valid JSON: {exc}") from None
-        return cls.from_dict(data, str(path))
+        return cls.from_dict(read_mapping(path, "comparison results", "json"), str(path))
 
 
 @dataclass

@@ -53,6 +53,7 @@ from mvskit.fusion.scene import MVSNetScene
 from mvskit.inference import run_inference
 from mvskit.io import read_pair, read_pfm, read_ply
 from mvskit.kernel.config import ConfigError, config_differences, dump_config
+from mvskit.kernel.documents import read_mapping
 from mvskit.losses.targets import stage_stride
 from mvskit.network import CascadeMVSNet
 from mvskit.network.checkpoint import load_network, save_network
@@ -309,13 +310,7 @@ def run_one(
 
 
 def json_load(path: Path) -> dict[str, Any]:
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ConfigError(f"cannot read {path}: {exc}") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: expected a JSON mapping")
-    return data
+    return read_mapping(path, "JSON document", "json")
 
 
 def _store(path: Path, result: RunResult, resolved: dict[str, Any]) -> None:

@@ -27,11 +27,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from mvskit.kernel.config import Config, ConfigError, config_differences, dump_config, load_config
 from mvskit.kernel.config.choice import _format_validation
+from mvskit.kernel.documents import read_mapping
 from mvskit.kernel.registry import UnknownComponentError, get_registry
 
 UNCONTROLLED_PREFIXES = ("train.", "data.")
@@ -115,14 +115,7 @@ class ComparisonSpec(BaseModel):
 
     @classmethod
     def _load_text(cls, file: Any, path: Path) -> ComparisonSpec:
-        try:
-            data = yaml.safe_load(file.read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise ConfigError(f"cannot read comparison spec {path}: {exc}") from None
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"{path}: not valid YAML: {exc}") from None
-        if not isinstance(data, dict):
-            raise ConfigError(f"{path}: a comparison spec must be a mapping")
+        data = read_mapping(file, "comparison spec")
         try:
             spec = cls.model_validate(data)
         except ValidationError as exc:
