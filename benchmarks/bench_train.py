@@ -26,13 +26,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from mvskit.profiling.isolated import run_json_worker
 
 ROOT = Path(__file__).resolve().parents[1]
 OFFICIAL_SAMPLES_PER_S = 0.84
@@ -179,18 +179,12 @@ def wall_step_seconds(rows: list[dict], batch: int) -> list[float]:
 
 
 def run_isolated(spec: dict) -> list[dict]:
-    env = dict(os.environ, OMP_NUM_THREADS=str(spec["threads"]))
-    proc = subprocess.run(
-        [sys.executable, __file__, "--worker", json.dumps(spec)],
-        capture_output=True,
-        text=True,
-        env=env,
+    return run_json_worker(
+        [__file__, "--worker", json.dumps(spec)],
+        threads=spec["threads"],
+        label=spec["label"],
         cwd=ROOT,
-        check=False,
     )
-    if proc.returncode != 0:
-        raise RuntimeError(f"{spec['label']} failed:\n{proc.stderr[-4000:]}")
-    return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 def main() -> int:

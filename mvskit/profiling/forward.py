@@ -14,7 +14,6 @@ import json
 import os
 import resource
 import statistics
-import subprocess
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -25,6 +24,7 @@ import torch
 from mvskit.geometry.camera import invert_rigid
 from mvskit.kernel.records import MVSBatch
 from mvskit.network import build_network, load_network
+from mvskit.profiling.isolated import run_json_worker
 
 
 @dataclass
@@ -121,23 +121,12 @@ def measure(
 
 def run_isolated(spec: dict[str, Any]) -> BenchResult:
     """Runs one measurement in a fresh interpreter (``python -m mvskit.profiling.forward``)."""
-    env = dict(os.environ)
-    env["OMP_NUM_THREADS"] = str(spec["threads"])
-    # a "builder" ("module:function") may live outside the installed packages (the
-    # reference structures under benchmarks/): "pythonpath" lists where to find it
-    extra = [str(p) for p in spec.get("pythonpath", [])]
-    if extra:
-        env["PYTHONPATH"] = os.pathsep.join([*extra, env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
-    proc = subprocess.run(
-        [sys.executable, "-m", "mvskit.profiling.forward", json.dumps(spec)],
-        capture_output=True,
-        text=True,
-        env=env,
-        check=False,
+    data = run_json_worker(
+        ["-m", "mvskit.profiling.forward", json.dumps(spec)],
+        threads=spec["threads"],
+        label=str(spec.get("label")),
+        pythonpath=spec.get("pythonpath", ()),
     )
-    if proc.returncode != 0:
-        raise RuntimeError(f"benchmark of {spec.get('label')} failed:\n{proc.stderr[-4000:]}")
-    data = json.loads(proc.stdout.strip().splitlines()[-1])
     data["size"] = tuple(data["size"])
     return BenchResult(**data)
 
