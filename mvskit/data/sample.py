@@ -15,8 +15,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from mvskit.kernel.records import MVSBatch
-from mvskit.utils.shapes import ShapeChecker
+from mvskit.kernel.records import MVSBatch, check_view_fields
 
 
 @dataclass
@@ -45,15 +44,7 @@ class MVSSample:
     meta: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        chk = ShapeChecker()
-        chk.check(self.images, "MVSSample.images", ("V", 3, "H", "W"))
-        chk.check(self.intrinsics, "MVSSample.intrinsics", ("V", 3, 3))
-        chk.check(self.cam_from_world, "MVSSample.cam_from_world", ("V", 4, 4))
-        chk.check(self.depth_range, "MVSSample.depth_range", (2,))
-        if self.depth is not None:
-            chk.check(self.depth, "MVSSample.depth", ("H", "W"))
-        if self.mask is not None:
-            chk.check(self.mask, "MVSSample.mask", ("H", "W"))
+        chk = check_view_fields(self)
         if self.depth_values is not None:
             chk.check(self.depth_values, "MVSSample.depth_values", ("D",))
         # images built from HWC arrays are channels-last views; the networks' convolutions

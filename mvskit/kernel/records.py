@@ -24,6 +24,29 @@ from torch import Tensor, nn
 from mvskit.geometry.camera import projection_matrix, relative_pose, relative_projection
 from mvskit.utils.shapes import ShapeChecker
 
+#: Shapes of the per-view fields of a sample; a batch puts ``B`` in front of each.
+VIEW_FIELD_SHAPES: dict[str, tuple[int | str, ...]] = {
+    "images": ("V", 3, "H", "W"),
+    "intrinsics": ("V", 3, 3),
+    "cam_from_world": ("V", 4, 4),
+    "depth_range": (2,),
+    "depth": ("H", "W"),
+    "mask": ("H", "W"),
+}
+
+
+def check_view_fields(record: Any, lead: tuple[int | str, ...] = ()) -> ShapeChecker:
+    """Checks the shape of every field of :data:`VIEW_FIELD_SHAPES` that ``record`` holds
+    (``None`` skips one), with ``lead`` dimensions in front; returns the checker, whose
+    named sizes (``V``, ``H``, ...) the caller may read."""
+    chk = ShapeChecker()
+    name = type(record).__name__
+    for key, shape in VIEW_FIELD_SHAPES.items():
+        value = getattr(record, key)
+        if value is not None:
+            chk.check(value, f"{name}.{key}", (*lead, *shape))
+    return chk
+
 
 def _map_tensors(obj: Any, fn: Any) -> Any:
     if isinstance(obj, Tensor):
@@ -58,15 +81,7 @@ class MVSBatch:
     meta: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        chk = ShapeChecker()
-        chk.check(self.images, "MVSBatch.images", ("B", "V", 3, "H", "W"))
-        chk.check(self.intrinsics, "MVSBatch.intrinsics", ("B", "V", 3, 3))
-        chk.check(self.cam_from_world, "MVSBatch.cam_from_world", ("B", "V", 4, 4))
-        chk.check(self.depth_range, "MVSBatch.depth_range", ("B", 2))
-        if self.depth is not None:
-            chk.check(self.depth, "MVSBatch.depth", ("B", "H", "W"))
-        if self.mask is not None:
-            chk.check(self.mask, "MVSBatch.mask", ("B", "H", "W"))
+        chk = check_view_fields(self, ("B",))
         if chk["V"] < 2:
             raise ValueError(
                 f"MVSBatch needs a reference and at least one source view, got V={chk['V']}"
