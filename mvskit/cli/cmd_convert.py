@@ -19,7 +19,12 @@ def convert(args: argparse.Namespace) -> int:
     if not (args.fmt and args.input and args.output):
         raise CLIError("need --from FORMAT, IN and OUT (see --list for formats)")
     out, notices = convert_checkpoint(
-        args.fmt, args.input, args.output, config=args.config, overrides=args.overrides
+        args.fmt,
+        args.input,
+        args.output,
+        config=args.config,
+        overrides=args.overrides,
+        trained_on=args.trained_on,
     )
     for notice in notices:
         print(f"notice: {notice}")
@@ -32,10 +37,17 @@ def register(sub: argparse._SubParsersAction) -> None:
         sub,
         "convert",
         convert,
-        "convert an official checkpoint into an mvskit checkpoint (weights plus resolved config)",
+        "convert an official checkpoint into an mvskit checkpoint (weights, resolved config "
+        "and a model card; OUT.safetensors writes the safetensors format)",
     )
     p.add_argument("--from", dest="fmt", metavar="FORMAT", help="source format, e.g. icg-official")
     p.add_argument("--config", help="config (preset or file) instead of the format's default")
+    p.add_argument(
+        "--trained-on",
+        metavar="TEXT",
+        help="what the official weights were trained on, for the model card (e.g. 'DTU "
+        "training set, official release'); official containers do not record it",
+    )
     p.add_argument("--list", action="store_true", help="list known formats")
     add_overrides(p)
     p.add_argument("input", nargs="?", metavar="IN")

@@ -1,21 +1,33 @@
 """Training checkpoints of a run folder.
 
 A training checkpoint is an mvskit checkpoint (format ``mvskit.checkpoint``, version,
-resolved ``config``, ``model``, ``meta``) that also holds ``optimizer``, ``scheduler``,
-``scaler``, ``rng``, ``step`` and the data position (``epoch``, ``epoch_step``). It loads
-with ``torch.load(..., weights_only=True)`` and is written atomically, so a run killed at
-any moment leaves only complete checkpoints. ``mvskit infer`` and
-:func:`mvskit.load_network` read it like any other mvskit checkpoint.
+resolved ``config``, ``model``, ``meta``, ``card``) that also holds ``optimizer``,
+``scheduler``, ``scaler``, ``rng``, ``step`` and the data position (``epoch``,
+``epoch_step``). It loads with ``torch.load(..., weights_only=True)`` and is written
+atomically, so a run killed at any moment leaves only complete checkpoints. ``mvskit
+infer`` and :func:`mvskit.load_network` read it like any other mvskit checkpoint.
+
+Its card (:func:`training_story`) names the training data, the command line, the step and
+epoch, and the latest validation metrics. The final checkpoint also goes to
+``RUN/model.safetensors``: the weights, config and card alone, in the format that loads
+without unpickling.
 """
 
 from __future__ import annotations
 
 import re
+import sys
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mvskit.network.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from mvskit.network.checkpoint import (
+    CheckpointError,
+    command_line,
+    load_checkpoint,
+    save_checkpoint,
+)
 
 STEP_NAME = re.compile(r"^step_(\d+)\.ckpt$")
 
@@ -37,6 +49,11 @@ class RunPaths:
     @property
     def final(self) -> Path:
         return self.root / "model.ckpt"
+
+    @property
+    def weights(self) -> Path:
+        """The final weights, config and card as safetensors."""
+        return self.root / "model.safetensors"
 
     @property
     def train_csv(self) -> Path:
@@ -93,8 +110,74 @@ def read_training_checkpoint(path: Path) -> dict[str, Any]:
     return data
 
 
+def _argument(argv: list[str], flag: str) -> str | None:
+    for i, arg in enumerate(argv):
+        if arg == flag and i + 1 < len(argv):
+            return argv[i + 1]
+        if arg.startswith(flag + "="):
+            return arg.split("=", 1)[1]
+    return None
+
+
+def training_data(payload: Mapping[str, Any], argv: list[str] | None = None) -> dict[str, Any]:
+    """What a run was trained on: ``meta["data"]`` where the run recorded it, else the
+    config's ``data:`` section and, for ``mvskit train``, its ``--data``/``--val-data``
+    folders and ``--kind``."""
+    meta = payload.get("meta") or {}
+    if isinstance(meta.get("data"), Mapping):
+        return dict(meta["data"])
+    data: dict[str, Any] = {}
+    section = (payload.get("config") or {}).get("data")
+    if section:
+        data["config"] = section
+    argv = list(sys.argv if argv is None else argv)
+    if command_line(argv).startswith("mvskit train"):
+        for flag, key in (
+            ("--data", "train_folder"),
+            ("--val-data", "val_folder"),
+            ("--kind", "kind"),
+        ):
+            value = _argument(argv, flag)
+            if value is not None:
+                data[key] = str(Path(value).resolve()) if "folder" in key else value
+    return data
+
+
+def training_story(payload: Mapping[str, Any]) -> dict[str, Any]:
+    """The card's story of a training checkpoint: training data, command, progress and the
+    latest validation metrics (with the epoch they were measured after)."""
+    meta = payload.get("meta") or {}
+    training: dict[str, Any] = {"data": training_data(payload), "step": payload.get("step")}
+    epoch, epoch_step = payload.get("epoch"), payload.get("epoch_step")
+    per_epoch = meta.get("steps_per_epoch")
+    if isinstance(epoch, int) and isinstance(epoch_step, int) and isinstance(per_epoch, int):
+        training["epochs_completed"] = epoch + (1 if epoch_step >= per_epoch else 0)
+    for key in ("samples_seen", "steps_per_epoch", "world_size", "threads"):
+        if key in meta:
+            training[key] = meta[key]
+    validation = dict(payload.get("validation") or {})
+    if validation and payload.get("validated_epoch", -1) >= 0:
+        training["validated_after_epoch"] = int(payload["validated_epoch"]) + 1
+    return {
+        "origin": {"kind": "trained", "by": "mvskit train"},
+        "training": training,
+        "validation": validation,
+        "command": command_line(),
+    }
+
+
 def write_training_checkpoint(path: Path, payload: dict[str, Any]) -> Path:
-    return save_checkpoint(path, payload)
+    """Writes a training checkpoint with its card; the final one (``RUN/model.ckpt``) also
+    as ``RUN/model.safetensors`` (weights, config, meta and card only)."""
+    story = training_story(payload)
+    save_checkpoint(path, payload, story=story)
+    paths = RunPaths(path.parent)
+    if path == paths.final:
+        weights: dict[str, Any] = {
+            k: payload[k] for k in ("config", "model", "meta") if k in payload
+        }
+        save_checkpoint(paths.weights, weights, story=story, format="safetensors")
+    return path
 
 
 def prune(paths: RunPaths, keep: int) -> None:

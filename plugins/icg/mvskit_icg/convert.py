@@ -61,10 +61,17 @@ KEY_MAP = KeyMap(
 #: The preset describing the official DTU configuration the released weights use.
 DEFAULT_PRESET = "icg_mvsnet"
 
+#: Where converted weights come from, for the model card.
+ORIGIN = {
+    "project": "ICG-MVSNet",
+    "repository": "https://github.com/YuhsiHu/ICG-MVSNet",
+    "written_by": "train_dtu.py (official training container)",
+}
+
 
 def convert_official(checkpoint: Any) -> ConvertedCheckpoint:
     """Maps an official ICG-MVSNet checkpoint onto the ``icg_mvsnet`` preset."""
     state = official_state_dict(checkpoint, "the ICG-MVSNet checkpoint")
     if not any(k.removeprefix("module.").startswith("cross_view_net.") for k in state):
         raise CheckpointError("not an ICG-MVSNet checkpoint: it has no cross_view_net.* weights")
-    return converted_checkpoint(checkpoint, state, KEY_MAP, DEFAULT_PRESET)
+    return converted_checkpoint(checkpoint, state, KEY_MAP, DEFAULT_PRESET, origin=ORIGIN)

@@ -106,6 +106,13 @@ KEY_MAP = KeyMap(rules=_rules())  # type: ignore[arg-type]
 #: The preset describing the official DTU configuration.
 DEFAULT_PRESET = "geomvsnet"
 
+#: Where converted weights come from, for the model card.
+ORIGIN = {
+    "project": "GeoMVSNet",
+    "repository": "https://github.com/doubleZ0108/GeoMVSNet",
+    "written_by": "train.py (official training container)",
+}
+
 
 def convert_official(checkpoint: Any) -> ConvertedCheckpoint:
     """Maps an official GeoMVSNet checkpoint onto the ``geomvsnet`` preset."""
@@ -126,4 +133,6 @@ def convert_official(checkpoint: Any) -> ConvertedCheckpoint:
         f"model.regularizer.base_channels={base}",
         f"model.regularizer.prior={json.dumps(prior)}",
     ]
-    return converted_checkpoint(checkpoint, state, KEY_MAP, DEFAULT_PRESET, overrides)
+    return converted_checkpoint(
+        checkpoint, state, KEY_MAP, DEFAULT_PRESET, overrides, origin=ORIGIN
+    )

@@ -46,6 +46,13 @@ KEY_MAP = KeyMap(
 #: The preset describing the official DTU configuration.
 DEFAULT_PRESET = "mvster"
 
+#: Where converted weights come from, for the model card.
+ORIGIN = {
+    "project": "MVSTER",
+    "repository": "https://github.com/JeffWang987/MVSTER",
+    "written_by": "train_mvs4.py (official training container)",
+}
+
 
 def convert_official(checkpoint: Any) -> ConvertedCheckpoint:
     """Maps an official MVSTER checkpoint onto the ``mvster`` preset."""
@@ -66,4 +73,6 @@ def convert_official(checkpoint: Any) -> ConvertedCheckpoint:
         f"model.aggregator.groups={[shape[1] for shape in reg_in]}",
         f"model.regularizer.base_channels={[shape[0] for shape in reg_in]}",
     ]
-    return converted_checkpoint(checkpoint, state, KEY_MAP, DEFAULT_PRESET, overrides)
+    return converted_checkpoint(
+        checkpoint, state, KEY_MAP, DEFAULT_PRESET, overrides, origin=ORIGIN
+    )

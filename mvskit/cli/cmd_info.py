@@ -1,0 +1,125 @@
+"""``mvskit info CHECKPOINT``: the model card of a checkpoint."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from mvskit.cli.common import add_command, print_json
+
+
+def _text(value: Any) -> str:
+    if isinstance(value, dict):
+        return ", ".join(f"{k} {_text(v)}" for k, v in value.items())
+    if isinstance(value, list | tuple):
+        return ", ".join(_text(v) for v in value)
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+def card_lines(card: dict[str, Any], *, path: str, fmt: str, size: int) -> list[tuple[str, str]]:
+    """``(label, text)`` rows of a card, in the order ``mvskit info`` prints them."""
+    rows: list[tuple[str, str]] = [("file", f"{path} ({fmt}, {size / 2**20:.1f} MiB)")]
+    net = card.get("network") or {}
+    parts = [f"{net.get('num_stages')} stages"]
+    parts += [f"{slot} {name}" for slot, name in (net.get("components") or {}).items()]
+    if net.get("head"):
+        parts.append(f"head {net['head']}")
+    rows.append(("network", f"{net.get('name') or '(unnamed)'}: " + ", ".join(parts)))
+    if net.get("description"):
+        rows.append(("", str(net["description"])))
+    origin = dict(card.get("origin") or {})
+    kind = origin.pop("kind", "unknown")
+    inferred = origin.pop("inferred", False)
+    label = {"trained": "trained", "converted": "converted", "saved": "saved"}.get(kind, kind)
+    rows.append(
+        ("origin", label + (" (inferred: the file predates model cards)" if inferred else ""))
+    )
+    for key, value in origin.items():
+        rows.append((f"  {key}", _text(value)))
+    training = dict(card.get("training") or {})
+    data = training.pop("data", None)
+    if data:
+        rows.append(("data", _text(data)))
+    if training:
+        rows.append(("training", _text({k: v for k, v in training.items() if v is not None})))
+    validation = card.get("validation") or {}
+    rows.append(("validation", _text(validation) if validation else "none recorded"))
+    if card.get("command"):
+        rows.append(("command", str(card["command"])))
+    versions = dict(card.get("versions") or {})
+    plugins = versions.pop("plugins", {}) or {}
+    text = ", ".join(f"{k} {v}" for k, v in versions.items())
+    if plugins:
+        text += "; plugins " + ", ".join(f"{k} {v}" for k, v in plugins.items())
+    rows.append(("versions", text))
+    weights = card.get("weights") or {}
+    if weights:
+        rows.append(
+            (
+                "weights",
+                f"{weights.get('tensors')} tensors, {weights.get('elements', 0):,} "
+                f"values ({', '.join(weights.get('dtypes', []))})",
+            )
+        )
+        rows.append(("sha256", str(weights.get("sha256"))))
+    if card.get("created"):
+        rows.append(("created", str(card["created"])))
+    return rows
+
+
+def info(args: argparse.Namespace) -> int:
+    # lazy: a command imports its job's packages only when it runs (fast --help)
+    from mvskit.network.checkpoint import (
+        CheckpointError,
+        file_format,
+        load_checkpoint,
+        verify_card,
+    )
+
+    path = Path(args.checkpoint)
+    data = load_checkpoint(path)
+    card, fmt, config = data["card"], file_format(path), data["config"]
+    ok = None if args.no_verify else verify_card(data)
+    if args.config:
+        # lazy: a command imports its job's packages only when it runs (fast --help)
+        import yaml
+
+        print(yaml.safe_dump(config, sort_keys=False), end="")
+        return 0
+    if args.json:
+        print_json(card)
+    else:
+        rows = card_lines(card, path=str(path), fmt=fmt, size=path.stat().st_size)
+        width = max(len(label) for label, _ in rows)
+        for label, text in rows:
+            print(f"{label.ljust(width)}  {text}".rstrip())
+    if ok is False:
+        raise CheckpointError(
+            f"{path}: the weights do not have the SHA-256 of the card: the file was "
+            f"changed after it was written"
+        )
+    if ok and not args.json:
+        print(f"{'':{width}}  (the weights match this digest)")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = add_command(
+        sub,
+        "info",
+        info,
+        "print the model card of a checkpoint: origin, training data and command, "
+        "validation metrics, versions, weights digest",
+        description="Print the model card stored in an mvskit checkpoint (safetensors or "
+        "torch format) and check the weights against the card's SHA-256 (a checkpoint error "
+        "when they differ).",
+    )
+    p.add_argument("checkpoint", metavar="CHECKPOINT", help="mvskit checkpoint")
+    p.add_argument("--json", action="store_true", help="print the card as JSON")
+    p.add_argument("--config", action="store_true", help="print the resolved config (YAML)")
+    p.add_argument(
+        "--no-verify", action="store_true", help="do not hash the weights to check the card"
+    )

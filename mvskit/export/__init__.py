@@ -1,0 +1,1 @@
+"""Exporting assembled networks for runtimes outside this package (ONNX)."""
