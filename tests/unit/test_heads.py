@@ -1,26 +1,34 @@
-"""Known answers of the depth heads: one-hot, two-peak and skewed distributions."""
+"""Known answers of the depth heads: one-hot, two-peak and skewed distributions.
+
+Each sample has two distributions, laid out on a 2 x 2 map as ``[[p0, p1], [p1, p0]]`` so
+that rows, columns and the hypothesis axis all have different meanings and sizes.
+"""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
-from mvskit.geometry import soft_argmax, winner_take_all
+from mvskit.geometry import soft_argmax, upsample_confidence, winner_take_all
 from mvskit.testing.batches import assert_samples_independent
 
-# two samples, D = 4, 1 x 2 pixels; sample 1 has its own hypotheses
-HYP = torch.tensor(
-    [
-        [[[800.0, 800.0]], [[600.0, 600.0]], [[500.0, 500.0]], [[400.0, 400.0]]],
-        [[[100.0, 100.0]], [[200.0, 200.0]], [[300.0, 300.0]], [[700.0, 700.0]]],
-    ],
-    dtype=torch.float64,
-)
+# the two pixels p0, p1 of a sample on a 2 x 2 map: [[p0, p1], [p1, p0]]
+LAYOUT = torch.tensor([[0, 1], [1, 0]])
+# two samples, D = 4; sample 1 has its own hypotheses
+PLANES = torch.tensor([[800.0, 600.0, 500.0, 400.0], [100.0, 200.0, 300.0, 700.0]])
+HYP = PLANES.to(torch.float64)[:, :, None, None].expand(2, 4, 2, 2).contiguous()
 
 
 def _prob(columns: list[list[list[float]]]) -> torch.Tensor:
-    """``columns[b][x]`` is the distribution over D at pixel x of sample b."""
-    return torch.tensor(columns, dtype=torch.float64).permute(0, 2, 1).unsqueeze(2)
+    """``columns[b][p]`` is the distribution over D at pixel p of sample b."""
+    per_pixel = torch.tensor(columns, dtype=torch.float64)  # (B, 2, D)
+    return per_pixel[:, LAYOUT].permute(0, 3, 1, 2).contiguous()  # (B, D, 2, 2)
+
+
+def _map(values: list[list[float]]) -> torch.Tensor:
+    """``values[b][p]`` laid out as the pixels :math:`(B, 2, 2)`."""
+    return torch.tensor(values, dtype=torch.float64)[:, LAYOUT]
 
 
 ONE_HOT = _prob([[[0, 0, 1, 0], [1, 0, 0, 0]], [[0, 0, 0, 1], [0, 1, 0, 0]]])
@@ -42,8 +50,8 @@ SKEWED = _prob(
 )
 def test_winner_take_all(prob, depth, confidence) -> None:
     d, c = assert_samples_independent(winner_take_all, [prob, HYP])
-    torch.testing.assert_close(d, torch.tensor(depth, dtype=torch.float64).unsqueeze(1))
-    torch.testing.assert_close(c, torch.tensor(confidence, dtype=torch.float64).unsqueeze(1))
+    torch.testing.assert_close(d, _map(depth))
+    torch.testing.assert_close(c, _map(confidence))
 
 
 @pytest.mark.parametrize(
@@ -61,8 +69,8 @@ def test_winner_take_all(prob, depth, confidence) -> None:
 )
 def test_soft_argmax(prob, depth, confidence) -> None:
     d, c = assert_samples_independent(soft_argmax, [prob, HYP])
-    torch.testing.assert_close(d, torch.tensor(depth, dtype=torch.float64).unsqueeze(1))
-    torch.testing.assert_close(c, torch.tensor(confidence, dtype=torch.float64).unsqueeze(1))
+    torch.testing.assert_close(d, _map(depth))
+    torch.testing.assert_close(c, _map(confidence))
 
 
 def test_soft_argmax_is_differentiable_with_the_hypotheses_as_gradient() -> None:
@@ -71,3 +79,22 @@ def test_soft_argmax_is_differentiable_with_the_hypotheses_as_gradient() -> None
     depth.sum().backward()
     assert prob.grad is not None
     torch.testing.assert_close(prob.grad, HYP)
+
+
+def test_confidence_upsampling_is_exact_on_affine_maps() -> None:
+    """``align_corners=True`` bilinear resampling reproduces an affine map exactly: new
+    pixel ``(x, y)`` of an ``H x W`` map reads old ``(x (w-1)/(W-1), y (h-1)/(H-1))``."""
+    h, w, H, W = 3, 4, 5, 9
+    coef = [(0.2, 0.05, 0.1), (0.7, -0.03, 0.02)]  # per sample: c0 + cx x + cy y
+    y, x = np.meshgrid(np.arange(h, dtype=float), np.arange(w, dtype=float), indexing="ij")
+    small = torch.from_numpy(np.stack([c0 + cx * x + cy * y for c0, cx, cy in coef]))
+    Y, X = np.meshgrid(np.arange(H, dtype=float), np.arange(W, dtype=float), indexing="ij")
+    X, Y = X * (w - 1) / (W - 1), Y * (h - 1) / (H - 1)
+    want = np.stack([c0 + cx * X + cy * Y for c0, cx, cy in coef])
+    got = assert_samples_independent(lambda c: upsample_confidence(c, (H, W)), [small])
+    np.testing.assert_allclose(got.numpy(), want, rtol=1e-12, atol=1e-12)
+
+
+def test_confidence_at_its_own_size_is_returned_unchanged() -> None:
+    conf = torch.rand(2, 3, 4, dtype=torch.float64)
+    assert upsample_confidence(conf, (3, 4)) is conf
