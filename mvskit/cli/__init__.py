@@ -1,7 +1,9 @@
 """The ``mvskit`` command line.
 
 Every module ``mvskit/cli/cmd_<name>.py`` defines ``register(subparsers)``, which adds its
-sub-command; :func:`main` discovers them, so a new command is one new file.
+sub-command; :func:`main` discovers them, so a new command is one new file. Every failure
+goes through one error path (:mod:`mvskit.cli.errors`): one message and a documented exit
+code (``docs/errors.md``), a traceback only for a bug (or with ``MVSKIT_DEBUG=1``).
 """
 
 from __future__ import annotations
@@ -12,7 +14,8 @@ import pkgutil
 import sys
 from collections.abc import Sequence
 
-from mvskit.cli.common import CLIError, run_command
+from mvskit.cli.common import run_command
+from mvskit.cli.errors import CLIError, ExitCode, report
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -35,13 +38,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _command(argv: Sequence[str] | None) -> str:
+    words = list(sys.argv[1:] if argv is None else argv)
+    return next((w for w in words if not w.startswith("-")), "")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Parses ``argv`` and runs the command; returns the exit code (:class:`ExitCode`)."""
+    try:
+        parser = build_parser()
+        # argument types check what they can before any work (an output folder that
+        # cannot be written is refused here)
+        args = parser.parse_args(argv)
+    except SystemExit:
+        raise
+    except (Exception, KeyboardInterrupt) as exc:
+        return report(_command(argv), exc)
     return run_command(args)
 
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())
 
-__all__ = ["CLIError", "build_parser", "main"]
+__all__ = ["CLIError", "ExitCode", "build_parser", "main"]

@@ -6,9 +6,11 @@ import argparse
 import json
 from dataclasses import asdict
 
-from mvskit.cli.common import CLIError, add_command, add_overrides, size_type
+from mvskit.cli.common import CLIError, add_command, add_overrides, output_file, size_type
+from mvskit.io.output import atomic_write_text
+from mvskit.kernel.config import load_config
+from mvskit.network.checkpoint import load_checkpoint
 from mvskit.profiling.forward import format_results, run_isolated
-from mvskit.utils.atomic import atomic_write_text
 
 
 def _is_checkpoint(config: str) -> bool:
@@ -32,6 +34,13 @@ def bench(args: argparse.Namespace) -> int:
             f"--set applies to configs, not to the checkpoint(s) {', '.join(checkpoints)}, "
             f"which are measured as stored"
         )
+    # each measurement runs in its own process; a bad checkpoint or config is refused here,
+    # with its one-line message, not as a worker's traceback
+    for config in args.configs:
+        if _is_checkpoint(config):
+            load_checkpoint(config)
+        else:
+            load_config(config, args.overrides)
     results = []
     for config in args.configs:
         for threads in args.threads:
@@ -83,5 +92,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--warmup", type=int, default=1)
     p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--json", help="also write the results to this JSON file")
+    p.add_argument(
+        "--json", type=output_file("--json"), help="also write the results to this JSON file"
+    )
     add_overrides(p)

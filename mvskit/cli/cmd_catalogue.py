@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from mvskit.cli.common import CLIError, add_command
+from mvskit.io.output import check_writable
 from mvskit.kernel.registry.catalogue import catalogue_text, write_catalogue
 
 
@@ -24,6 +25,7 @@ def catalogue(args: argparse.Namespace) -> int:
             return 1
         print(f"{path} is up to date")
         return 0
+    check_writable(path, folder=False, flag="PATH")
     write_catalogue(path)
     print(f"wrote {path}")
     return 0

@@ -4,27 +4,24 @@ from __future__ import annotations
 
 import argparse
 
-from mvskit.cli.common import CLIError, add_command, print_table
+from mvskit.cli.common import add_command, add_overwrite, output_folder, print_table
 
 
 def colmap2mvs(args: argparse.Namespace) -> int:
     # lazy: a command imports its job's packages only when it runs (fast --help)
     from mvskit.colmap.convert import colmap_to_mvs
 
-    try:
-        views = colmap_to_mvs(
-            args.colmap_dir,
-            args.out,
-            images=args.images,
-            undistort=args.undistort,
-            percentiles=(args.low, args.high),
-            margin=args.margin,
-            num_depth=args.num_depth,
-            max_sources=args.max_sources,
-            overwrite=args.overwrite,
-        )
-    except FileExistsError as exc:
-        raise CLIError(f"{exc} (pass --overwrite to replace it)") from None
+    views = colmap_to_mvs(
+        args.colmap_dir,
+        args.out,
+        images=args.images,
+        undistort=args.undistort,
+        percentiles=(args.low, args.high),
+        margin=args.margin,
+        num_depth=args.num_depth,
+        max_sources=args.max_sources,
+        overwrite=args.overwrite,
+    )
     print_table(
         [
             (
@@ -61,7 +58,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="COLMAP_DIR",
         help="model folder, or a folder with sparse/ (or sparse/0/) and images/",
     )
-    p.add_argument("out", metavar="OUT", help="output scan folder (must not exist)")
+    p.add_argument(
+        "out", metavar="OUT", type=output_folder("OUT"), help="output scan folder (must not exist)"
+    )
     p.add_argument("--images", help="image folder (default: COLMAP_DIR/images)")
     p.add_argument(
         "--undistort",
@@ -98,4 +97,4 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=10,
         help="source views listed per view in pair.txt (default 10)",
     )
-    p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
+    add_overwrite(p, "OUT, if an earlier `mvskit colmap2mvs` wrote it and it holds nothing else")

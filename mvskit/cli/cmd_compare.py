@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from mvskit.cli.common import CLIError, add_command
+from mvskit.cli.common import CLIError, add_command, output_folder
 
 
 def compare(args: argparse.Namespace) -> int:
@@ -85,7 +85,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--data",
         help="a `mvskit synth` folder (train on its lists/train.txt scans, test on lists/val.txt)",
     )
-    p.add_argument("--out", help="output folder (re-running continues it)")
+    p.add_argument(
+        "--out", type=output_folder("--out"), help="output folder (re-running continues it)"
+    )
     p.add_argument("--views", type=int, help="views per sample (default: the dataset's)")
     p.add_argument("--seeds", type=int, nargs="+", help="replace the spec's seeds")
     p.add_argument(

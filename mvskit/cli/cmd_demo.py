@@ -12,7 +12,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from mvskit.cli.common import CLIError, add_command, size_type
+from mvskit.cli.common import CLIError, add_command, output_folder, size_type
 
 #: The recipe of a 15-minute run on two CPU cores (docs/compare.md gives its measured
 #: wall time and noise level).
@@ -113,7 +113,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "the main job: a module-swap comparison over seeds on synthetic phenomena",
         (__doc__ or "").replace("``", "'"),
     )
-    p.add_argument("--out", default="demo_out", help="output folder (default demo_out/)")
+    p.add_argument(
+        "--out",
+        default="demo_out",
+        type=output_folder("--out"),
+        help="output folder (default demo_out/)",
+    )
     p.add_argument(
         "--spec",
         default=None,

@@ -7,16 +7,18 @@ import json
 from pathlib import Path
 from typing import Any
 
-from mvskit.cli.common import CLIError, add_command, print_table
+from mvskit.cli.common import CLIError, add_command, output_file, print_table
+
+
+def add_json(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", type=output_file("--json"), help="write the results as JSON")
 
 
 def _write_json(path: str | None, data: Any) -> None:
     if path:
         # lazy: a command imports its job's packages only when it runs (fast --help)
         from mvskit.evaluation.files import jsonable
-
-        # lazy: a command imports its job's packages only when it runs (fast --help)
-        from mvskit.utils.atomic import atomic_write_text
+        from mvskit.io.output import atomic_write_text
 
         atomic_write_text(path, json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n")
         print(f"wrote {path}")
@@ -232,7 +234,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "default: --gt's folder or the one above it, when it has such masks",
     )
     d.add_argument("--no-regions", action="store_true", help="no per-phenomenon breakdown")
-    d.add_argument("--json", help="write the results as JSON")
+    add_json(d)
 
     t = kinds.add_parser(
         "dtu",
@@ -252,7 +254,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--patch", type=float, default=60.0, help="inbound box margin (mm)")
     t.add_argument("--seed", type=int, default=0, help="seed of the thinning order")
     t.add_argument("--vis", help="write coloured distance clouds vis_<scan>_{d2s,s2d}.ply here")
-    t.add_argument("--json", help="write the results as JSON")
+    add_json(t)
 
     n = kinds.add_parser(
         "tnt",
@@ -267,4 +269,4 @@ def register(sub: argparse._SubParsersAction) -> None:
     n.add_argument("--transform", help="4x4 reconstruction-to-ground-truth transform (txt/json)")
     n.add_argument("--threshold", type=float, help="tau (default: the scene's)")
     n.add_argument("--no-refine", action="store_true", help="skip the ICP refinement")
-    n.add_argument("--json", help="write the results as JSON")
+    add_json(n)

@@ -7,7 +7,18 @@ import json
 import os
 from pathlib import Path
 
-from mvskit.cli.common import CLIError, add_command, add_overrides, print_table
+from mvskit.cli.common import (
+    CLIError,
+    add_command,
+    add_overrides,
+    add_overwrite,
+    output_file,
+    output_path,
+    prepare_output,
+    print_table,
+    require_folder,
+    warn_empty,
+)
 
 DEFAULT_FUSER = "mvskit.dynamic_dtu"
 
@@ -31,12 +42,9 @@ def fuse(args: argparse.Namespace) -> int:
     from mvskit.fusion.build import build_fuser
     from mvskit.fusion.run import fuse_to_ply
     from mvskit.fusion.scene import MVSNetScene
-    from mvskit.utils.atomic import atomic_write_text
+    from mvskit.io.output import OutputFolder, atomic_write_text, scratch
 
-    scenes = [Path(s) for s in args.scene]
-    for s in scenes:
-        if not s.is_dir():
-            raise CLIError(f"{s}: not a scene folder")
+    scenes = [require_folder(s, "SCENE") for s in args.scene]
     out = Path(args.out)
     if len(scenes) > 1 and out.suffix.lower() == ".ply" and not out.is_dir():
         raise CLIError(
@@ -68,18 +76,28 @@ def fuse(args: argparse.Namespace) -> int:
             seen[scene.name] = scene_dir
     # and a fuser whose settings depend on the scene (scene: auto) knows each one
     fusers = [fuser.for_scene(scene.name) for scene in loaded]
+    # earlier results are replaced only with --overwrite, and only if mvskit wrote them
+    if to_folder:
+        names = [f"{scene.name}.ply" for scene in loaded]
+        marker = OutputFolder(out, "fuse")
+        marker.prepare(names, overwrite=args.overwrite)
+        marker.record(names)
+    else:
+        prepare_output(args.out, overwrite=args.overwrite, flag="--out", command="fuse")
     reports = []
-    for scene_dir, scene, scene_fuser in zip(scenes, loaded, fusers):
-        target = out / f"{scene.name}.ply" if to_folder else out
-        masks = scene_dir / "mask" if args.masks else None
-        report = fuse_to_ply(
-            scene_fuser, scene, target, progress=not args.no_progress, masks_dir=masks
-        )
-        reports.append((scene.name, report))
-        print(
-            f"{scene.name}: {report.points} points from {report.views} views in "
-            f"{report.seconds:.1f} s -> {report.ply}"
-        )
+    with scratch(out if to_folder else out.parent):
+        for scene_dir, scene, scene_fuser in zip(scenes, loaded, fusers):
+            target = out / f"{scene.name}.ply" if to_folder else out
+            masks = scene_dir / "mask" if args.masks else None
+            report = fuse_to_ply(
+                scene_fuser, scene, target, progress=not args.no_progress, masks_dir=masks
+            )
+            reports.append((scene.name, report))
+            print(
+                f"{scene.name}: {report.points} points from {report.views} views in "
+                f"{report.seconds:.1f} s -> {report.ply}"
+            )
+            warn_empty(scene.name, report)
     rows = [
         (name, r.views, r.points, f"{r.seconds:.1f}", f"{r.seconds / max(r.views, 1):.2f}")
         for name, r in reports
@@ -110,7 +128,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "mvskit.pcd; see docs/fusion.md.",
     )
     p.add_argument("scene", nargs="+", metavar="SCENE", help="scene folder(s)")
-    p.add_argument("--out", required=True, help="output .ply (or a folder: <scene>.ply each)")
+    p.add_argument(
+        "--out",
+        required=True,
+        type=output_path("--out"),
+        help="output .ply (or a folder: <scene>.ply each)",
+    )
+    add_overwrite(p, "a .ply (or the <scene>.ply files of a folder)")
     p.add_argument("--fuser", help=f"registered fuser name (default {DEFAULT_FUSER})")
     p.add_argument("--config", help="YAML file with a fusion: section (or a fuser mapping)")
     add_overrides(p)
@@ -120,5 +144,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--masks", action="store_true", help="also write SCENE/mask/*_{photo,geo,final}.png"
     )
-    p.add_argument("--json", help="write a JSON report (per-view counts and mask fractions)")
+    p.add_argument(
+        "--json",
+        type=output_file("--json"),
+        help="write a JSON report (per-view counts and mask fractions)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

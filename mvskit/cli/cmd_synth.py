@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from mvskit.cli.common import CLIError, add_command, size_type
+from mvskit.cli.common import CLIError, add_command, add_overwrite, output_folder, size_type
 
 parse_size = size_type(8)
 
@@ -26,29 +26,23 @@ def synth(args: argparse.Namespace) -> int:
     from mvskit.synth import generate
     from mvskit.synth.phenomena import PhenomenaSettings, parse_phenomena
 
-    try:
-        phenomena = parse_phenomena(args.phenomena)
-        settings = PhenomenaSettings.from_mapping(_settings(args.phenomena_settings))
-    except ValueError as exc:
-        raise CLIError(str(exc)) from None
+    phenomena = parse_phenomena(args.phenomena)
+    settings = PhenomenaSettings.from_mapping(_settings(args.phenomena_settings))
     if args.phenomena_settings and not phenomena:
         raise CLIError("--phenomena-settings needs --phenomena")
-    try:
-        result = generate(
-            args.out,
-            scenes=args.scenes,
-            views=args.views,
-            size=args.size,
-            seed=args.seed,
-            lights=args.lights,
-            image_format=args.image_format,
-            phenomena=phenomena,
-            phenomena_settings=settings,
-            overwrite=args.overwrite,
-            progress=not args.quiet,
-        )
-    except FileExistsError as exc:
-        raise CLIError(f"{exc} (pass --overwrite to replace it)") from None
+    result = generate(
+        args.out,
+        scenes=args.scenes,
+        views=args.views,
+        size=args.size,
+        seed=args.seed,
+        lights=args.lights,
+        image_format=args.image_format,
+        phenomena=phenomena,
+        phenomena_settings=settings,
+        overwrite=args.overwrite,
+        progress=not args.quiet,
+    )
     H, W = args.size
     print(f"wrote {len(result.scans)} scans x {args.views} views of {H}x{W} to {result.root}")
     print(f"  MVSNet test layout:  {result.mvs}   (dataset kind 'mvsnet')")
@@ -67,7 +61,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         synth,
         "render synthetic multi-view scenes with exact depth (MVSNet and DTU layouts)",
     )
-    p.add_argument("out", metavar="OUT", help="output folder (must not exist)")
+    p.add_argument(
+        "out", metavar="OUT", type=output_folder("OUT"), help="output folder (must not exist)"
+    )
     p.add_argument("--scenes", type=int, default=2, help="number of scenes (default 2)")
     p.add_argument("--views", type=int, default=5, help="views per scene (default 5)")
     p.add_argument(
@@ -100,5 +96,5 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="their strengths, e.g. thin_rods=8,specular_strength=0.5 (fields of "
         "mvskit.synth.phenomena.PhenomenaSettings; see docs/synthetic.md)",
     )
-    p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
+    add_overwrite(p, "OUT, if an earlier `mvskit synth` wrote it and it holds nothing else")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

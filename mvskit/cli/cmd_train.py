@@ -7,9 +7,8 @@ parallel; ``train.batch_size`` stays the global batch).
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-from mvskit.cli.common import CLIError, add_command, add_overrides
+from mvskit.cli.common import CLIError, add_command, add_overrides, output_folder, require_folder
 
 
 def _datasets(config, args: argparse.Namespace):
@@ -31,11 +30,11 @@ def _datasets(config, args: argparse.Namespace):
 def train(args: argparse.Namespace) -> int:
     # lazy: a command imports its job's packages only when it runs (fast --help)
     from mvskit.data import collate
+    from mvskit.data.check import require_clean
     from mvskit.kernel.config import load_config
     from mvskit.training.run import train as run_training
 
-    if not Path(args.data).is_dir():
-        raise CLIError(f"--data {args.data}: not a folder")
+    require_folder(args.data, "--data")
     overrides = list(args.overrides)
     if args.deterministic:
         overrides.append("train.deterministic=true")
@@ -47,8 +46,11 @@ def train(args: argparse.Namespace) -> int:
         )
     train_set, val_set = _datasets(config, args)
     print(f"training set: {train_set!r}")
+    # every camera, depth range, pair and image size, before the run folder is written
+    require_clean(train_set, "training set")
     if val_set is not None:
         print(f"validation set: {val_set!r}")
+        require_clean(val_set, "validation set")
     result = run_training(
         config,
         train_set,
@@ -59,9 +61,6 @@ def train(args: argparse.Namespace) -> int:
         device=args.device,
         progress=not args.no_progress,
     )
-    if result.validation:
-        summary = ", ".join(f"{k} {v:.4g}" for k, v in result.validation.items())
-        print(f"final validation: {summary}")
     print(f"done: {result.step} steps, checkpoint {result.checkpoint}")
     return 0
 
@@ -79,7 +78,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("config", metavar="CONFIG", help="preset name or YAML file")
     p.add_argument("--data", required=True, metavar="DIR", help="training dataset folder")
-    p.add_argument("--out", required=True, metavar="RUN", help="run folder")
+    p.add_argument(
+        "--out", required=True, metavar="RUN", type=output_folder("--out"), help="run folder"
+    )
     p.add_argument(
         "--val-data", metavar="DIR", help="validation dataset folder (default: data.val)"
     )

@@ -1,4 +1,4 @@
-"""Helpers shared by the sub-commands."""
+"""Helpers shared by the sub-commands: the error path, argument groups, output checks."""
 
 from __future__ import annotations
 
@@ -6,47 +6,114 @@ import argparse
 import contextlib
 import json
 import os
+import signal
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
 from typing import Any
 
 import yaml
 
-from mvskit.kernel.config import ConfigError
-from mvskit.kernel.registry import RegistryError
-from mvskit.network.checkpoint import CheckpointError
-
-
-class CLIError(Exception):
-    """A user-facing error: printed without a traceback, exit status 2."""
-
-
-#: Exceptions whose message is the whole story for a user.
-USER_ERRORS: tuple[type[BaseException], ...] = (
-    CLIError,
-    ConfigError,
-    CheckpointError,
-    RegistryError,
-    FileNotFoundError,
-    NotADirectoryError,
-    ValueError,
-)
+from mvskit.cli.errors import CLIError, ExitCode, Terminated, report
+from mvskit.io.output import OutputFolder, check_writable, prepare_output_file
 
 
 def run_command(args: argparse.Namespace) -> int:
+    """Runs ``args.handler`` and turns every failure into one message and an exit code
+    (:mod:`mvskit.cli.errors`)."""
     handler: Callable[[argparse.Namespace], int | None] = args.handler
     try:
-        return int(handler(args) or 0)
-    except USER_ERRORS as exc:
-        print(f"mvskit {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        with signals():
+            return int(handler(args) or 0)
     except BrokenPipeError:
         # the reader went away (``mvskit components --json | head``): stop quietly, and keep
         # the interpreter from reporting the same error again when it flushes stdout at exit
         with contextlib.suppress(OSError, ValueError):
             devnull = os.open(os.devnull, os.O_WRONLY)
             os.dup2(devnull, sys.stdout.fileno())
-        return 141
+        return int(ExitCode.BROKEN_PIPE)
+    except Terminated:
+        print(f"mvskit {args.command}: terminated", file=sys.stderr)
+        return int(ExitCode.TERMINATED)
+    except Exception as exc:
+        return report(args.command, exc)
+    except KeyboardInterrupt as exc:
+        return report(args.command, exc)
+
+
+@contextlib.contextmanager
+def signals() -> Iterator[None]:
+    """SIGTERM raises :class:`Terminated` in the main thread while the block runs, so that
+    cleanup runs as for Ctrl-C (a killed ``mvskit`` removes its temporary files)."""
+
+    def terminate(signum: int, frame: object) -> None:
+        raise Terminated()
+
+    try:
+        previous = signal.signal(signal.SIGTERM, terminate)
+    except ValueError:  # not the main thread: leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def output_folder(flag: str) -> Callable[[str], str]:
+    """An argparse ``type`` for an output folder: refuses, before any work, a path that
+    cannot be written (:func:`~mvskit.io.output.check_writable`, exit 5)."""
+
+    def check(text: str) -> str:
+        check_writable(text, folder=True, flag=flag)
+        return text
+
+    return check
+
+
+def output_file(flag: str) -> Callable[[str], str]:
+    """An argparse ``type`` for an output file (see :func:`output_folder`)."""
+
+    def check(text: str) -> str:
+        check_writable(text, folder=False, flag=flag)
+        return text
+
+    return check
+
+
+def output_path(flag: str) -> Callable[[str], str]:
+    """An argparse ``type`` for an output that is a file or a folder (an existing folder,
+    or a path ending in ``/``, is a folder)."""
+
+    def check(text: str) -> str:
+        folder = os.path.isdir(text) or text.endswith(("/", os.sep))
+        check_writable(text, folder=folder, flag=flag)
+        return text
+
+    return check
+
+
+def warn_empty(name: str, report: Any) -> None:
+    """Prints why a fusion kept no points (``report.empty``), when it kept none."""
+    if getattr(report, "empty", None):
+        print(f"warning: {name}: {report.empty}", file=sys.stderr)
+
+
+def add_overwrite(parser: argparse.ArgumentParser, what: str = "earlier results") -> None:
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help=f"replace {what} that mvskit wrote there (nothing else is ever deleted)",
+    )
+
+
+def require_folder(path: str, flag: str) -> Path:
+    """``path`` as a folder that exists, else a data error naming ``flag``."""
+    folder = Path(path)
+    if not folder.is_dir():
+        what = "is a file, not a folder" if folder.exists() else "no such folder"
+        raise CLIError(f"{flag} {path}: {what}", ExitCode.DATA)
+    return folder
 
 
 def add_command(
@@ -111,7 +178,15 @@ def add_checkpoint_run_arguments(p: argparse.ArgumentParser) -> None:
     what every command that runs a checkpoint over a dataset folder reads."""
     p.add_argument("checkpoint", metavar="CHECKPOINT", help="mvskit checkpoint")
     add_dataset_arguments(p)
-    p.add_argument("--out", required=True, metavar="OUT", help="output folder")
+    p.add_argument(
+        "--out", required=True, metavar="OUT", type=output_folder("--out"), help="output folder"
+    )
+    add_overwrite(p, "the results of an earlier run in OUT")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the scans an earlier run into OUT finished and do the rest",
+    )
 
 
 def dataset_options(args: argparse.Namespace) -> dict[str, Any]:
@@ -170,3 +245,51 @@ def size_type(minimum: int = 1) -> Callable[[str], tuple[int, int]]:
         return h, w
 
     return parse
+
+
+def prepare_run_output(args: argparse.Namespace, dataset: Any, command: str) -> Any:
+    """Checks ``--out`` before ``mvskit COMMAND`` writes a scan folder per scan of
+    ``dataset`` into it, and returns the dataset to run.
+
+    Earlier results of mvskit in OUT are refused unless ``--overwrite`` (which removes
+    them, and nothing else) or ``--resume`` (which keeps the scans an earlier run finished
+    and drops them from the returned dataset); a scan folder that mvskit did not write is
+    refused always. The marker that lists what mvskit writes is written before any work.
+    """
+    if args.overwrite and args.resume:
+        raise CLIError("give either --overwrite or --resume, not both")
+    folder = OutputFolder(args.out, command)
+    scans = [str(s) for s in getattr(dataset, "scans", [])]
+    produces = [*scans, *RUN_OUTPUTS.get(command, ())]
+    finished = folder.prepare(
+        produces, overwrite=args.overwrite, resume=args.resume, resumable=True
+    )
+    done = [s for s in scans if s in finished]
+    if done:
+        print(f"--resume: keeping {len(done)} finished scan(s) of {args.out}: {', '.join(done)}")
+        dataset = dataset.without_scans(done)
+    folder.record(produces)
+    return dataset
+
+
+#: What a command writes into OUT besides one folder per scan.
+RUN_OUTPUTS: dict[str, tuple[str, ...]] = {
+    "infer": (),
+    "reconstruct": ("plys", "vis", "reconstruct.json"),
+}
+
+
+def prepare_output(path: str, *, overwrite: bool, flag: str, command: str) -> None:
+    """Checks an output file before work: writable, and an earlier result there only with
+    ``--overwrite`` (and then only a PLY file mvskit wrote: :func:`written_by_mvskit`)."""
+    # lazy: a command imports its job's packages only when it runs (fast --help)
+    from mvskit.io.ply import written_by_mvskit
+
+    target = Path(path)
+    prepare_output_file(target, overwrite=overwrite, flag=flag)
+    if target.exists() and target.suffix.lower() == ".ply" and not written_by_mvskit(target):
+        raise CLIError(
+            f"{flag} {target}: exists and was not written by mvskit; --overwrite replaces "
+            f"only mvskit's own results: choose another file",
+            ExitCode.OUTPUT,
+        )

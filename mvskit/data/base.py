@@ -11,6 +11,7 @@ official settings reproduce the official tensors.
 
 from __future__ import annotations
 
+import copy
 import os
 import re
 from collections.abc import Sequence
@@ -269,6 +270,15 @@ class MVSDataset(Dataset):
     # --- loading ----------------------------------------------------------------------
     def __len__(self) -> int:
         return len(self.entries)
+
+    def without_scans(self, scans: Sequence[str]) -> MVSDataset:
+        """A copy of this dataset without the samples of ``scans`` (e.g. the scans an
+        earlier, interrupted ``mvskit infer`` finished)."""
+        skip = set(scans)
+        subset = copy.copy(self)
+        subset.scans = [s for s in self.scans if s not in skip]
+        subset.entries = [e for e in self.entries if e.scan not in skip]
+        return subset
 
     def __repr__(self) -> str:
         return (

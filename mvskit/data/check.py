@@ -20,7 +20,7 @@ from mvskit.data.base import MVSDataset, ViewFiles
 from mvskit.data.depth import depth_hypotheses
 from mvskit.data.factory import build_dataset
 from mvskit.io.cam import Camera
-from mvskit.io.errors import DataError, MissingFileError, Problem
+from mvskit.io.errors import DataError, DatasetError, MissingFileError, Problem
 from mvskit.io.image import image_size
 from mvskit.io.pfm import pfm_size
 
@@ -72,8 +72,9 @@ def _agreement(
 
 
 class _Checker:
-    def __init__(self, dataset: MVSDataset) -> None:
+    def __init__(self, dataset: MVSDataset, fast: bool = False) -> None:
         self.ds = dataset
+        self.fast = fast
         self.problems: list[Problem] = list(dataset.problems)
         self.cams: dict[Any, Camera | None] = {}
         self.sizes: dict[Any, tuple[int, int] | None] = {}
@@ -238,7 +239,7 @@ class _Checker:
                             ),
                             "warning",
                         )
-        if ds.ground_truth is not False:
+        if ds.ground_truth is not False and not self.fast:
             for entry in first.values():
                 self.consistency(entry)
         if not ds.entries and not self.problems:
@@ -247,11 +248,32 @@ class _Checker:
 
 
 def check_dataset(
-    dataset: MVSDataset | str | os.PathLike[str], kind: str = "auto", **options: Any
+    dataset: MVSDataset | str | os.PathLike[str],
+    kind: str = "auto",
+    *,
+    fast: bool = False,
+    **options: Any,
 ) -> list[Problem]:
     """Every problem of a dataset, as :class:`~mvskit.io.Problem` records (empty when it is
     clean). Pass a built dataset, or a root with ``kind`` (``"auto"`` detects it) and the
-    options :func:`~mvskit.data.build_dataset` takes."""
+    options :func:`~mvskit.data.build_dataset` takes.
+
+    Args:
+        fast: skip the one check that reads whole depth maps (the reprojection agreement
+            of each scan's ground truth); cameras, depth ranges, pairs, image and map
+            sizes are all checked from headers.
+    """
     if not isinstance(dataset, MVSDataset):
         dataset = build_dataset(kind, dataset, strict=False, **options)
-    return _Checker(dataset).run()
+    return _Checker(dataset, fast=fast).run()
+
+
+def require_clean(dataset: object, what: str = "dataset") -> None:
+    """Raises :class:`~mvskit.io.errors.DatasetError` listing every error of the fast
+    :func:`check_dataset` (warnings are not errors); a dataset that is not an
+    :class:`MVSDataset` is not checked. ``mvskit train`` runs it before it writes a file."""
+    if not isinstance(dataset, MVSDataset):
+        return
+    problems = [p for p in check_dataset(dataset, fast=True) if p.severity == "error"]
+    if problems:
+        raise DatasetError(problems, f"the {what} {dataset.root}")

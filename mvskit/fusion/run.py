@@ -16,6 +16,7 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
+from mvskit.fusion.diagnosis import FusionStatistics, empty_cloud_hint
 from mvskit.fusion.voxel import VoxelGrid
 from mvskit.io import write_mask
 from mvskit.io.ply import PlyWriter
@@ -37,6 +38,9 @@ class FusionReport:
             ``full_masks``, so ``geo`` then counts pixels passing both).
         fuser: the fuser's config as a config file holds it (a Tanks and Temples
             ``scene`` stands for its preset values).
+        empty: when no point was kept, why (the confidence and consistency statistics
+            seen) and which settings to try (:func:`~mvskit.fusion.diagnosis.empty_cloud_hint`);
+            ``None`` otherwise.
     """
 
     ply: Path
@@ -45,6 +49,7 @@ class FusionReport:
     seconds: float
     per_view: list[dict[str, Any]] = field(default_factory=list)
     fuser: dict[str, Any] = field(default_factory=dict)
+    empty: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -54,6 +59,7 @@ class FusionReport:
             "seconds": round(self.seconds, 3),
             "fuser": self.fuser,
             "per_view": self.per_view,
+            **({"empty": self.empty} if self.empty else {}),
         }
 
 
@@ -84,6 +90,7 @@ def fuse_to_ply(
         fuser = fuser.for_scene(scene)
     grid = VoxelGrid(fuser.voxel_size) if fuser.voxel_size else None
     per_view: list[dict[str, Any]] = []
+    stats = FusionStatistics()
     writer = PlyWriter(out)
     try:
         order = fuser.references(views) if refs is None else list(refs)
@@ -101,7 +108,15 @@ def fuse_to_ply(
                     grid.add(pts)
                 else:
                     writer.add(pts.xyz, pts.rgb)
-                name = views[result.ref].name or f"{result.ref:08d}"
+                ref_view = views[result.ref]
+                stats.add(
+                    ref_view.depth,
+                    ref_view.confidence,
+                    result.photo_mask,
+                    result.geo_mask,
+                    result.final_mask,
+                )
+                name = ref_view.name or f"{result.ref:08d}"
                 if masks_dir is not None:
                     folder = Path(masks_dir)
                     for key, mask in (
@@ -133,4 +148,5 @@ def fuse_to_ply(
         seconds=time.perf_counter() - start,
         per_view=per_view,
         fuser=fuser.config.model_dump(mode="json"),
+        empty=empty_cloud_hint(stats, fuser) if writer.count == 0 else None,
     )

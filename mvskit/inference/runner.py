@@ -26,6 +26,7 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
+from mvskit.data.workers import unwrap_failures
 from mvskit.evaluation import DEFAULT_THRESHOLDS, DepthMetricsMeter
 from mvskit.geometry.camera import scale_intrinsics
 from mvskit.inference.writer import MVSNetWriter, ViewResult, image_for_output
@@ -186,32 +187,38 @@ def run_inference(
         torch.cuda.reset_peak_memory_stats(device)
     start = time.perf_counter()
     bar = tqdm(total=total, desc="infer", unit="view", disable=not progress, file=sys.stderr)
-    try:
-        for batch in batches:
-            batch = prepare_batch(batch, device)
-            output = network(batch)
-            for r in view_results(batch, output, confidence, counter=count):
-                writer.write(r)
-                used.setdefault(r.scan, []).append((r.view, r.sources))
-                if r.gt_depth is not None and r.gt_mask is not None:
-                    with_gt = True
-                    meter.update(
-                        torch.from_numpy(r.depth),
-                        torch.from_numpy(r.gt_depth),
-                        torch.from_numpy(r.gt_mask),
-                    )
-                count += 1
-            del output
-            if device.type == "cpu":
-                release_memory()
-            bar.set_postfix(views=count, rss=f"{peak_rss_bytes() / 2**30:.2f}GiB", refresh=False)
-            bar.update(batch.batch_size)
-    finally:
-        bar.close()
-    seconds = time.perf_counter() - start
-    for scan, entries in used.items():
-        known = (pairs or {}).get(scan)
-        writer.write_pairs(scan, list(known) if known else _unique(entries))
+    with writer.session():
+        try:
+            for batch in unwrap_failures(batches):
+                batch = prepare_batch(batch, device)
+                output = network(batch)
+                for r in view_results(batch, output, confidence, counter=count):
+                    if used and r.scan not in used:  # batches come scan by scan
+                        last = next(reversed(used))
+                        writer.finish_scan(last, _scan_pairs(pairs, last, used[last]))
+                    writer.write(r)
+                    used.setdefault(r.scan, []).append((r.view, r.sources))
+                    if r.gt_depth is not None and r.gt_mask is not None:
+                        with_gt = True
+                        meter.update(
+                            torch.from_numpy(r.depth),
+                            torch.from_numpy(r.gt_depth),
+                            torch.from_numpy(r.gt_mask),
+                        )
+                    count += 1
+                del output
+                if device.type == "cpu":
+                    release_memory()
+                bar.set_postfix(
+                    views=count, rss=f"{peak_rss_bytes() / 2**30:.2f}GiB", refresh=False
+                )
+                bar.update(batch.batch_size)
+        finally:
+            bar.close()
+        seconds = time.perf_counter() - start
+        if used:
+            last = next(reversed(used))
+            writer.finish_scan(last, _scan_pairs(pairs, last, used[last]))
     metrics = meter.compute() if with_gt else {}
     return InferenceReport(
         out=Path(out),
@@ -224,6 +231,13 @@ def run_inference(
         else None,
         metrics=metrics,
     )
+
+
+def _scan_pairs(
+    pairs: Mapping[str, list[ViewPair]] | None, scan: str, used: list[tuple[int, list[int]]]
+) -> list[ViewPair] | list[tuple[int, list[int]]]:
+    known = (pairs or {}).get(scan)
+    return list(known) if known else _unique(used)
 
 
 def _unique(entries: list[tuple[int, list[int]]]) -> list[tuple[int, list[int]]]:

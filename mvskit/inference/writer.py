@@ -11,12 +11,17 @@ Per scan, under ``OUT/<scan>/``::
     previews/%08d_confidence.png
     previews/%08d_sheet.png   contact sheet: image | depth | confidence [| ground truth | error]
 
-Every file is written atomically (temporary file, then rename). The camera's depth line is
-``near interval 192 far`` from the sample's depth range.
+Every file is written atomically: a temporary file in ``OUT/.mvskit-tmp/`` (removed on any
+exit Python sees, swept by the next run after a kill), then a rename. ``OUT/.mvskit-output.json``
+lists the scans mvskit wrote and those that are finished (their ``pair.txt`` is written
+when the last view of the scan is), which ``--overwrite`` and ``--resume`` go by. The
+camera's depth line is ``near interval 192 far`` from the sample's depth range.
 """
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,6 +36,7 @@ from mvskit.inference.previews import (
     to_uint8_image,
 )
 from mvskit.io import ViewPair, write_cam, write_image, write_pair, write_pfm
+from mvskit.io.output import OutputFolder, scratch
 
 NUM_DEPTH_PLANES = 192
 
@@ -68,14 +74,26 @@ class ViewResult:
 class MVSNetWriter:
     """Writes :class:`ViewResult` objects into the MVSNet output layout under ``root``."""
 
-    def __init__(self, root: Path, *, previews: bool = True) -> None:
+    def __init__(self, root: Path, *, previews: bool = True, command: str = "infer") -> None:
         self.root = Path(root)
         self.previews = previews
+        self.output = OutputFolder(self.root, command)
+        self._recorded: set[str] = set()
+
+    @contextlib.contextmanager
+    def session(self) -> Iterator[None]:
+        """While it is active, temporary files go to ``OUT/.mvskit-tmp/`` (see
+        :func:`~mvskit.io.output.scratch`)."""
+        with scratch(self.root):
+            yield
 
     def scan_dir(self, scan: str) -> Path:
         return self.root / scan
 
     def write(self, r: ViewResult) -> None:
+        if r.scan not in self._recorded:
+            self.output.record([r.scan])
+            self._recorded.add(r.scan)
         base = self.scan_dir(r.scan)
         name = f"{r.view:08d}"
         write_pfm(base / "depth_est" / f"{name}.pfm", r.depth.astype(np.float32))
@@ -116,6 +134,11 @@ class MVSNetWriter:
 
     def write_pairs(self, scan: str, pairs: list[ViewPair] | list[tuple[int, list[int]]]) -> None:
         write_pair(self.scan_dir(scan) / "pair.txt", pairs)
+
+    def finish_scan(self, scan: str, pairs: list[ViewPair] | list[tuple[int, list[int]]]) -> None:
+        """Writes the scan's ``pair.txt`` and records it as finished."""
+        self.write_pairs(scan, pairs)
+        self.output.record([], finished=[scan])
 
 
 def image_for_output(image_chw: np.ndarray, stride: int = 1) -> np.ndarray:

@@ -32,7 +32,7 @@ from mvskit.io.checks import (
     intrinsic_problem,
 )
 from mvskit.io.errors import DataError, MissingFileError
-from mvskit.utils.atomic import atomic_write_text
+from mvskit.io.output import atomic_write_text
 
 
 @dataclass(eq=False)

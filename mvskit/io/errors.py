@@ -90,3 +90,22 @@ def raise_problems(problems: Iterable[Problem], root: str | os.PathLike[str] | N
     found = list(problems)
     if any(p.severity == "error" for p in found):
         raise DatasetError(found, root)
+
+
+class OutputError(Exception):
+    """An output cannot be written as asked: its folder is not writable, it holds earlier
+    results and ``overwrite`` was not given, or it is not an mvskit output (which
+    ``overwrite`` never deletes). The message names the path and what to do.
+
+    Attributes:
+        path: the output path concerned.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], reason: str) -> None:
+        self.path = Path(path)
+        self.reason = reason
+        super().__init__(f"{path}: {reason}")
+
+
+class OutputExistsError(OutputError, FileExistsError):
+    """The output exists and replacing it was not asked for."""

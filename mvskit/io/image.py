@@ -14,7 +14,7 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from mvskit.io.errors import DataError, MissingFileError
-from mvskit.utils.atomic import atomic_path
+from mvskit.io.output import atomic_path
 
 #: File name suffixes recognised as images, in the order they are looked for.
 IMAGE_SUFFIXES = (".jpg", ".png", ".jpeg", ".JPG", ".PNG", ".JPEG", ".tif", ".tiff", ".bmp")
@@ -114,12 +114,31 @@ def write_mask(path: str | os.PathLike[str], mask: np.ndarray) -> Path:
 
 def find_image(folder: Path, stem: str) -> Path:
     """The image ``folder/stem.<suffix>`` for the first suffix of :data:`IMAGE_SUFFIXES`
-    that exists; raises :class:`MissingFileError` naming the ``.jpg`` path otherwise."""
+    that exists; raises :class:`MissingFileError` otherwise, naming the file with the
+    suffix the folder's other images have (``.jpg`` when it has none), so that a missing
+    PNG among PNGs is reported as the PNG."""
     for suffix in IMAGE_SUFFIXES:
         candidate = folder / f"{stem}{suffix}"
         if candidate.is_file():
             return candidate
+    usual = _usual_suffix(folder)
+    others = f"the folder's other images are {usual}" if usual else "the folder has no images"
     raise MissingFileError(
-        folder / f"{stem}.jpg",
-        f"image not found (looked for {stem} with suffixes {', '.join(IMAGE_SUFFIXES[:3])}, ...)",
+        folder / f"{stem}{usual or '.jpg'}",
+        f"image not found ({others}; looked for {stem} with suffixes "
+        f"{', '.join(IMAGE_SUFFIXES[:3])}, ...)",
     )
+
+
+def _usual_suffix(folder: Path) -> str | None:
+    """The most common image suffix in ``folder`` (``None`` when it has no images)."""
+    counts: dict[str, int] = {}
+    try:
+        with os.scandir(folder) as it:
+            for entry in it:
+                suffix = os.path.splitext(entry.name)[1]
+                if suffix in IMAGE_SUFFIXES:
+                    counts[suffix] = counts.get(suffix, 0) + 1
+    except OSError:
+        return None
+    return max(counts, key=lambda s: (counts[s], -IMAGE_SUFFIXES.index(s))) if counts else None

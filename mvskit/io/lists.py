@@ -7,7 +7,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from mvskit.io.errors import DataError, MissingFileError
-from mvskit.utils.atomic import atomic_write_text
+from mvskit.io.output import atomic_write_text
 
 
 def read_list(path: str | os.PathLike[str]) -> list[str]:

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from mvskit.io.errors import DataError, MissingFileError
-from mvskit.utils.atomic import atomic_write_text
+from mvskit.io.output import atomic_write_text
 
 
 @dataclass(frozen=True)

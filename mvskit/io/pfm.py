@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from mvskit.io.errors import DataError, MissingFileError
-from mvskit.utils.atomic import atomic_write_bytes
+from mvskit.io.output import atomic_write_bytes
 
 
 def _next_line(data: bytes, start: int, path: Path, line: int) -> tuple[str, int]:

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -24,7 +23,10 @@ import numpy as np
 from plyfile import PlyData, PlyParseError
 
 from mvskit.io.errors import DataError, MissingFileError
-from mvskit.utils.atomic import atomic_path
+from mvskit.io.output import atomic_path, temp_file
+
+#: The header comment of every PLY file mvskit writes (``--overwrite`` replaces only those).
+MVSKIT_COMMENT = "comment written by mvskit"
 
 _XYZ = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
 _RGB = [("red", "u1"), ("green", "u1"), ("blue", "u1")]
@@ -65,7 +67,7 @@ def _as_arrays(xyz: object, rgb: object | None) -> tuple[np.ndarray, np.ndarray 
 
 
 def _header(count: int, colours: bool) -> bytes:
-    lines = ["ply", "format binary_little_endian 1.0", f"element vertex {count}"]
+    lines = ["ply", "format binary_little_endian 1.0", MVSKIT_COMMENT, f"element vertex {count}"]
     lines += [f"property float {n}" for n in "xyz"]
     if colours:
         lines += [f"property uchar {n}" for n in ("red", "green", "blue")]
@@ -98,12 +100,8 @@ class PlyWriter:
         self.path = Path(path)
         self.colours = colours
         self.count = 0
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, name = tempfile.mkstemp(
-            prefix=f".{self.path.name}.", suffix=".body", dir=self.path.parent
-        )
-        self._body_path = Path(name)
-        self._body = os.fdopen(fd, "wb")
+        self._body_path = temp_file(self.path, suffix=".body")
+        self._body = open(self._body_path, "wb")  # noqa: SIM115 (closed by close/abort)
         self._closed = False
 
     def add(self, xyz: object, rgb: object | None = None) -> None:
@@ -158,6 +156,17 @@ def write_ply(path: str | os.PathLike[str], xyz: object, rgb: object | None = No
         out.write(_header(len(p), c is not None))
         out.write(_records(p, c).tobytes())
     return Path(path)
+
+
+def written_by_mvskit(path: str | os.PathLike[str]) -> bool:
+    """Whether ``path`` is a PLY file whose header carries :data:`MVSKIT_COMMENT`."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4096)
+    except OSError:
+        return False
+    header = head.split(b"end_header", 1)[0]
+    return head.startswith(b"ply") and MVSKIT_COMMENT.encode() in header.splitlines()
 
 
 def read_ply(path: str | os.PathLike[str]) -> PlyPoints:

@@ -271,7 +271,7 @@ def generate(
     test_light = min(TEST_LIGHT, lights - 1)
     neighbours = nearest_views(rig, min(settings.occlusion_sources, views - 1))
     bar = tqdm(total=scenes * views, desc="synth", unit="view", disable=not progress)
-    with atomic_folder(out, overwrite=overwrite) as tmp:
+    with atomic_folder(out, overwrite=overwrite, command="synth") as tmp:
         # Each scan is written as soon as it is rendered; only its depth ranges and its
         # share of the pair scores are kept, so memory does not grow with the scene count.
         # pair.txt and the DTU layout's shared cameras need every scan and come last.

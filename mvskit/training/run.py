@@ -9,6 +9,7 @@ each process of a ``torchrun`` job.
 
 from __future__ import annotations
 
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -18,6 +19,7 @@ from typing import Any, cast
 import torch
 from torch.utils.data import Dataset
 
+from mvskit.data.workers import unwrap_failures
 from mvskit.kernel.config import (
     Config,
     ConfigError,
@@ -201,6 +203,10 @@ class _Run:
         resume_step = self.trainer.step if self.checkpoint is not None else None
         if self.dist.is_main:
             remove_stale_temporaries(self.paths)
+            if self._discard_logs:
+                for stale in (self.paths.train_csv, self.paths.val_csv):
+                    stale.unlink(missing_ok=True)
+                shutil.rmtree(self.paths.tensorboard, ignore_errors=True)
             atomic_write_text(self.paths.config, config_to_yaml(self.config))
             self.train_csv = CSVLog(self.paths.train_csv, resume_step)
             self.val_csv = CSVLog(self.paths.val_csv, resume_step)
@@ -209,17 +215,27 @@ class _Run:
 
     # ------------------------------------------------------------------ resume
     def _find_resume(self, resume: bool) -> Path | None:
-        if not resume:
+        """The checkpoint to resume from. A folder whose run wrote no checkpoint yet (it
+        crashed, or was killed, before its first) is not a run to resume: its files
+        (``config.yaml``, logs, TensorBoard events) are replaced by a fresh start."""
+        checkpoint = self.paths.final.is_file() or bool(self.paths.step_checkpoints())
+        if not checkpoint:
             if self.paths.has_run():
-                raise TrainingError(
-                    f"{self.paths.root} already holds a training run; pass --resume "
-                    f"(resume=True) to continue it, or choose another output folder"
+                self.log(
+                    f"note: {self.paths.root} holds a run that wrote no checkpoint; "
+                    f"starting it again from step 0"
                 )
+            elif resume:
+                self.log(f"no checkpoint in {self.paths.root} yet: starting from step 0")
+            self._discard_logs = self.paths.has_run()
             return None
-        path = latest_checkpoint(self.paths)
-        if path is None:
-            self.log(f"no checkpoint in {self.paths.root} yet: starting from step 0")
-        return path
+        self._discard_logs = False
+        if not resume:
+            raise TrainingError(
+                f"{self.paths.root} already holds a training run with checkpoints; pass "
+                f"--resume to continue it, or choose another --out folder"
+            )
+        return latest_checkpoint(self.paths)
 
     def _restore(self, path: Path) -> None:
         data = read_training_checkpoint(path)
@@ -270,7 +286,9 @@ class _Run:
         return path
 
     # ------------------------------------------------------------------ loop
-    def _validate(self) -> None:
+    def _validate(self, stop: bool = False) -> None:
+        """Validates; ``stop``: at the ``train.max_steps`` stop inside an epoch, not at an
+        epoch's end (the log line says which)."""
         if self.val_set is None or not self.tc.validate_every:
             return
         loader = val_loader(
@@ -295,6 +313,11 @@ class _Run:
             self.tb.scalars("val", self.validation, self.trainer.step)
             summary = ", ".join(f"{k} {v:.4g}" for k, v in self.validation.items())
             where = f"epoch {self.epoch + 1} (step {self.trainer.step})"
+            if stop:
+                where = (
+                    f"the train.max_steps stop at step {self.trainer.step} ({self.epoch_step} "
+                    f"of the {self.steps_per_epoch} steps of epoch {self.epoch + 1})"
+                )
             self.log(f"validation after {where}: {summary}")
 
     def _log_step(self, r: StepResult, epoch_start: float, epoch_samples: int) -> None:
@@ -341,7 +364,7 @@ class _Run:
                     pin_memory=self.device.type == "cuda",
                 )
                 start, samples = time.perf_counter(), 0
-                for batch in loader:
+                for batch in unwrap_failures(loader):
                     r = self.trainer.train_step(batch)
                     self.epoch_step += 1
                     samples += r.samples
@@ -368,7 +391,7 @@ class _Run:
             bar.close()
         pending = self.validated_epoch < self.epoch and self.val_set is not None
         if pending and self.tc.validate_every:
-            self._validate()
+            self._validate(stop=self.epoch_step < self.steps_per_epoch)
         final = self.save(final=True)
         if self.dist.is_main:
             self.tb.close()

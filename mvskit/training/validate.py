@@ -14,6 +14,7 @@ import torch
 import torch.distributed as dist
 from torch import Tensor
 
+from mvskit.data.workers import unwrap_failures
 from mvskit.evaluation import DEFAULT_THRESHOLDS, depth_metrics_per_image, summarize_depth_metrics
 from mvskit.kernel.interfaces import Loss
 from mvskit.kernel.records import MVSBatch
@@ -47,7 +48,7 @@ def validate(
     parts: list[dict[str, Tensor]] = []
     loss_sum, samples = 0.0, 0
     try:
-        for batch in batches:
+        for batch in unwrap_failures(batches):
             batch = prepare_batch(batch, device)
             if batch.depth is None:
                 raise ValueError("validation needs ground-truth depth; a batch has none")

@@ -104,7 +104,7 @@ def test_convert_rejects_garbage(tmp_path: Path) -> None:
     bad = tmp_path / "bad.pth"
     bad.write_text("hello")
     proc = run("convert", "--from", "icg-official", str(bad), str(tmp_path / "o.ckpt"), ok=False)
-    assert proc.returncode == 2 and "bad.pth is not a PyTorch checkpoint" in proc.stderr
+    assert proc.returncode == 4 and "bad.pth is not a PyTorch checkpoint" in proc.stderr
     assert not (tmp_path / "o.ckpt").exists()
 
 

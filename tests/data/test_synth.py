@@ -202,5 +202,5 @@ def test_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert "wrote 1 scans x 3 views of 16x24" in done.stdout
     assert read_image(out / "mvs" / "scan1" / "images" / "00000002.png").shape == (16, 24, 3)
     assert len(list((out / "dtu" / "Rectified" / "scan1_train").iterdir())) == 6
-    assert main(["synth", str(out), "--quiet"]) == 2  # the entry point's function
+    assert main(["synth", str(out), "--quiet"]) == 5  # the entry point's function
     assert "already exists" in capsys.readouterr().err

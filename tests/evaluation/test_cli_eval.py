@@ -91,7 +91,7 @@ def test_eval_tnt(tmp_path: Path) -> None:
     assert data["threshold"] == 0.01 and data["precision"] > 0.99
     assert "F-score" in res.stdout
     res = run_cli("eval", "tnt", str(tmp_path / "recon.ply"), "--scene-dir", str(tmp_path / "X"))
-    assert res.returncode == 2 and "X.ply" in res.stderr
+    assert res.returncode == 3 and "X.ply" in res.stderr
 
 
 @pytest.mark.parametrize(

@@ -86,7 +86,8 @@ def test_fuse_several_scenes_into_a_folder(folder: Path, tmp_path: Path) -> None
         "--no-progress",
     )
     assert res.returncode == 0, res.stderr
-    assert sorted(p.name for p in (tmp_path / "plys").iterdir()) == ["scan7.ply", "scan8.ply"]
+    written = sorted(p.name for p in (tmp_path / "plys").iterdir())
+    assert written == [".mvskit-output.json", "scan7.ply", "scan8.ply"]
 
 
 def test_scenes_of_one_name_are_not_fused_into_one_file(
@@ -101,7 +102,7 @@ def test_scenes_of_one_name_are_not_fused_into_one_file(
     (other / "cams" / "00000001_cam.txt").unlink()
     renamed = other.rename(tmp_path / "elsewhere" / "scan9")
     code = main(["fuse", str(folder), str(renamed), "--out", str(tmp_path / "plys")])
-    assert code == 2 and "00000001_cam.txt" in capsys.readouterr().err
+    assert code == 3 and "00000001_cam.txt" in capsys.readouterr().err
     assert not (tmp_path / "plys").exists()
 
 
@@ -142,7 +143,7 @@ def test_fuse_errors_are_clear(folder: Path, tmp_path: Path) -> None:
     shutil.copytree(folder, broken)
     (broken / "depth_est" / "00000002.pfm").unlink()
     res = run_cli("fuse", str(broken), "--out", str(tmp_path / "c.ply"))
-    assert res.returncode == 2 and "00000002.pfm" in res.stderr
+    assert res.returncode == 3 and "00000002.pfm" in res.stderr
     assert not (tmp_path / "c.ply").exists()
 
 

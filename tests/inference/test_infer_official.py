@@ -99,7 +99,7 @@ def test_official_checkpoint_is_refused_with_a_hint(tmp_path: Path, capsys) -> N
             "--no-progress",
         ]
     )
-    assert code == 2
+    assert code == 4
     err = capsys.readouterr().err
     assert "not an mvskit checkpoint" in err and "mvskit convert --from" in err
     assert not (tmp_path / "o").exists()

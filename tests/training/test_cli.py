@@ -46,9 +46,9 @@ def test_refusals_name_the_problem(synth_small: Path, tmp_path: Path, capsys) ->
         main(
             ["train", "icg_mvsnet", "--data", str(tmp_path / "nope"), "--out", str(tmp_path / "y")]
         )
-        == 2
+        == 3
     )
-    assert "nope: not a folder" in capsys.readouterr().err
+    assert "nope: no such folder" in capsys.readouterr().err
 
 
 def test_amp_on_cpu_is_a_notice(synth_small: Path, tmp_path: Path, capsys) -> None:
@@ -56,4 +56,4 @@ def test_amp_on_cpu_is_a_notice(synth_small: Path, tmp_path: Path, capsys) -> No
     out = capsys.readouterr().out
     assert "train.amp applies on CUDA only" in out and "done: 1 steps" in out
     assert main(_train(synth_small, tmp_path / "run")) == 2
-    assert "already holds a training run; pass --resume" in capsys.readouterr().err
+    assert "already holds a training run with checkpoints; pass --resume" in capsys.readouterr().err
