@@ -25,6 +25,11 @@ kinds each applies to are in :data:`APPLIES_TO`, and calling one on another kind
 - :func:`check_responds_to_sources` (aggregators): moving one source of one sample to
   the wrong depth (its warped volume shifted by one plane) changes that sample's cost and
   no other sample's.
+- :func:`check_translation_equivariance` (regularizers): shifting the cost volume (and
+  the images and previous stage the regularizer may read) by one ``size_multiple`` in
+  each image direction shifts the logits by as much, away from the borders (farther than
+  :data:`EQUIVARIANCE_MARGIN` size multiples, where zero padding and the wrapped edge
+  cannot reach).
 - :func:`check_hypotheses` (samplers): strictly monotonic along D at every stage; at the
   first stage the same planes at every pixel, the extreme planes exactly at the sample's
   near and far bounds, and independent of the images.
@@ -159,21 +164,26 @@ def tiny_batch(
 
 
 def mixed_batch(
-    batch_size: int = 2, num_views: int = 3, dtype: torch.dtype = torch.float32, seed: int = 0
+    batch_size: int = 2,
+    num_views: int = 3,
+    dtype: torch.dtype = torch.float32,
+    seed: int = 0,
+    size: tuple[int, int] = IMAGE_SIZE,
 ) -> MVSBatch:
     """A batch whose samples differ in images, intrinsics, poses and depth range.
 
     Sample ``b`` looks at a point ``600 (1 + 0.4 b)`` ahead with its own focal length and
     principal point, its sources orbit that point about their own axis by their own angle,
     its world frame is its own rigid transform of the reference camera, and its depth range
-    ``[400, 900] (1 + 0.4 b)`` brackets the point. Sample 0 is :func:`tiny_batch`'s.
+    ``[400, 900] (1 + 0.4 b)`` brackets the point. Sample 0 is :func:`tiny_batch`'s (at
+    other image sizes ``size``, the focal lengths scale with the width).
     """
     gen = torch.Generator().manual_seed(seed)
-    H, W = IMAGE_SIZE
+    H, W = size
     Ks, Es, ranges = [], [], []
     for b in range(batch_size):
         scale = 1 + 0.4 * b
-        f = 80.0 * (1 + 0.15 * b)
+        f = 80.0 * (1 + 0.15 * b) * W / IMAGE_SIZE[1]
         cx, cy = (W - 1) / 2 + 2.5 * b, (H - 1) / 2 - 1.5 * b
         Ks.append(torch.tensor([[f, 0, cx], [0, f * (1 + 0.05 * b), cy], [0, 0, 1]]))
         axis = torch.tensor([0.3 * b, 1.0, -0.2 * b], dtype=torch.float64)
@@ -473,6 +483,59 @@ def check_responds_to_sources(name: str, registry: Registry | None = None) -> No
         )
 
 
+#: Pixels nearer than this many ``size_multiple`` to a border are not compared by
+#: :func:`check_translation_equivariance` (a bound on the regularizer's receptive radius).
+EQUIVARIANCE_MARGIN = 10
+
+
+def _rolled(value: Any, shift: int) -> Any:
+    """Every tensor of a stage output rolled by ``shift`` along its last two axes."""
+    if isinstance(value, Tensor):
+        return value.roll((shift, shift), dims=(-2, -1))
+    if isinstance(value, dict):
+        return {k: _rolled(v, shift) for k, v in value.items()}
+    return value
+
+
+def check_translation_equivariance(name: str, registry: Registry | None = None) -> None:
+    _require(check_translation_equivariance, name, registry)
+    net = tiny_network(name, registry, dtype=torch.float64).eval()
+    last = net.num_stages - 1
+    reg: Any = net.regularizers[last]
+    step = int(reg.size_multiple)
+    margin = EQUIVARIANCE_MARGIN * step
+    side = 2 * margin + 4 * step  # stage pixels at the finest stage
+    stride = net.strides[last]
+    batch = mixed_batch(dtype=torch.float64, size=(side * stride, side * stride))
+    (cost,), ctx = capture(net, "regularizer", batch)[last]
+    shift = step
+    prev_stride = net.strides[last - 1] if last else stride
+    assert (shift * stride) % prev_stride == 0, "the previous stage cannot be shifted"
+    previous = ctx.previous
+    if previous is not None:
+        previous = replace(
+            previous,
+            **{f: _rolled(getattr(previous, f), shift * stride // prev_stride)
+               for f in ("depth", "confidence", "prob", "hypotheses", "cost", "logits", "extras")},
+        )  # fmt: skip
+    moved = replace(ctx, images=_rolled(ctx.images, shift * stride), previous=previous)
+    with torch.no_grad():
+        base = reg(cost, ctx)
+        other = reg(_rolled(cost, shift), moved)
+    keep = slice(margin, side - margin - shift)
+    keep_moved = slice(margin + shift, side - margin)
+    torch.testing.assert_close(
+        other[..., keep_moved, keep_moved],
+        base[..., keep, keep],
+        rtol=1e-9,
+        atol=1e-12,
+        msg=_explain(
+            f"{name}: shifting the cost volume by {shift} pixels (its size multiple) does not "
+            f"shift the logits by as much, {margin} pixels or more from the borders"
+        ),
+    )
+
+
 def check_hypotheses(name: str, registry: Registry | None = None) -> None:
     _require(check_hypotheses, name, registry)
     net = tiny_network(name, registry, dtype=torch.float64).eval()
@@ -560,6 +623,7 @@ APPLIES_TO: dict[str, frozenset[ComponentKind]] = {
     "check_grad_paths": frozenset(_LEARNED),
     "check_source_permutation": frozenset({ComponentKind.COST_AGGREGATOR}),
     "check_responds_to_sources": frozenset({ComponentKind.COST_AGGREGATOR}),
+    "check_translation_equivariance": frozenset({ComponentKind.REGULARIZER}),
     "check_hypotheses": frozenset({ComponentKind.DEPTH_SAMPLER}),
     "check_features": frozenset({ComponentKind.FEATURE_EXTRACTOR}),
 }
@@ -571,6 +635,7 @@ STAGE_CHECKS: list[Callable[..., None]] = [
     check_grad_paths,
     check_source_permutation,
     check_responds_to_sources,
+    check_translation_equivariance,
     check_hypotheses,
     check_features,
 ]

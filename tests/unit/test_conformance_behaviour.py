@@ -8,7 +8,7 @@ from typing import Literal
 import pytest
 import torch
 
-from mvskit.components import GroupCorrelation, InverseDepthSampler
+from mvskit.components import GroupCorrelation, InverseDepthSampler, Reg2d
 from mvskit.kernel.config import ComponentConfig
 from mvskit.kernel.interfaces import AggregatedCost
 from mvskit.kernel.registry import Registry, hookimpl
@@ -61,6 +61,19 @@ class CellCentres(InverseDepthSampler):
         return planes[:, :, None, None].expand(-1, -1, *ctx.size).contiguous()
 
 
+class KnowsWhereItIs(Reg2d):
+    """Logits with a small ramp along the image rows added: not translation-equivariant."""
+
+    class Config(ComponentConfig):
+        type: Literal["broken.ramp"] = "broken.ramp"
+        base_channels: int = 4
+
+    def forward(self, cost, ctx):
+        logits = super().forward(cost, ctx)
+        ramp = torch.arange(logits.shape[-1], dtype=logits.dtype) / logits.shape[-1]
+        return logits + 1e-3 * ramp
+
+
 @pytest.fixture
 def broken_registry() -> Registry:
     reg = Registry.from_entry_points(strict=True, disable="")
@@ -68,7 +81,7 @@ def broken_registry() -> Registry:
     class Plugin:
         @hookimpl
         def mvskit_register(self, register):
-            for cls in (IgnoresSources, GradPathDiffers, CellCentres):
+            for cls in (IgnoresSources, GradPathDiffers, CellCentres, KnowsWhereItIs):
                 register.component(cls)
 
     reg.add_plugin(Plugin(), "broken")
@@ -92,6 +105,12 @@ def test_first_stage_planes_off_the_range_ends_are_caught(broken_registry: Regis
         conformance.check_hypotheses("broken.centres", broken_registry)
 
 
+def test_a_regularizer_that_reads_the_pixel_position_is_caught(broken_registry: Registry) -> None:
+    conformance.check_contract("broken.ramp", broken_registry)
+    with pytest.raises(AssertionError, match="does not shift the logits"):
+        conformance.check_translation_equivariance("broken.ramp", broken_registry)
+
+
 def test_a_check_refuses_a_kind_it_does_not_apply_to() -> None:
     with pytest.raises(conformance.NotApplicable, match="check_hypotheses"):
         conformance.check_hypotheses("mvskit.group_correlation")
@@ -112,3 +131,6 @@ def test_cases_hold_only_applicable_checks() -> None:
         "check_grad_paths",
     } <= aggregators
     assert "check_hypotheses" not in aggregators and "check_features" not in aggregators
+    regularizers = {c.__name__ for n, c in cases if n == "mvskit.reg2d"}
+    assert "check_translation_equivariance" in regularizers
+    assert "check_translation_equivariance" not in aggregators | samplers
