@@ -1,0 +1,209 @@
+"""``mvskit sfm IMAGES OUT``: structure-from-motion from photos (pycolmap) to an
+MVSNet-format scan."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from mvskit.cli.common import CLIError, add_command, print_table
+
+# the choices of mvskit.colmap.pairs and mvskit.colmap.sfm, spelled out so that --help does
+# not import them (tests/sfm/test_sfm_cli.py checks that they agree)
+MATCHING_MODES = ("auto", "exhaustive", "sequential")
+AUTO_EXHAUSTIVE_MAX = 100
+CAMERA_MODES = ("auto", "single", "per_image")
+
+
+def sfm_options(args: argparse.Namespace) -> Any:
+    """The :class:`~mvskit.colmap.sfm.SfmOptions` of the arguments :func:`add_sfm_arguments`
+    adds (``mvskit reconstruct --images`` reads the same)."""
+    # lazy: a command imports its job's packages only when it runs (fast --help)
+    from mvskit.colmap.sfm import SfmOptions
+
+    try:
+        return SfmOptions(
+            matching=args.matching,
+            overlap=args.overlap,
+            camera_model=args.camera_model,
+            camera_mode=args.camera_mode,
+            max_image_size=args.max_image_size,
+            max_features=args.max_features,
+            peak_threshold=args.peak_threshold,
+            min_matches=args.min_matches,
+            init_min_tri_angle=args.init_min_tri_angle,
+            abs_pose_min_inliers=args.abs_pose_min_inliers,
+            num_threads=args.threads,
+            seed=args.seed,
+            allow_partial=args.allow_partial,
+            percentiles=(args.low, args.high),
+            margin=args.margin,
+            num_depth=args.num_depth,
+            max_sources=args.max_sources,
+            verbose=args.verbose,
+        )
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+
+
+def run_sfm_command(args: argparse.Namespace, out: Any, scan: str | None = None) -> Any:
+    """Runs :func:`~mvskit.colmap.sfm.run_sfm` for a command: its errors become
+    :class:`CLIError` (one line, exit status 2). Returns the report."""
+    # lazy: a command imports its job's packages only when it runs (fast --help)
+    from mvskit.colmap.sfm import SfmError, run_sfm
+
+    options = sfm_options(args)
+    try:
+        return run_sfm(
+            args.images,
+            out,
+            options,
+            scan=scan,
+            overwrite=args.overwrite,
+            progress=not args.no_progress,
+        )
+    except SfmError as exc:
+        raise CLIError(str(exc)) from None
+    except FileExistsError as exc:
+        raise CLIError(f"{exc} (pass --overwrite to replace it)") from None
+
+
+def sfm(args: argparse.Namespace) -> int:
+    report = run_sfm_command(args, args.out, args.scan)
+    print_table(
+        [
+            (
+                v.view,
+                v.name,
+                f"{v.depth_min:.4g}",
+                f"{v.depth_max:.4g}",
+                v.num_points,
+                " ".join(str(s) for s in v.sources[:4]) + (" ..." if len(v.sources) > 4 else ""),
+            )
+            for v in report.views
+        ],
+        ("view", "image", "depth_min", "depth_max", "points", "sources"),
+    )
+    if report.unregistered:
+        print(
+            f"warning: {len(report.unregistered)} images did not register and were left "
+            f"out: {', '.join(report.unregistered)}"
+        )
+    timing = ", ".join(f"{k} {v:.1f} s" for k, v in report.seconds.items())
+    print(
+        f"registered {len(report.registered)} of {len(report.images)} images "
+        f"({report.matching} matching, {report.verified_pairs} of {report.pairs} pairs "
+        f"verified); {report.points} points, mean reprojection error "
+        f"{report.reprojection_error:.3g} px; {timing}"
+    )
+    print(
+        f"wrote {report.scan_dir} (dataset root {report.out}, kind mvsnet; units are the "
+        f"reconstruction's, up to scale): mvskit infer CHECKPOINT --data {report.out} ..."
+    )
+    return 0
+
+
+def add_sfm_arguments(p: argparse.ArgumentParser) -> None:
+    """Every option of structure-from-motion and of its MVSNet import, except the
+    positional arguments and ``--overwrite`` / ``--no-progress``."""
+    g = p.add_argument_group("structure-from-motion (pycolmap)")
+    g.add_argument(
+        "--matching",
+        choices=MATCHING_MODES,
+        default="auto",
+        help=f"image pairs to match: every pair, or each image with its next --overlap "
+        f"ones in name order (auto: exhaustive up to {AUTO_EXHAUSTIVE_MAX} images)",
+    )
+    g.add_argument(
+        "--overlap", type=int, default=10, help="sequential matching: neighbours (default 10)"
+    )
+    g.add_argument(
+        "--camera-model",
+        default="SIMPLE_RADIAL",
+        help="COLMAP camera model to estimate (default SIMPLE_RADIAL); the output is pinhole",
+    )
+    g.add_argument(
+        "--camera-mode",
+        choices=CAMERA_MODES,
+        default="auto",
+        help="auto (COLMAP's default: a camera per image), single (one camera for all "
+        "photos: one camera at a fixed zoom) or per_image (default auto)",
+    )
+    g.add_argument(
+        "--max-image-size",
+        type=int,
+        help="SIFT on images downscaled to this long side (default COLMAP's 3200)",
+    )
+    g.add_argument(
+        "--max-features", type=int, default=8192, help="SIFT features per image (default 8192)"
+    )
+    g.add_argument(
+        "--peak-threshold",
+        type=float,
+        default=0.02 / 3,
+        help="SIFT contrast threshold; lower finds more features in weak texture (default 0.00667)",
+    )
+    g.add_argument(
+        "--min-matches",
+        type=int,
+        default=15,
+        help="inliers a verified pair needs, and the mapper uses (default 15)",
+    )
+    g.add_argument(
+        "--init-min-tri-angle",
+        type=float,
+        default=16.0,
+        help="triangulation angle of the mapper's first pair, degrees (default 16; lower "
+        "for photos taken from nearby positions)",
+    )
+    g.add_argument(
+        "--abs-pose-min-inliers",
+        type=int,
+        default=30,
+        help="2D-3D inliers an image needs to register (default 30)",
+    )
+    g.add_argument("--threads", type=int, default=-1, help="CPU threads (default -1: all)")
+    g.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    g.add_argument(
+        "--allow-partial",
+        action="store_true",
+        help="go on with the registered images when some do not register",
+    )
+    g.add_argument("--verbose", action="store_true", help="show COLMAP's log")
+    m = p.add_argument_group("MVSNet import (as mvskit colmap2mvs)")
+    m.add_argument(
+        "--low", type=float, default=1.0, help="percentile of point depths for depth_min (1)"
+    )
+    m.add_argument(
+        "--high", type=float, default=99.0, help="percentile of point depths for depth_max (99)"
+    )
+    m.add_argument(
+        "--margin", type=float, default=0.1, help="widen each range by this fraction (0.1)"
+    )
+    m.add_argument("--num-depth", type=int, default=192, help="NUM_DEPTH of the cam files (192)")
+    m.add_argument(
+        "--max-sources", type=int, default=10, help="source views per view in pair.txt (10)"
+    )
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = add_command(
+        sub,
+        "sfm",
+        sfm,
+        "structure-from-motion from photos (pycolmap) to an MVSNet-format scan",
+        description="Extract SIFT features, match image pairs, map incrementally, undistort "
+        "to pinhole cameras and import the model as an MVSNet scan OUT/<scan>/ (view "
+        "selection and depth ranges from the sparse points), ready for `mvskit infer "
+        "--data OUT`. Needs pycolmap (pip install 'mvskit[sfm]'). See docs/sfm.md.",
+    )
+    p.add_argument("images", metavar="IMAGES", help="folder of photos (not searched recursively)")
+    p.add_argument("out", metavar="OUT", help="output dataset root (must not exist)")
+    p.add_argument(
+        "--scan",
+        help="name of the scan folder in OUT (default: the name of IMAGES, or of its parent "
+        "when IMAGES is called images)",
+    )
+    p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_sfm_arguments(p)
