@@ -89,6 +89,7 @@ def stage(name: str, group: dict, work: Path, overrides: dict[str, str]) -> Path
         shutil.copytree(ROOT / repo_folder, folder / staged, ignore=IGNORE)
     shutil.copytree(ROOT / "tests", folder / "tests", ignore=IGNORE)
     shutil.copy2(ROOT / "pyproject.toml", folder / "pyproject.toml")
+    shutil.copy2(HERE / "mutation_profile.py", folder / "mutation_profile.py")
     if (ROOT / "registry").is_dir():
         shutil.copytree(ROOT / "registry", folder / "registry", ignore=IGNORE)
     cfg = (HERE / "mutmut.cfg").read_text().rstrip("\n") + "\n"
@@ -198,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
         **os.environ,
         "OMP_NUM_THREADS": "1",
         "MKL_NUM_THREADS": "1",
-        "HYPOTHESIS_PROFILE": "dev",
+        "HYPOTHESIS_PROFILE": "mutation",
         "PYTHONDONTWRITEBYTECODE": "1",
     }
     equivalent = load_equivalent()
