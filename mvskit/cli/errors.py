@@ -110,6 +110,8 @@ def classify(exc: BaseException) -> tuple[ExitCode, str] | None:
     message = str(exc) if worker is None else worker.message
     if isinstance(exc, CLIError):
         return exc.code, message
+    if issubclass(kind, CheckpointError):
+        return ExitCode.CHECKPOINT, _short_checkpoint_message(message)
     if issubclass(kind, KeyboardInterrupt):
         return ExitCode.INTERRUPTED, "interrupted"
     for classes, code in _CLASSES:
@@ -122,6 +124,22 @@ def classify(exc: BaseException) -> tuple[ExitCode, str] | None:
     ):
         return ExitCode.USAGE, message
     return None
+
+
+_WEIGHTS_ONLY = "Weights only load failed"
+
+
+def _short_checkpoint_message(message: str) -> str:
+    """torch's refusal of a ``weights_only`` load is a page of advice to load the file
+    unsafely; one line says what it means for mvskit."""
+    head, found, _ = message.partition(_WEIGHTS_ONLY)
+    if not found:
+        return message
+    return (
+        f"{head}it holds pickled objects other than tensors and plain data, or is corrupt "
+        f"(mvskit never runs code from a checkpoint; convert official checkpoints with "
+        f"`mvskit convert`)"
+    )
 
 
 def _os_error(

@@ -345,7 +345,7 @@ class MVSDataset(Dataset):
                     f"images of different sizes in one sample: this source is "
                     f"{size[0]}x{size[1]}, the reference {ref_files.image} is "
                     f"{raw_size[0]}x{raw_size[1]} (resize the dataset, or pass "
-                    "size_mismatch='resize' to resize sources to the reference)",
+                    "--option size_mismatch=resize to resize sources to the reference)",
                 )
             image, K, plan = self.prepare(image, cam.K)
             if k == 0:

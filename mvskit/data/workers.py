@@ -37,11 +37,10 @@ class WorkerError:
         """The exception as the worker raised it (same class and message; a
         :class:`DataError` loses its ``path`` and ``line`` attributes, not its text)."""
         if issubclass(self.type, DataError):
-            exc = self.type.__new__(self.type)
-            Exception.__init__(exc, self.message)
-            exc.path, exc.line = None, None
-            exc.reason = exc.message = self.message
-            return exc
+            try:  # the layout of DataError and MissingFileError: (path, reason)
+                return self.type(None, self.message)
+            except TypeError:
+                return DataError(None, self.message)
         try:
             return self.type(self.message)
         except Exception:
@@ -56,6 +55,9 @@ def unwrap_worker_error(exc: BaseException) -> WorkerError | None:
     else ``RuntimeError``).
     """
     text = str(exc)
+    given = getattr(exc, "given", None)  # a DataError torch rebuilt from the text alone
+    if isinstance(exc, DataError) and isinstance(given, str) and _WORKER_HEAD.match(given):
+        text = given
     if not _WORKER_HEAD.match(text):
         return None
     body = text.split("Traceback (most recent call last):\n")[-1]

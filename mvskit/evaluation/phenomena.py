@@ -92,7 +92,7 @@ def read_phenomenon_masks(scan_dir: Path, view: int) -> dict[str, np.ndarray]:
         if mask.shape != (h, w):
             raise DataError(
                 path,
-                f"'{name}' mask is {mask.shape[1]}x{mask.shape[0]}, expected {w}x{h} "
+                f"'{name}' mask is {mask.shape[0]}x{mask.shape[1]} (HxW), expected {h}x{w} "
                 f"like {ref_path}",
             )
         out[name] = mask

@@ -170,6 +170,6 @@ def _match_size(image: np.ndarray, shape: Sequence[int], path: Path) -> np.ndarr
         return image[::k, ::k]
     raise DataError(
         path,
-        f"image is {w}x{h} but its depth map is {W}x{H} (expected the same size or an "
-        f"integer multiple)",
+        f"image is {h}x{w} (HxW) but its depth map is {H}x{W} (expected the same size or "
+        f"an integer multiple)",
     )

@@ -31,6 +31,9 @@ class DataError(ValueError):
         self, path: str | os.PathLike[str] | None, reason: str, line: int | None = None
     ) -> None:
         self.path = Path(path) if path is not None else None
+        #: ``path`` as given, when it was a string (torch's re-raise of a worker's error
+        #: passes its whole traceback text as the one argument)
+        self.given = path if isinstance(path, str) else None
         self.line = line
         self.reason = reason
         self.message = f"{_where(path, line)}{reason}"

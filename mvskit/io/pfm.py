@@ -38,7 +38,11 @@ def _kind_and_size(data: bytes, path: Path) -> tuple[int, int, int, int]:
     except ValueError:
         raise DataError(path, f"expected 'WIDTH HEIGHT', got {dims!r}", 2) from None
     if width <= 0 or height <= 0:
-        raise DataError(path, f"image size {width}x{height} must be positive", 2)
+        raise DataError(
+            path,
+            f"image size {height}x{width} (HxW; the header says WIDTH HEIGHT) must be positive",
+            2,
+        )
     return (3 if kind == "PF" else 1), width, height, pos
 
 
@@ -58,7 +62,7 @@ def decode_pfm(data: bytes, path: str | os.PathLike[str] = "<pfm>") -> np.ndarra
     if payload < 4 * count:
         raise DataError(
             path,
-            f"truncated PFM data: {width}x{height}x{channels} float32 needs {4 * count} bytes, "
+            f"truncated PFM data: {height}x{width}x{channels} (HxWxC) float32 needs {4 * count} bytes, "
             f"the file has {payload}",
         )
     dtype = np.dtype("<f4") if scale < 0 else np.dtype(">f4")

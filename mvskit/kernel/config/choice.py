@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, get_args
 
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 from mvskit.kernel.errors import ConfigError
 from mvskit.kernel.interfaces.component import ComponentKind
@@ -14,12 +16,41 @@ from mvskit.kernel.settings import ComponentConfig
 from mvskit.utils.names import did_you_mean
 
 
-def _format_validation(exc: ValidationError) -> str:
-    lines = []
+def _model_at(model: type[BaseModel] | None, loc: Sequence[Any]) -> type[BaseModel] | None:
+    """The pydantic model that validates the mapping at ``loc`` below ``model`` (following
+    nested model fields, unions of models by their ``type`` tag), or ``None``."""
+    for part in loc:
+        if model is None or not isinstance(part, str) or part not in model.model_fields:
+            return None
+        annotation = model.model_fields[part].annotation
+        candidates = [a for a in (*get_args(annotation), annotation) if isinstance(a, type)]
+        model = next((a for a in candidates if issubclass(a, BaseModel)), None)
+    return model
+
+
+def _format_validation(exc: ValidationError, model: type[BaseModel] | None = None) -> str:
+    """One line per problem, ``where: what (expected ...)``; an unknown key gets the
+    closest known ones ("did you mean") and the list of keys allowed there."""
+    lines: list[str] = []
     for err in exc.errors():
-        loc = ".".join(str(p) for p in err["loc"]) or "(root)"
-        lines.append(f"{loc}: {err['msg']}")
-    return "; ".join(lines)
+        loc = list(err["loc"])
+        where = ".".join(str(p) for p in loc) or "(root)"
+        if err["type"] == "extra_forbidden" and loc:
+            parent = _model_at(model, loc[:-1])
+            known = [k for k in parent.model_fields] if parent is not None else []
+            line = f"{where}: unknown key {str(loc[-1])!r}"
+            close = difflib.get_close_matches(str(loc[-1]), known, n=2, cutoff=0.6)
+            if close:
+                line += f" (did you mean {' or '.join(repr(c) for c in close)}?)"
+            if known:
+                line += f"; the keys allowed there are {', '.join(known)}"
+            lines.append(line)
+            continue
+        value = err.get("input")
+        shown = f" (got {value!r})" if not isinstance(value, dict | list) else ""
+        lines.append(f"{where}: {err['msg']}{shown}")
+    unique = list(dict.fromkeys(lines))
+    return unique[0] if len(unique) == 1 else "\n  " + "\n  ".join(unique)
 
 
 @dataclass(frozen=True)
@@ -138,5 +169,5 @@ class ComponentChoice:
             return config_cls.model_validate(values)
         except ValidationError as exc:
             raise ConfigError(
-                f"{where} ({values.get('type')}): {_format_validation(exc)}"
+                f"{where} ({values.get('type')}): {_format_validation(exc, config_cls)}"
             ) from None

@@ -153,7 +153,7 @@ def config_from_dict(data: dict[str, Any], *, registry: Registry | None = None) 
     try:
         return Config.model_validate(data, context={"registry": registry})
     except ValidationError as exc:
-        raise ConfigError(f"invalid config: {_format_validation(exc)}") from None
+        raise ConfigError(f"invalid config: {_format_validation(exc, Config)}") from None
 
 
 def load_config(

@@ -13,6 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, ValidationIn
 
 from mvskit.kernel.config.choice import ComponentChoice
 from mvskit.kernel.config.jobs import DataConfig, TrainConfig, context_registry
+from mvskit.kernel.errors import ConfigError
 from mvskit.kernel.slots import SLOTS, TOP_LEVEL
 
 Choice = Annotated[ComponentChoice, PlainSerializer(ComponentChoice.to_dict, return_type=dict)]
@@ -59,8 +60,12 @@ class ModelConfig(BaseModel):
         registry = context_registry(info)
         data = dict(data)
         stages = data.get("num_stages", cls.model_fields["num_stages"].default)
-        if not isinstance(stages, int) or stages < 1:
-            return data  # let field validation report it
+        if not isinstance(stages, int) or isinstance(stages, bool) or stages < 1:
+            # one problem, not one per component the stage count would size
+            raise ConfigError(
+                f"model.num_stages: {stages!r} is not a number of cascade stages "
+                f"(expected an integer >= 1, e.g. 4)"
+            )
         for slot in SLOTS:
             if slot.name in data:
                 data[slot.name] = ComponentChoice.parse(
