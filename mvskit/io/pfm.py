@@ -62,7 +62,8 @@ def decode_pfm(data: bytes, path: str | os.PathLike[str] = "<pfm>") -> np.ndarra
     if payload < 4 * count:
         raise DataError(
             path,
-            f"truncated PFM data: {height}x{width}x{channels} (HxWxC) float32 needs {4 * count} bytes, "
+            f"truncated PFM data: {height}x{width}x{channels} (HxWxC) float32 needs "
+            f"{4 * count} bytes, "
             f"the file has {payload}",
         )
     dtype = np.dtype("<f4") if scale < 0 else np.dtype(">f4")
