@@ -10,13 +10,16 @@ combinations fail at assembly with both components named.
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Iterator
 from dataclasses import fields, replace
-from typing import Any, cast
+from typing import Any, Literal, cast
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+from torch.profiler import record_function
 
 from mvskit.geometry.camera import scale_intrinsics
 from mvskit.geometry.heads import HEADS, upsample_confidence
@@ -48,6 +51,16 @@ class AssemblyError(ValueError):
     """Components of a config do not fit together."""
 
 
+Precision = Literal["fp32", "bf16", "fp16"]
+
+#: The compute types of :attr:`CascadeMVSNet.precision` (``None``: no autocast).
+PRECISIONS: dict[str, torch.dtype | None] = {
+    "fp32": None,
+    "bf16": torch.bfloat16,
+    "fp16": torch.float16,
+}
+
+
 class CascadeMVSNet(nn.Module):
     """A cascade MVS network: one feature extractor, per-stage sampler, aggregator and
     regularizer, and a depth head.
@@ -58,7 +71,18 @@ class CascadeMVSNet(nn.Module):
     Attributes:
         config: the resolved :class:`~mvskit.kernel.config.Config` the network was built from.
         size_multiple: input sizes the components accept without padding.
+        precision: ``"fp32"`` (default), ``"bf16"`` or ``"fp16"``: the compute type of the
+            feature extractor, the aggregators and the regularizers (``torch.autocast``).
+            Hypotheses, the plane-sweep geometry and its sampling, the softmax and the
+            depth head always run in float32; weights stay float32. See
+            ``docs/inference.md`` for what it does to speed and depth.
+
+    Every part of a forward runs inside a ``torch.profiler.record_function`` scope named
+    ``features``, ``stage<s>.<part>`` with ``part`` one of ``sample``, ``warp``,
+    ``aggregate``, ``regularize``, ``head``: ``mvskit bench --profile`` reads them.
     """
+
+    precision: Precision = "fp32"
 
     def __init__(self, config: Config | ModelConfig, *, registry: Registry | None = None):
         super().__init__()
@@ -249,14 +273,21 @@ class CascadeMVSNet(nn.Module):
         Args:
             hypotheses: optional :math:`(B, D, h, w)` to evaluate instead of the sampler's.
         """
+        name = f"stage{stage}"
         if hypotheses is None:
-            hypotheses = self.samplers[stage](ctx)
-        warped = plane_sweep(features[:, 1:], ctx.proj_src_from_ref, hypotheses)
-        agg = self.aggregators[stage](features[:, 0], warped, ctx)
+            with record_function(f"{name}.sample"):
+                hypotheses = self.samplers[stage](ctx)
+        with record_function(f"{name}.warp"):
+            warped = plane_sweep(features[:, 1:], ctx.proj_src_from_ref, hypotheses)
+        with record_function(f"{name}.aggregate"), self._autocast(features.device):
+            agg = self.aggregators[stage](features[:, 0], warped, ctx)
         del warped
-        logits = self.regularizers[stage](agg.volume, ctx)
-        prob = torch.softmax(logits, dim=1)
-        depth, confidence = self.head(prob, hypotheses)
+        with record_function(f"{name}.regularize"), self._autocast(features.device):
+            logits = self.regularizers[stage](agg.volume, ctx)
+        with record_function(f"{name}.head"):
+            prob = torch.softmax(logits.float(), dim=1)
+            depth, confidence = self.head(prob, hypotheses)
+        logits = logits.float()
         shared = agg.shared.detach() if agg.shared is not None else None
         out = StageOutput(
             depth=depth,
@@ -283,7 +314,10 @@ class CascadeMVSNet(nn.Module):
         if not batch.images.is_contiguous():  # e.g. stacked from HWC arrays
             batch = replace(batch, images=batch.images.contiguous())
         padded = self.pad_batch(batch)
-        features = self.extract_features(padded.images)
+        with record_function("features"), self._autocast(padded.images.device):
+            features = self.extract_features(padded.images)
+        if self.precision != "fp32":
+            features = [f.float() for f in features]
         stages: list[StageOutput] = []
         previous: StageOutput | None = None
         for s in range(self.num_stages):
@@ -297,6 +331,22 @@ class CascadeMVSNet(nn.Module):
             stages = [_crop_stage(o, H, W, stride) for o, stride in zip(stages, self.strides)]
             confidence = confidence[..., :H, :W]
         return MVSOutput(stages=stages, depth=stages[-1].depth[..., :H, :W], confidence=confidence)
+
+    def set_precision(self, precision: Precision) -> CascadeMVSNet:
+        """Sets :attr:`precision`; returns the network."""
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
+        self.precision = precision
+        return self
+
+    @contextlib.contextmanager
+    def _autocast(self, device: torch.device) -> Iterator[None]:
+        dtype = PRECISIONS[self.precision]
+        if dtype is None:
+            yield
+            return
+        with torch.autocast(device.type, dtype=dtype):
+            yield
 
     def pad_batch(self, batch: MVSBatch) -> MVSBatch:
         """Pads images at the bottom and right (replicating the border) to

@@ -23,7 +23,8 @@ import torch
 
 from mvskit.geometry.camera import invert_rigid
 from mvskit.kernel.records import MVSBatch
-from mvskit.network import build_network, load_network
+from mvskit.network import CascadeMVSNet, build_network, load_network
+from mvskit.profiling.breakdown import profile_forward
 from mvskit.profiling.isolated import run_json_worker
 
 
@@ -41,6 +42,11 @@ class BenchResult:
     cpu_times_s: list[float]
     rss_before_mib: float  # resident memory just before the first forward
     peak_rss_mib: float  # peak resident memory of the process (imports, model, forwards)
+    rss_import_mib: float = 0.0  # resident memory after the imports, before the network
+    precision: str = "fp32"
+    device: str = "cpu"
+    peak_cuda_mib: float | None = None  # CUDA allocator peak during the forwards
+    breakdown: dict[str, Any] | None = None  # Breakdown.to_dict() with --profile
 
     @property
     def median_s(self) -> float:
@@ -97,11 +103,17 @@ def measure(
     """Times ``network(batch)`` in this process (see :func:`run_isolated` for clean memory)."""
     network.eval()
     rss_before = _current_rss_mib()
+    cuda = batch.images.device.type == "cuda"
+    if cuda:
+        torch.cuda.synchronize()
+        torch.cuda.reset_peak_memory_stats()
     times, cpu = [], []
     with torch.inference_mode():
         for i in range(warmup + repeats):
             t0, c0 = time.perf_counter(), time.process_time()
             network(batch)
+            if cuda:
+                torch.cuda.synchronize()
             if i >= warmup:
                 times.append(time.perf_counter() - t0)
                 cpu.append(time.process_time() - c0)
@@ -116,6 +128,9 @@ def measure(
         cpu_times_s=cpu,
         rss_before_mib=rss_before,
         peak_rss_mib=_rss_mib(),
+        precision=str(getattr(network, "precision", "fp32")),
+        device=batch.images.device.type,
+        peak_cuda_mib=torch.cuda.max_memory_allocated() / 2**20 if cuda else None,
     )
 
 
@@ -133,6 +148,7 @@ def run_isolated(spec: dict[str, Any]) -> BenchResult:
 
 def _worker(spec: dict[str, Any]) -> BenchResult:
     torch.set_num_threads(int(spec["threads"]))
+    rss_import = _current_rss_mib()
     if spec.get("builder"):
         module, _, func = spec["builder"].partition(":")
         network = getattr(importlib.import_module(module), func)(**spec.get("builder_args", {}))
@@ -140,32 +156,50 @@ def _worker(spec: dict[str, Any]) -> BenchResult:
         network = load_network(spec["checkpoint"])
     else:
         network = build_network(spec["config"], spec.get("overrides", []))
-    batch = bench_batch(tuple(spec["size"]), spec["views"], spec.get("batch", 1))
-    return measure(
+    device = torch.device(spec.get("device", "cpu"))
+    precision = spec.get("precision", "fp32")
+    if precision != "fp32":
+        if not isinstance(network, CascadeMVSNet):
+            raise ValueError(f"{spec['label']}: precision {precision} needs an mvskit network")
+        network.set_precision(precision)
+    network.to(device)
+    batch = bench_batch(tuple(spec["size"]), spec["views"], spec.get("batch", 1)).to(device)
+    result = measure(
         network,
         batch,
         label=spec["label"],
         warmup=spec.get("warmup", 1),
         repeats=spec.get("repeats", 3),
     )
+    result.rss_import_mib = rss_import
+    if spec.get("profile"):
+        result.breakdown = profile_forward(network, batch).to_dict()
+    return result
 
 
 def format_results(results: list[BenchResult], baseline: int | None = None) -> str:
     """A table; with ``baseline`` (an index), ratios of time and memory to that row."""
-    head = ["network", "threads", "params", "median s", "cpu s", "peak MiB", "forward MiB"]
+    head = ["network", "precision", "threads", "params", "median s", "cpu s", "import MiB"]
+    head += ["peak MiB", "forward MiB"]
+    if any(r.peak_cuda_mib is not None for r in results):
+        head.append("CUDA peak MiB")
     if baseline is not None:
         head += ["time ratio", "peak ratio"]
     rows = []
     for r in results:
         row = [
             r.label,
+            r.precision,
             str(r.threads),
             f"{r.parameters:,}",
             f"{r.median_s:.3f}",
             f"{r.median_cpu_s:.3f}",
+            f"{r.rss_import_mib:.0f}",
             f"{r.peak_rss_mib:.0f}",
             f"{r.forward_mib:.0f}",
         ]
+        if "CUDA peak MiB" in head:
+            row.append("-" if r.peak_cuda_mib is None else f"{r.peak_cuda_mib:.0f}")
         if baseline is not None:
             b = results[baseline]
             row += [f"{r.median_s / b.median_s:.2f}", f"{r.peak_rss_mib / b.peak_rss_mib:.2f}"]

@@ -1,0 +1,81 @@
+"""Reduced-precision inference and the per-part profile of a forward."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+import mvskit
+from mvskit.network.cascade import PRECISIONS
+from mvskit.profiling.breakdown import PARTS, format_breakdown, profile_forward
+from mvskit.testing.conformance import tiny_batch
+
+SMALL = [
+    "model.feature.base_channels=4",
+    "model.regularizer.base_channels=4",
+    "model.sampler.num_hypotheses=[8,8,4,4]",
+]
+
+
+@pytest.fixture(scope="module")
+def net() -> mvskit.CascadeMVSNet:
+    torch.manual_seed(0)
+    return mvskit.build_network("icg_mvsnet", SMALL).eval()
+
+
+def _run(net: mvskit.CascadeMVSNet, precision: str) -> mvskit.MVSOutput:
+    net.set_precision(precision)  # type: ignore[arg-type]
+    try:
+        with torch.no_grad():
+            return net(tiny_batch())
+    finally:
+        net.set_precision("fp32")
+
+
+def test_bf16_keeps_hypotheses_geometry_and_outputs_in_float32(net: mvskit.CascadeMVSNet) -> None:
+    ref, low = _run(net, "fp32"), _run(net, "bf16")
+    for b in low.stages:
+        assert b.depth.dtype == b.prob.dtype == b.logits.dtype == torch.float32
+        # softmax in float32: the probabilities sum to one at float32 precision
+        torch.testing.assert_close(b.prob.sum(1), torch.ones_like(b.depth), atol=1e-5, rtol=0)
+    # stage 1's hypotheses come from the depth range alone: bit-identical
+    assert torch.equal(ref.stages[0].hypotheses, low.stages[0].hypotheses)
+    # and the logits differ only by reduced-precision rounding, not by a broken path
+    diffs = [(a.prob - b.prob).abs().max().item() for a, b in zip(ref.stages, low.stages)]
+    assert 0 < max(diffs) < 0.05, diffs
+
+
+def test_autocast_runs_the_convolutions_in_the_chosen_type(net: mvskit.CascadeMVSNet) -> None:
+    seen: list[torch.dtype] = []
+    hook = torch.nn.modules.module.register_module_forward_hook(
+        lambda m, _i, out: (
+            seen.append(out.dtype)
+            if isinstance(m, torch.nn.Conv2d) and isinstance(out, torch.Tensor)
+            else None
+        )
+    )
+    try:
+        _run(net, "bf16")
+    finally:
+        hook.remove()
+    assert seen and set(seen) == {torch.bfloat16}
+
+
+def test_unknown_precision_is_refused(net: mvskit.CascadeMVSNet) -> None:
+    with pytest.raises(ValueError, match="precision must be one of fp32, bf16, fp16"):
+        net.set_precision("int8")  # type: ignore[arg-type]
+    assert set(PRECISIONS) == {"fp32", "bf16", "fp16"}
+
+
+def test_profile_covers_every_stage_and_part(net: mvskit.CascadeMVSNet) -> None:
+    b = profile_forward(net, tiny_batch())
+    expected = {"features"} | {f"stage{s}.{p}" for s in range(4) for p in PARTS}
+    assert set(b.scopes) == expected
+    assert all(v >= 0 for v in b.scopes.values())
+    assert b.total_s == pytest.approx(sum(b.scopes.values()))
+    names = [op for op, _, _ in b.ops]
+    assert "aten::grid_sampler_2d" in names  # the warp is one grid_sample per stage
+    calls = dict((op, c) for op, _, c in b.ops)
+    assert calls["aten::grid_sampler_2d"] == 4
+    text = format_breakdown(b)
+    assert "stage 4" in text and "regularize" in text and "aten::grid_sampler_2d" in text
