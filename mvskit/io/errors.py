@@ -112,3 +112,16 @@ class OutputError(Exception):
 
 class OutputExistsError(OutputError, FileExistsError):
     """The output exists and replacing it was not asked for."""
+
+
+def read_text_file(path: str | os.PathLike[str], what: str) -> str:
+    """The UTF-8 text of a ``what`` file (a pair list, a camera, a scan list); a file that
+    is not text is a :class:`DataError` naming the byte, not a ``UnicodeDecodeError``."""
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise DataError(
+            path,
+            f"not a text {what} file: byte {exc.object[exc.start]:#04x} at offset "
+            f"{exc.start} is not UTF-8",
+        ) from None

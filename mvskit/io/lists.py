@@ -6,7 +6,7 @@ import os
 from collections.abc import Iterable
 from pathlib import Path
 
-from mvskit.io.errors import DataError, MissingFileError
+from mvskit.io.errors import DataError, MissingFileError, read_text_file
 from mvskit.io.output import atomic_write_text
 
 
@@ -16,7 +16,7 @@ def read_list(path: str | os.PathLike[str]) -> list[str]:
     if not path.is_file():
         raise MissingFileError(path, "list file not found")
     names: list[str] = []
-    for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+    for n, line in enumerate(read_text_file(path, "list").splitlines(), start=1):
         text = line.split("#", 1)[0].strip()
         if not text:
             continue

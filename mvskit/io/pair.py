@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mvskit.io.errors import DataError, MissingFileError
+from mvskit.io.errors import DataError, MissingFileError, read_text_file
 from mvskit.io.output import atomic_write_text
 
 
@@ -126,7 +126,7 @@ def read_pair(path: str | os.PathLike[str]) -> list[ViewPair]:
     path = Path(path)
     if not path.is_file():
         raise MissingFileError(path, "pair file not found")
-    return parse_pair(path.read_text(encoding="utf-8"), path)
+    return parse_pair(read_text_file(path, "pair"), path)
 
 
 def format_pair(pairs: Iterable[ViewPair | Sequence[Any]]) -> str:

@@ -1,0 +1,69 @@
+"""kill -9 during each writing command (a real process, SIGKILL), then the next run: no
+temporary file is left, and nothing partial took the place of an output."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from mvskit.io.output import SCRATCH
+from tests.errors.conftest import mvskit, stray_files
+
+
+def _kill_when(args: list[str], ready: Callable[[], bool], timeout: float = 60.0) -> None:
+    """Starts ``mvskit ARGS``, SIGKILLs it as soon as ``ready()``; fails if it ended first."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mvskit.cli", *args],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    deadline = time.monotonic() + timeout
+    try:
+        while not ready():
+            if proc.poll() is not None:
+                err = proc.stderr.read().decode() if proc.stderr else ""
+                pytest.fail(f"the command ended before the kill ({proc.returncode}):\n{err}")
+            if time.monotonic() > deadline:
+                pytest.fail("the command never started writing")
+            time.sleep(0.005)
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait(timeout=30)
+        if proc.stderr:
+            proc.stderr.close()
+    assert proc.returncode == -signal.SIGKILL
+
+
+def test_kill_during_synth(tmp_path: Path) -> None:
+    out = tmp_path / "synth"
+    _kill_when(
+        ["synth", str(out), "--scenes", "4", "--views", "4", "--size", "48x64", "--quiet"],
+        lambda: any(p.name.startswith(".synth.") for p in tmp_path.iterdir()),
+    )
+    assert stray_files(tmp_path), "the kill came after the command finished writing"
+    assert not out.exists()  # nothing partial in the output's place
+    r = mvskit("synth", out, "--scenes", "1", "--views", "2", "--size", "16x16", "--quiet")
+    assert r.code == 0, r.err
+    assert stray_files(tmp_path) == []
+
+
+def test_kill_during_fuse(tmp_path: Path) -> None:
+    from mvskit.fusion.synthetic import synthetic_scene, write_mvsnet_scene
+
+    scene = write_mvsnet_scene(synthetic_scene(6, 96, 128, seed=2), tmp_path / "scan1")
+    out = tmp_path / "plys"
+    _kill_when(
+        ["fuse", str(scene), "--out", f"{out}/", "--no-progress"],
+        lambda: any((out / SCRATCH).glob("*/.scan1.ply.*.body")),
+    )
+    assert list((out / SCRATCH).glob("*/*.body")), "nothing was being written at the kill"
+    assert not (out / "scan1.ply").exists()
+    r = mvskit("fuse", scene, "--out", f"{out}/", "--no-progress")
+    assert r.code == 0, r.err
+    assert (out / "scan1.ply").is_file() and stray_files(tmp_path) == []
