@@ -3,6 +3,7 @@ anything but mvskit's own :class:`~mvskit.io.errors.DataError`."""
 
 from __future__ import annotations
 
+import contextlib
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -12,8 +13,17 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from mvskit.io import DataError, encode_pfm, format_cam, format_pair, read_cam, read_pair
-from mvskit.io import read_pfm, read_ply, write_ply
+from mvskit.io import (
+    DataError,
+    encode_pfm,
+    format_cam,
+    format_pair,
+    read_cam,
+    read_pair,
+    read_pfm,
+    read_ply,
+    write_ply,
+)
 
 _CAM = format_cam(
     np.array([[500.0, 0, 32], [0, 500, 24], [0, 0, 1]], dtype=np.float32),
@@ -65,10 +75,8 @@ def _read(kind: str, data: bytes) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"f{suffix}"
         path.write_bytes(data)
-        try:
+        with contextlib.suppress(DataError):
             reader(path)
-        except DataError:
-            pass
 
 
 inputs = st.sampled_from(sorted(READERS)).flatmap(
