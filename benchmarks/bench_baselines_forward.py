@@ -72,6 +72,13 @@ def main() -> int:
     parser.add_argument("--views", type=int, default=5)
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument(
+        "--precision",
+        nargs="+",
+        choices=("fp32", "bf16", "fp16"),
+        default=["fp32"],
+        help="mvskit rows to measure (the reference structure runs in float32)",
+    )
     parser.add_argument("--check", action="store_true")
     args = parser.parse_args()
     h, w = (int(v) for v in args.size.split("x"))
@@ -86,7 +93,13 @@ def main() -> int:
     for config in args.config:
         for threads in args.threads:
             run_pair(
-                "benchmarks.baselines_reference", config, (h, w), args.views, threads, args.repeats
+                "benchmarks.baselines_reference",
+                config,
+                (h, w),
+                args.views,
+                threads,
+                args.repeats,
+                tuple(args.precision),
             )
     return 0
 

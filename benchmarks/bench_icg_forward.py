@@ -46,6 +46,13 @@ def main() -> int:
     parser.add_argument("--views", type=int, default=5)
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument(
+        "--precision",
+        nargs="+",
+        choices=("fp32", "bf16", "fp16"),
+        default=["fp32"],
+        help="mvskit rows to measure (the reference structure runs in float32)",
+    )
     parser.add_argument("--config", default="icg_mvsnet")
     parser.add_argument("--check", action="store_true")
     args = parser.parse_args()
@@ -54,7 +61,15 @@ def main() -> int:
         print("check failed: the two structures choose different depths", file=sys.stderr)
         return 1
     for threads in args.threads:
-        run_pair("benchmarks.icg_reference", args.config, (h, w), args.views, threads, args.repeats)
+        run_pair(
+            "benchmarks.icg_reference",
+            args.config,
+            (h, w),
+            args.views,
+            threads,
+            args.repeats,
+            tuple(args.precision),
+        )
     return 0
 
 

@@ -12,10 +12,19 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def run_pair(
-    module: str, config: str, size: tuple[int, int], views: int, threads: int, repeats: int
+    module: str,
+    config: str,
+    size: tuple[int, int],
+    views: int,
+    threads: int,
+    repeats: int,
+    precisions: tuple[str, ...] = ("fp32",),
 ) -> list[BenchResult]:
-    """Benchmarks ``module:build_reference`` then ``module:build_mvskit`` (``config``) and
-    prints their table; returns both results."""
+    """Benchmarks ``module:build_reference`` (float32) then ``module:build_mvskit``
+    (``config``) at each of ``precisions`` and prints their table, with ratios to the
+    reference structure; returns the results in that order."""
+    rows = [("reference-structure", "build_reference", "fp32")]
+    rows += [("mvskit", "build_mvskit", p) for p in precisions]
     results = [
         run_isolated(
             {
@@ -29,12 +38,10 @@ def run_pair(
                 "builder": f"{module}:{builder}",
                 "builder_args": {"config": config},
                 "pythonpath": [str(REPO)],
+                "precision": precision,
             }
         )
-        for label, builder in (
-            ("reference-structure", "build_reference"),
-            ("mvskit", "build_mvskit"),
-        )
+        for label, builder, precision in rows
     ]
     h, w = size
     print(f"\n{config} forward, {h}x{w}, V={views}, {threads} thread(s)")
