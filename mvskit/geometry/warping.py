@@ -85,10 +85,11 @@ def plane_sweep(src_features: Tensor, proj_src_from_ref: Tensor, hypotheses: Ten
     chk.check(hypotheses, "hypotheses", ("B", "D", "H", "W"))
     B, S, C, Hs, Ws = src_features.shape
     _, D, H, W = hypotheses.shape
+    # geometry and sampling at float32 at least: a bf16/fp16 grid is off by pixels
+    work = torch.promote_types(src_features.dtype, torch.float32)
+    src_features = src_features.to(work)
     with torch.no_grad():
-        grid = sampling_grid(
-            proj_src_from_ref.to(src_features.dtype), hypotheses.to(src_features.dtype), (Hs, Ws)
-        )
+        grid = sampling_grid(proj_src_from_ref.to(work), hypotheses.to(work), (Hs, Ws))
     warped = F.grid_sample(
         src_features.reshape(B * S, C, Hs, Ws),
         grid.reshape(B * S, D * H, W, 2),

@@ -74,7 +74,8 @@ class CascadeMVSNet(nn.Module):
         precision: ``"fp32"`` (default), ``"bf16"`` or ``"fp16"``: the compute type of the
             feature extractor, the aggregators and the regularizers (``torch.autocast``).
             Hypotheses, the plane-sweep geometry and its sampling, the softmax and the
-            depth head always run in float32; weights stay float32. See
+            depth head always run in float32 (also under an enclosing autocast, as in
+            AMP training); weights stay float32. See
             ``docs/inference.md`` for what it does to speed and depth.
 
     Every part of a forward runs inside a ``torch.profiler.record_function`` scope named
@@ -274,17 +275,18 @@ class CascadeMVSNet(nn.Module):
             hypotheses: optional :math:`(B, D, h, w)` to evaluate instead of the sampler's.
         """
         name = f"stage{stage}"
+        device = features.device
         if hypotheses is None:
-            with record_function(f"{name}.sample"):
+            with record_function(f"{name}.sample"), _full_precision(device):
                 hypotheses = self.samplers[stage](ctx)
-        with record_function(f"{name}.warp"):
+        with record_function(f"{name}.warp"), _full_precision(device):
             warped = plane_sweep(features[:, 1:], ctx.proj_src_from_ref, hypotheses)
-        with record_function(f"{name}.aggregate"), self._autocast(features.device):
+        with record_function(f"{name}.aggregate"), self._autocast(device):
             agg = self.aggregators[stage](features[:, 0], warped, ctx)
         del warped
-        with record_function(f"{name}.regularize"), self._autocast(features.device):
+        with record_function(f"{name}.regularize"), self._autocast(device):
             logits = self.regularizers[stage](agg.volume, ctx)
-        with record_function(f"{name}.head"):
+        with record_function(f"{name}.head"), _full_precision(device):
             prob = torch.softmax(logits.float(), dim=1)
             depth, confidence = self.head(prob, hypotheses)
         logits = logits.float()
@@ -316,8 +318,7 @@ class CascadeMVSNet(nn.Module):
         padded = self.pad_batch(batch)
         with record_function("features"), self._autocast(padded.images.device):
             features = self.extract_features(padded.images)
-        if self.precision != "fp32":
-            features = [f.float() for f in features]
+        features = [f.float() if f.dtype in _LOW else f for f in features]
         stages: list[StageOutput] = []
         previous: StageOutput | None = None
         for s in range(self.num_stages):
@@ -364,6 +365,17 @@ class CascadeMVSNet(nn.Module):
         B, V = batch.images.shape[:2]
         images = F.pad(batch.images.reshape(B * V, 3, H, W), (0, pw, 0, ph), mode="replicate")
         return replace(batch, images=images.reshape(B, V, 3, H + ph, W + pw), depth=None, mask=None)
+
+
+_LOW = (torch.bfloat16, torch.float16)
+
+
+def _full_precision(device: torch.device) -> contextlib.AbstractContextManager[Any]:
+    """Turns off an enclosing ``torch.autocast`` (e.g. AMP training) for the parts that
+    stay float32: hypotheses, plane-sweep geometry, softmax and depth head."""
+    if torch.is_autocast_enabled(device.type):
+        return torch.autocast(device.type, enabled=False)
+    return contextlib.nullcontext()
 
 
 def _crop_stage(out: StageOutput, H: int, W: int, stride: int) -> StageOutput:

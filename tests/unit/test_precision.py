@@ -79,3 +79,30 @@ def test_profile_covers_every_stage_and_part(net: mvskit.CascadeMVSNet) -> None:
     assert calls["aten::grid_sampler_2d"] == 4
     text = format_breakdown(b)
     assert "stage 4" in text and "regularize" in text and "aten::grid_sampler_2d" in text
+
+
+def test_an_enclosing_autocast_leaves_geometry_and_head_in_float32(
+    net: mvskit.CascadeMVSNet,
+) -> None:
+    """AMP training wraps the whole forward in autocast; the parts that must stay float32
+    switch it off, so the warp of a float32 feature map is the float32 warp."""
+    ref = _run(net, "fp32")
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        amp = net(tiny_batch())
+    assert torch.equal(ref.stages[0].hypotheses, amp.stages[0].hypotheses)
+    for stage in amp.stages:
+        assert stage.prob.dtype == stage.depth.dtype == torch.float32
+
+
+def test_plane_sweep_of_low_precision_features_samples_in_float32() -> None:
+    from mvskit.geometry.warping import plane_sweep
+
+    gen = torch.Generator().manual_seed(0)
+    src = torch.rand(1, 2, 4, 16, 20, generator=gen)
+    proj = torch.eye(4).expand(1, 2, 4, 4).clone()
+    proj[:, :, 0, 3] = 37.0  # a horizontal shift of the source camera
+    hyp = torch.linspace(400.0, 900.0, 3).view(1, 3, 1, 1).expand(1, 3, 16, 20).contiguous()
+    full = plane_sweep(src.bfloat16().float(), proj, hyp)
+    low = plane_sweep(src.bfloat16(), proj, hyp)
+    assert low.dtype == torch.float32
+    assert torch.equal(full, low)
