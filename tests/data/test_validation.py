@@ -73,7 +73,7 @@ def test_loading_a_bad_sample_names_the_file(synth_copy: SynthDataset) -> None:
     cases = [
         (("scan1", 1), DataError, bad["truncated cam"]),
         (("scan1", 2), DataError, bad["singular K"]),
-        (("scan2", 3), MissingFileError, bad["missing image"].with_suffix(".jpg")),
+        (("scan2", 3), MissingFileError, bad["missing image"]),
         (("scan2", 0), DataError, bad["depth size"]),
         (("scan2", 4), DataError, bad["inverted range"]),
     ]
@@ -121,7 +121,7 @@ def test_cli_check(synth_copy: SynthDataset, capsys: pytest.CaptureFixture[str])
     bad = damage(synth_copy.mvs)
     assert main(["data", "check", str(synth_copy.mvs)]) == 1
     out = capsys.readouterr().out
-    assert str(bad["missing image"].with_suffix(".jpg").name) in out or "00000003" in out
+    assert bad["missing image"].name in out
     assert "errors" in out and str(bad["inverted range"]) in out
 
 
