@@ -16,9 +16,10 @@ function, in a child forked from a warm process, and stops it after
 ``(clean test time + timeout_constant) * timeout_multiplier`` seconds; ``--budget``
 bounds a whole group's wall time. The score printed per file and in total is
 ``killed / (mutants - skipped)``, a timeout counting as killed and a mutant no test
-reaches as a survivor; mutants listed in ``scripts/mutation/equivalent.toml`` (no
-observable change) are reported separately, and every other survivor is printed with its
-diff.
+reaches as a survivor; survivors listed in ``scripts/mutation/equivalent.toml`` (no
+observable change, or one that only tensors on a CUDA device can show) are counted as
+explained and left out of the second percentage, and every other survivor is printed with
+its diff.
 """
 
 from __future__ import annotations
@@ -68,11 +69,16 @@ def load_groups() -> dict[str, dict]:
 
 
 def load_equivalent() -> dict[str, str]:
-    """Mutant name -> why it changes nothing observable."""
+    """Mutant name -> why it changes nothing observable here: ``[equivalent]`` (nothing
+    observable anywhere) and ``[needs_cuda]`` (observable only with tensors on a CUDA
+    device, which the CPU-only test suite cannot have)."""
     path = HERE / "equivalent.toml"
     if not path.exists():
         return {}
-    return {k: str(v) for k, v in tomllib.loads(path.read_text()).get("equivalent", {}).items()}
+    data = tomllib.loads(path.read_text())
+    out = {k: str(v) for k, v in data.get("equivalent", {}).items()}
+    out.update({k: f"needs CUDA: {v}" for k, v in data.get("needs_cuda", {}).items()})
+    return out
 
 
 def _cfg_list(key: str, values: list[str]) -> str:
@@ -92,6 +98,12 @@ def stage(name: str, group: dict, work: Path, overrides: dict[str, str]) -> Path
     shutil.copy2(HERE / "mutation_profile.py", folder / "mutation_profile.py")
     if (ROOT / "registry").is_dir():
         shutil.copytree(ROOT / "registry", folder / "registry", ignore=IGNORE)
+    write_config(folder, group, overrides)
+    return folder
+
+
+def write_config(folder: Path, group: dict, overrides: dict[str, str]) -> None:
+    """The staged ``setup.cfg``: mutmut.cfg, then the overrides and the group's settings."""
     cfg = (HERE / "mutmut.cfg").read_text().rstrip("\n") + "\n"
     for key, value in overrides.items():
         cfg += f"{key} = {value}\n"
@@ -99,7 +111,26 @@ def stage(name: str, group: dict, work: Path, overrides: dict[str, str]) -> Path
     cfg += _cfg_list("only_mutate", [staged_path(f) for f in group["files"]])
     cfg += _cfg_list("pytest_add_cli_args_test_selection", group["tests"])
     (folder / "setup.cfg").write_text(cfg)
-    return folder
+
+
+def _meta_files(folder: Path, group: dict) -> list[Path]:
+    return [folder / "mutants" / (staged_path(f) + ".meta") for f in group["files"]]
+
+
+def keep_earlier_verdicts(folder: Path, group: dict, earlier: dict[Path, dict], rerun: set) -> None:
+    """After a rerun of ``rerun`` (which makes mutmut forget every verdict, since the test
+    selection changed), the earlier verdicts of the other mutants: they were killed by
+    tests that are still there."""
+    for meta, codes in earlier.items():
+        if not meta.exists():
+            continue
+        data = json.loads(meta.read_text())
+        for key, code in codes.items():
+            if key not in rerun:
+                data["exit_code_by_key"][key] = code
+        tmp = meta.with_suffix(".meta.tmp")
+        tmp.write_text(json.dumps(data, indent=4))
+        tmp.replace(meta)
 
 
 def refresh_tests(folder: Path) -> None:
@@ -109,6 +140,8 @@ def refresh_tests(folder: Path) -> None:
         if target.exists():
             shutil.rmtree(target)
         shutil.copytree(ROOT / "tests", target, ignore=IGNORE)
+    for target in (folder, folder / "mutants"):
+        shutil.copy2(HERE / "mutation_profile.py", target / "mutation_profile.py")
     (folder / "mutants" / "mutmut-stats.json").unlink(missing_ok=True)
 
 
@@ -159,7 +192,7 @@ def score_line(label: str, counts: Counter, equivalent: int) -> str:
     pct_real = 100.0 * killed / real if real else 0.0
     return (
         f"{label:<58} {tested:>5} mutants {killed:>5} killed {pct:6.1f} %  "
-        f"({equivalent} equivalent survivors; {pct_real:5.1f} % of the rest)"
+        f"({equivalent} explained survivors; {pct_real:5.1f} % of the rest)"
     )
 
 
@@ -219,12 +252,20 @@ def main(argv: list[str] | None = None) -> int:
                     for k, s in status.items()
                     if s not in KILLED and s != "skipped" and k not in equivalent
                 ]
+                earlier = {
+                    m: json.loads(m.read_text())["exit_code_by_key"]
+                    for m in _meta_files(folder, group)
+                    if m.exists()
+                }
                 refresh_tests(folder)
+                write_config(folder, group, overrides)
                 print(f"[mutation] {name}: {len(names)} survivors again, with the current tests")
+                if names:
+                    run_mutmut(name, folder, names, args, env)
+                    keep_earlier_verdicts(folder, group, earlier, set(names))
             else:
                 folder = stage(name, group, args.work, overrides)
-            if names or not args.rerun_survivors:
-                run_mutmut(name, folder, [*names], args, env)
+                run_mutmut(name, folder, [], args, env)
         for f, status in statuses(folder, group).items():
             counts = Counter(status.values())
             eq = sum(1 for k, s in status.items() if s not in KILLED and k in equivalent)

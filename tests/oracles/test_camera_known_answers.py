@@ -142,6 +142,10 @@ def test_projection_in_camera_coordinates_and_at_zero_depth() -> None:
     far, _ = project(torch.tensor([[[1.0, 1.0, 1e-12]]], dtype=F64), K2[:1], eps=1e-6)
     np.testing.assert_allclose(far[0, 0].numpy(), (K2[0].numpy() @ [1.0, 1.0, 1e-12])[:2] / 1e-6)
     assert z_tiny.item() == 1e-12
+    # a depth of exactly -eps is kept, sign and all (only |z| < eps is replaced)
+    behind, _ = project(torch.tensor([[[1.0, 1.0, -1e-6]]], dtype=F64), K2[:1], eps=1e-6)
+    want = (K2[0].numpy() @ [1.0, 1.0, -1e-6])[:2] / -1e-6
+    np.testing.assert_allclose(behind[0, 0].numpy(), want, rtol=1e-12)
 
 
 def test_projection_names_a_wrong_shape() -> None:
