@@ -5,21 +5,26 @@
 Measurements run in fresh processes with the given thread count: build the network
 from the config (``icg_mvsnet`` by default, its loss and ``train:`` recipe), warm up, then
 time ``--steps`` optimiser steps on one fixed batch (random images, DTU-like rig, a
-ground-truth plane). Rows:
+ground-truth plane). Rows, all starting from the same initial weights, their steps
+interleaved in one process so that each sees the same machine load:
 
+- ``reference-step``: the official ICG-MVSNet training step's op structure
+  (``benchmarks/icg_reference.py`` ``ReferenceTrainStep``: per-view pyramids, a warp and
+  correlation per source, 3-D convolutions with separate BatchNorm, the loss, backward,
+  Adam), the row every ratio is taken against;
 - ``trainer``: :class:`mvskit.training.trainer.Trainer` (the step ``mvskit train`` runs:
   micro-batches, loss, backward, Adam, schedule, global-batch bookkeeping);
-- ``plain-loop``: the same network, loss and optimiser in the bare loop of the official
+- ``plain-loop``: mvskit's network, loss and optimiser in the bare loop of the official
   training scripts (zero_grad, forward, loss, backward, step, schedule step), to show what
-  the trainer adds; its steps alternate with the trainer's in the same process;
+  the trainer adds;
 - ``--end-to-end``: also ``mvskit.training.train`` on a rendered synthetic dataset of the
-  same size: the wall time between logged steps (data loading, logging and the progress
-  bar included), from its CSV log.
+  same size, in its own process: the wall time between logged steps (data loading,
+  logging and the progress bar included), from its CSV log; its ratio is to the
+  reference step of the same thread count.
 
-Prints samples/s (median step), the ratio to the first row, and the ratio to the official
-ICG-MVSNet training loop's throughput on the reference machine (``--official``, 0.84
-samples/s with 1 thread at 128x192, V=5, batch 2). On a shared machine only ratios
-measured in the same run mean something.
+Prints samples/s (median step), peak resident memory of the process, and each row's
+ratio to the reference step. On a shared machine only ratios measured in the same run
+mean something.
 """
 
 from __future__ import annotations
@@ -35,7 +40,6 @@ from pathlib import Path
 from mvskit.profiling.isolated import run_json_worker
 
 ROOT = Path(__file__).resolve().parents[1]
-OFFICIAL_SAMPLES_PER_S = 0.84
 
 
 def _batch(size: tuple[int, int], views: int, batch: int):
@@ -57,6 +61,7 @@ def worker(spec: dict) -> list[dict]:
     import torch
 
     torch.set_num_threads(spec["threads"])
+    from benchmarks.icg_reference import ReferenceTrainStep
     from mvskit import CascadeMVSNet, load_config
     from mvskit.training.run import build_loss
     from mvskit.training.trainer import Trainer
@@ -77,7 +82,12 @@ def worker(spec: dict) -> list[dict]:
         opt.step()
         sched.step()
 
-    steps = {"trainer": lambda: trainer.train_step(batch), "plain-loop": plain}
+    reference = ReferenceTrainStep(spec["config"], lr=cfg.train.scaled_lr())
+    steps = {
+        "reference-step": lambda: reference(batch),
+        "trainer": lambda: trainer.train_step(batch),
+        "plain-loop": plain,
+    }
     for _ in range(spec["warmup"]):
         for step in steps.values():
             step()
@@ -198,12 +208,6 @@ def main() -> int:
     parser.add_argument("--config", default="icg_mvsnet")
     parser.add_argument("--set", dest="overrides", action="append", default=[])
     parser.add_argument("--end-to-end", action="store_true")
-    parser.add_argument(
-        "--official",
-        type=float,
-        default=OFFICIAL_SAMPLES_PER_S,
-        help="official samples/s to compare with (default %(default)s)",
-    )
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
@@ -233,20 +237,14 @@ def main() -> int:
             f"\n{args.config} training, {h}x{w}, V={args.views}, batch {args.batch}, "
             f"{threads} thread(s), median of {args.steps} steps after {args.warmup} warm-up"
         )
-        print(
-            f"{'row':<12} {'threads':>7} {'step s':>8} {'samples/s':>10} {'/first':>7} "
-            f"{'/official':>9}"
-        )
+        print(f"{'row':<15} {'threads':>7} {'step s':>8} {'samples/s':>10} {'/reference':>10}")
+        reference = rows[0]["samples_per_s"]
         for r in rows:
             rate = r["samples_per_s"]
             print(
-                f"{r['label']:<12} {r['threads']:>7} {r['median_step_s']:>8.3f} {rate:>10.3f} "
-                f"{rate / rows[0]['samples_per_s']:>7.2f} {rate / args.official:>9.2f}"
+                f"{r['label']:<15} {r['threads']:>7} {r['median_step_s']:>8.3f} {rate:>10.3f} "
+                f"{rate / reference:>10.2f}"
             )
-        print(
-            f"(official ICG-MVSNet loop: {args.official} samples/s with 1 thread on the "
-            f"reference machine; /official > 1 is faster)"
-        )
     return 0
 
 

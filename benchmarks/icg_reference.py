@@ -20,7 +20,7 @@ from torch import Tensor, nn
 
 from mvskit.geometry.camera import projection_matrix, scale_intrinsics
 from mvskit.geometry.heads import upsample_confidence, winner_take_all
-from mvskit.kernel.records import MVSBatch, StageOutput
+from mvskit.kernel.records import MVSBatch, MVSOutput, StageOutput
 from mvskit.network import CascadeMVSNet, build_network
 
 
@@ -54,18 +54,24 @@ def homo_warping(src: Tensor, src_proj: Tensor, ref_proj: Tensor, depth: Tensor)
     return warped.view(B, C, D, H, W)
 
 
+def _bn3d(y: Tensor, bn: nn.Module) -> Tensor:
+    """BatchNorm3d as the official module runs it: batch statistics (and running-average
+    updates) in training mode, running statistics in eval mode."""
+    momentum = 0.0 if bn.momentum is None else bn.momentum
+    return F.batch_norm(
+        y, bn.running_mean, bn.running_var, bn.weight, bn.bias, bn.training, momentum, bn.eps
+    )
+
+
 def _cbr3d(x: Tensor, block: nn.Module) -> Tensor:
-    conv, bn = block.conv, block.bn
-    y = F.conv3d(x, conv.weight, None, conv.stride, conv.padding)
-    y = F.batch_norm(y, bn.running_mean, bn.running_var, bn.weight, bn.bias, False, 0.0, bn.eps)
-    return F.relu(y)
+    conv = block.conv
+    return F.relu(_bn3d(F.conv3d(x, conv.weight, None, conv.stride, conv.padding), block.bn))
 
 
 def _dbr3d(x: Tensor, block: nn.Module) -> Tensor:
-    conv, bn = block.conv, block.bn
+    conv = block.conv
     y = F.conv_transpose3d(x, conv.weight, None, conv.stride, conv.padding, conv.output_padding)
-    y = F.batch_norm(y, bn.running_mean, bn.running_var, bn.weight, bn.bias, False, 0.0, bn.eps)
-    return F.relu(y)
+    return F.relu(_bn3d(y, block.bn))
 
 
 def reg2d_3d(reg: nn.Module, x: Tensor) -> Tensor:
@@ -152,7 +158,7 @@ class ReferenceStructureICG(nn.Module):
             upsample_confidence(conf, batch.image_size)
             out = StageOutput(depth=depth, confidence=conf, prob=prob, hypotheses=hyp, cost=fused)
             outputs.append(out)
-            previous = out
+            previous = out.detached() if self.training else out
         return outputs
 
 
@@ -164,3 +170,35 @@ def build_reference(config: str = "icg_mvsnet") -> ReferenceStructureICG:
 def build_mvskit(config: str = "icg_mvsnet") -> CascadeMVSNet:
     torch.manual_seed(0)
     return build_network(config).eval()
+
+
+class ReferenceTrainStep:
+    """One optimiser step of the official ICG-MVSNet training loop on the weights of an
+    mvskit network: ``zero_grad``, the forward in the official op structure above (in
+    training mode: per-view pyramids with their own BatchNorm statistics, per-source
+    warping, 3-D BatchNorm), the loss, ``backward``, ``Adam.step``.
+
+    The loss is the network config's ``loss:`` component, the same cross-entropy over
+    stages the official ``MVS4net_loss`` computes (the training-trace parity test pins
+    it), applied to the reference structure's stage outputs.
+    """
+
+    def __init__(self, config: str = "icg_mvsnet", lr: float = 1e-3) -> None:
+        # lazy: the training package is not needed by the forward-only benchmarks
+        from mvskit.training.run import build_loss
+
+        torch.manual_seed(0)
+        net = build_network(config)
+        self.reference = ReferenceStructureICG(net)
+        self.loss = build_loss(net.config, net.num_stages)
+        self.optimizer = torch.optim.Adam(net.parameters(), lr=lr)
+
+    def __call__(self, batch: MVSBatch) -> float:
+        self.reference.train()
+        self.optimizer.zero_grad()
+        stages = self.reference(batch)
+        output = MVSOutput(stages=stages, depth=stages[-1].depth, confidence=stages[-1].confidence)
+        total = self.loss(output, batch).total
+        total.backward()
+        self.optimizer.step()
+        return float(total.detach())
