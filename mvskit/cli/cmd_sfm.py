@@ -34,7 +34,7 @@ def sfm_options(args: argparse.Namespace) -> Any:
             init_min_tri_angle=args.init_min_tri_angle,
             abs_pose_min_inliers=args.abs_pose_min_inliers,
             num_threads=args.threads,
-            seed=args.seed,
+            seed=args.sfm_seed,
             allow_partial=args.allow_partial,
             percentiles=(args.low, args.high),
             margin=args.margin,
@@ -46,8 +46,11 @@ def sfm_options(args: argparse.Namespace) -> Any:
         raise CLIError(str(exc)) from None
 
 
-def run_sfm_command(args: argparse.Namespace, out: Any, scan: str | None = None) -> Any:
-    """Runs :func:`~mvskit.colmap.sfm.run_sfm` for a command: its errors become
+def run_sfm_command(
+    args: argparse.Namespace, out: Any, scan: str | None = None, overwrite: bool = False
+) -> Any:
+    """Runs :func:`~mvskit.colmap.sfm.run_sfm` on ``args.images`` into ``out`` with the
+    options of :func:`add_sfm_arguments` (and ``args.no_progress``); its errors become
     :class:`CLIError` (one line, exit status 2). Returns the report."""
     # lazy: a command imports its job's packages only when it runs (fast --help)
     from mvskit.colmap.sfm import SfmError, run_sfm
@@ -59,7 +62,7 @@ def run_sfm_command(args: argparse.Namespace, out: Any, scan: str | None = None)
             out,
             options,
             scan=scan,
-            overwrite=args.overwrite,
+            overwrite=overwrite,
             progress=not args.no_progress,
         )
     except SfmError as exc:
@@ -69,7 +72,7 @@ def run_sfm_command(args: argparse.Namespace, out: Any, scan: str | None = None)
 
 
 def sfm(args: argparse.Namespace) -> int:
-    report = run_sfm_command(args, args.out, args.scan)
+    report = run_sfm_command(args, args.out, args.scan, overwrite=args.overwrite)
     print_table(
         [
             (
@@ -103,9 +106,11 @@ def sfm(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_sfm_arguments(p: argparse.ArgumentParser) -> None:
-    """Every option of structure-from-motion and of its MVSNet import, except the
-    positional arguments and ``--overwrite`` / ``--no-progress``."""
+def add_sfm_arguments(p: argparse.ArgumentParser, seed_flag: str = "--seed") -> None:
+    """Every option of structure-from-motion and of its MVSNet import, except the images,
+    the output, ``--scan``, ``--overwrite`` and ``--no-progress``. The seed is read from
+    ``args.sfm_seed``; ``seed_flag`` names it where a command has a ``--seed`` of its own
+    (``mvskit reconstruct``: ``--sfm-seed``)."""
     g = p.add_argument_group("structure-from-motion (pycolmap)")
     g.add_argument(
         "--matching",
@@ -163,7 +168,9 @@ def add_sfm_arguments(p: argparse.ArgumentParser) -> None:
         help="2D-3D inliers an image needs to register (default 30)",
     )
     g.add_argument("--threads", type=int, default=-1, help="CPU threads (default -1: all)")
-    g.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    g.add_argument(
+        seed_flag, dest="sfm_seed", type=int, default=0, help="random seed of SfM (default 0)"
+    )
     g.add_argument(
         "--allow-partial",
         action="store_true",

@@ -43,7 +43,7 @@ import os
 import shutil
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -61,7 +61,7 @@ from mvskit.utils.atomic import atomic_write_text
 IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp")
 CAMERA_MODES = ("auto", "single", "per_image")
 #: an unregistered image with fewer SIFT features than this is reported as weakly textured
-FEW_FEATURES = 300
+FEW_FEATURES = 500
 #: calls per phase (progress granularity); each call handles a chunk of images or pairs
 PROGRESS_STEPS = 20
 PHASES = ("features", "matching", "mapping", "undistortion", "import")
@@ -84,8 +84,8 @@ def load_pycolmap() -> Any:
     except ImportError as exc:
         raise SfmUnavailableError(
             f"structure-from-motion needs pycolmap, which cannot be imported here ({exc}); "
-            "install it with `pip install 'mvskit[sfm]'` (wheels exist for Linux x86-64 "
-            "and aarch64, macOS and Windows); every other mvskit command works without it"
+            "install it with `pip install 'mvskit[sfm]'` (or `pip install pycolmap`); "
+            "every other mvskit command works without it"
         ) from None
     return pycolmap
 
@@ -150,6 +150,21 @@ class SfmOptions:
     verbose: bool = False
 
     def __post_init__(self) -> None:
+        for name in (
+            "overlap",
+            "max_features",
+            "min_matches",
+            "abs_pose_min_inliers",
+            "num_threads",
+            "seed",
+            "num_depth",
+            "max_sources",
+        ):
+            value = getattr(self, name)
+            if isinstance(value, float) and value.is_integer():
+                object.__setattr__(self, name, int(value))  # 15.0 from a YAML or JSON file
+            elif not isinstance(value, int) or isinstance(value, bool):
+                raise ValueError(f"{name} must be an integer, got {value!r}")
         resolve_matching(self.matching, 0)
         checks = [
             (self.overlap >= 1, f"overlap must be at least 1, got {self.overlap}"),
@@ -374,30 +389,34 @@ def _extract(pc: Any, db: Path, images: Path, names: list[str], o: SfmOptions, b
 
 
 def _match(
-    pc: Any, db: Path, work: Path, names: list[str], pairs: list[tuple[int, int]], o: SfmOptions
-) -> Callable[[tqdm], None]:
-    def run(bar: tqdm) -> None:
-        matching = pc.FeatureMatchingOptions()
-        matching.num_threads = o.num_threads
-        verification = pc.TwoViewGeometryOptions()
-        verification.min_num_inliers = o.min_matches
-        verification.ransac.random_seed = o.seed
-        listing = work / "pairs.txt"
-        for chunk in _chunks(pairs, minimum=50):
-            listing.write_text(pair_lines(names, chunk), encoding="utf-8")
-            pairing = pc.ImportedPairingOptions()
-            pairing.match_list_path = listing
-            pc.match_image_pairs(
-                db,
-                matching_options=matching,
-                pairing_options=pairing,
-                verification_options=verification,
-                device=pc.Device.cpu,
-            )
-            bar.update(len(chunk))
-        listing.unlink()
-
-    return run
+    pc: Any,
+    db: Path,
+    work: Path,
+    names: list[str],
+    pairs: list[tuple[int, int]],
+    o: SfmOptions,
+    bar: tqdm,
+) -> None:
+    matching = pc.FeatureMatchingOptions()
+    matching.num_threads = o.num_threads
+    verification = pc.TwoViewGeometryOptions()
+    verification.min_num_inliers = o.min_matches
+    verification.ransac.random_seed = o.seed
+    listing = work / "pairs.txt"
+    # COLMAP's imported-pairs matcher on chunks of the list, a bar step each
+    for chunk in _chunks(pairs, minimum=50):
+        listing.write_text(pair_lines(names, chunk), encoding="utf-8")
+        pairing = pc.ImportedPairingOptions()
+        pairing.match_list_path = listing
+        pc.match_image_pairs(
+            db,
+            matching_options=matching,
+            pairing_options=pairing,
+            verification_options=verification,
+            device=pc.Device.cpu,
+        )
+        bar.update(len(chunk))
+    listing.unlink()
 
 
 def _database_stats(pc: Any, db: Path, names: list[str], min_matches: int):
@@ -455,7 +474,8 @@ def registration_advice(
         lines.append(
             f"{_names(posed)} matched other images but could not be posed: try "
             f"--abs-pose-min-inliers {max(3, options.abs_pose_min_inliers // 2)} (now "
-            f"{options.abs_pose_min_inliers})"
+            f"{options.abs_pose_min_inliers}), more features with --peak-threshold "
+            f"{options.peak_threshold / 3:.4g}"
             + (
                 ", or --camera-mode single when one camera at a fixed zoom took every photo"
                 if options.camera_mode != "single"
@@ -483,14 +503,14 @@ def _names(stats: Sequence[ImageStats], limit: int = 8) -> str:
 
 def _mapper_options(pc: Any, o: SfmOptions, num_images: int) -> Any:
     mapping = pc.IncrementalPipelineOptions()
-    mapping.num_threads = o.num_threads
-    mapping.random_seed = o.seed
-    mapping.min_num_matches = o.min_matches
+    mapping.num_threads = int(o.num_threads)
+    mapping.random_seed = int(o.seed)
+    mapping.min_num_matches = int(o.min_matches)
     mapping.min_model_size = min(3, num_images)
-    mapping.mapper.init_min_tri_angle = o.init_min_tri_angle
-    mapping.mapper.abs_pose_min_num_inliers = o.abs_pose_min_inliers
-    mapping.mapper.random_seed = o.seed
-    mapping.triangulation.random_seed = o.seed
+    mapping.mapper.init_min_tri_angle = float(o.init_min_tri_angle)
+    mapping.mapper.abs_pose_min_num_inliers = int(o.abs_pose_min_inliers)
+    mapping.mapper.random_seed = int(o.seed)
+    mapping.triangulation.random_seed = int(o.seed)
     return mapping
 
 
@@ -556,7 +576,7 @@ def run_sfm(
         db = work / "database.db"
         with phases.run("features", len(names), "image") as bar:
             _extract(pc, db, image_dir, names, o, bar)
-        features, verified, num_verified = _database_stats(pc, db, names, o.min_matches)
+        features = _database_stats(pc, db, names, o.min_matches)[0]
         unread = [n for n in names if n not in features]
         if unread:
             raise SfmError(
@@ -565,7 +585,7 @@ def run_sfm(
                 "or unsupported formats; convert them to JPEG or PNG, or move them out)"
             )
         with phases.run("matching", len(pairs), "pair") as bar:
-            _match(pc, db, work, names, pairs, o)(bar)
+            _match(pc, db, work, names, pairs, o, bar)
         features, verified, num_verified = _database_stats(pc, db, names, o.min_matches)
 
         with phases.run("mapping", len(names), "image") as bar:
@@ -610,7 +630,8 @@ def run_sfm(
                 f"(at least {o.min_matches} inliers) and the mapper found no initial pair "
                 f"with a triangulation angle of {o.init_min_tri_angle:g} degrees; try "
                 f"--init-min-tri-angle {max(1.0, o.init_min_tri_angle / 4):g} when the "
-                "photos were taken from nearby positions; "
+                "photos were taken from nearby positions, more features with "
+                f"--peak-threshold {o.peak_threshold / 3:.4g}; "
                 + (registration_advice(stats, sizes, matching, o) or "more overlapping photos")
             )
         if len(registered) < len(names) and not o.allow_partial:

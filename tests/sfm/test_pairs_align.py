@@ -111,7 +111,7 @@ def test_registration_advice_names_each_failure_and_its_remedy() -> None:
         ImageStats("odd.jpg", 2500, 1, False),
     ]
     text = registration_advice(stats, [2, 1], "sequential", SfmOptions())
-    assert "dark.jpg (120 features, 0 verified pairs) has fewer than 300 SIFT features" in text
+    assert "dark.jpg (120 features, 0 verified pairs) has fewer than 500 SIFT features" in text
     assert "--peak-threshold" in text
     assert "far.jpg (2500 features, 0 verified pairs) shares no verified pair" in text
     assert "--matching exhaustive (now sequential)" in text
@@ -130,3 +130,6 @@ def test_options_are_checked() -> None:
         SfmOptions(camera_mode="per_folder")
     with pytest.raises(ValueError, match="init_min_tri_angle"):
         SfmOptions(init_min_tri_angle=0)
+    with pytest.raises(ValueError, match="min_matches must be an integer, got 7.5"):
+        SfmOptions(min_matches=7.5)  # type: ignore[arg-type]
+    assert SfmOptions(abs_pose_min_inliers=15.0).abs_pose_min_inliers == 15  # type: ignore[arg-type]
