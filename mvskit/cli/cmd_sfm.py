@@ -92,6 +92,12 @@ def sfm(args: argparse.Namespace) -> int:
             f"warning: {len(report.unregistered)} images did not register and were left "
             f"out: {', '.join(report.unregistered)}"
         )
+    if report.cropped_to is not None:
+        h, w = report.cropped_to
+        print(
+            f"note: the undistorted images differ in size and were cropped (bottom, right) "
+            f"to {h}x{w}, the size they share; photos of one size and orientation lose least"
+        )
     timing = ", ".join(f"{k} {v:.1f} s" for k, v in report.seconds.items())
     print(
         f"registered {len(report.registered)} of {len(report.images)} images "
