@@ -110,3 +110,22 @@ def test_plane_sweep_names_a_wrong_shape() -> None:
         ShapeError, match=re.escape("proj_src_from_ref: expected shape (B, S, 4, 4)")
     ):
         source_pixels(P[:, :, :3], hyp)
+
+
+@pytest.mark.parametrize("low", [torch.float16, torch.bfloat16])
+def test_low_precision_features_are_warped_with_a_float32_grid(low: torch.dtype) -> None:
+    """Half-precision features with float64 cameras and depths: everything is sampled at
+    float32 (the grid of a 640-pixel map at float16 is off by pixels)."""
+    gen = torch.Generator().manual_seed(1)
+    src = torch.rand(1, 2, 3, 8, 640, generator=gen).to(low)
+    P = _translation(0.37, 0.0, 1, 2)
+    hyp = torch.ones(1, 2, 8, 640, dtype=F64)
+    got = plane_sweep(src, P, hyp)
+    assert got.dtype == torch.float32
+    want = plane_sweep(src.float(), P.float(), hyp.float())
+    assert torch.equal(got, want)
+    # at float32 the grid hits x + 0.37 to within 1e-3 pixels even at x = 600
+    x = torch.arange(640.0)
+    grid = sampling_grid(P.float(), hyp.float(), (8, 640))[0, 0, 0, 0, :, 0]
+    u = (grid + 1) * (640 - 1) / 2
+    assert (u - (x + 0.37)).abs().max() < 1e-3
