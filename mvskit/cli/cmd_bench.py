@@ -6,11 +6,44 @@ import argparse
 import json
 from dataclasses import asdict
 
-from mvskit.cli.common import CLIError, add_command, add_overrides, output_file, size_type
+from mvskit.cli.common import CLIError, add_overrides, command, output_file, size_type
 from mvskit.io.output import atomic_write_text
 from mvskit.kernel.config import load_config
 from mvskit.network.checkpoint import load_checkpoint
 from mvskit.profiling.forward import format_results, run_isolated
+
+HELP = "measure forward time, peak memory and parameters"
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "configs",
+        nargs="+",
+        metavar="CONFIG",
+        help="preset, config file or mvskit checkpoint; several are compared",
+    )
+    p.add_argument(
+        "--size",
+        default=(512, 640),
+        type=size_type(),
+        metavar="HxW",
+        help="input size HxW (default 512x640)",
+    )
+    p.add_argument("--views", type=int, default=5)
+    p.add_argument("--batch", type=int, default=1)
+    p.add_argument(
+        "--threads",
+        type=int,
+        nargs="+",
+        default=[1],
+        help="torch thread counts to measure (each in its own process)",
+    )
+    p.add_argument("--warmup", type=int, default=1)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument(
+        "--json", type=output_file("--json"), help="also write the results to this JSON file"
+    )
+    add_overrides(p)
 
 
 def _is_checkpoint(config: str) -> bool:
@@ -66,33 +99,4 @@ def bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = add_command(sub, "bench", bench, "measure forward time, peak memory and parameters")
-    p.add_argument(
-        "configs",
-        nargs="+",
-        metavar="CONFIG",
-        help="preset, config file or mvskit checkpoint; several are compared",
-    )
-    p.add_argument(
-        "--size",
-        default=(512, 640),
-        type=size_type(),
-        metavar="HxW",
-        help="input size HxW (default 512x640)",
-    )
-    p.add_argument("--views", type=int, default=5)
-    p.add_argument("--batch", type=int, default=1)
-    p.add_argument(
-        "--threads",
-        type=int,
-        nargs="+",
-        default=[1],
-        help="torch thread counts to measure (each in its own process)",
-    )
-    p.add_argument("--warmup", type=int, default=1)
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument(
-        "--json", type=output_file("--json"), help="also write the results to this JSON file"
-    )
-    add_overrides(p)
+register = command("bench", bench, HELP, arguments=_arguments)

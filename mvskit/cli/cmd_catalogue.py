@@ -6,9 +6,16 @@ import argparse
 import sys
 from pathlib import Path
 
-from mvskit.cli.common import CLIError, add_command
+from mvskit.cli.common import CLIError, command
 from mvskit.io.output import check_writable
 from mvskit.kernel.registry.catalogue import catalogue_text, write_catalogue
+
+HELP = "write (or check) the JSON catalogue of every registered component, preset and converter"
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("path", nargs="?", help="file to write (default: print)")
+    p.add_argument("--check", action="store_true", help="only check PATH is current")
 
 
 def catalogue(args: argparse.Namespace) -> int:
@@ -31,12 +38,4 @@ def catalogue(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = add_command(
-        sub,
-        "catalogue",
-        catalogue,
-        "write (or check) the JSON catalogue of every registered component, preset and converter",
-    )
-    p.add_argument("path", nargs="?", help="file to write (default: print)")
-    p.add_argument("--check", action="store_true", help="only check PATH is current")
+register = command("catalogue", catalogue, HELP, arguments=_arguments)

@@ -4,55 +4,12 @@ from __future__ import annotations
 
 import argparse
 
-from mvskit.cli.common import add_command, add_overwrite, output_folder, print_table
+from mvskit.cli.common import add_overwrite, command, output_folder, print_views
+
+HELP = "convert a COLMAP sparse model (text or binary) to an MVSNet-format scan folder"
 
 
-def colmap2mvs(args: argparse.Namespace) -> int:
-    # lazy: a command imports its job's packages only when it runs (fast --help)
-    from mvskit.colmap.convert import colmap_to_mvs
-
-    views = colmap_to_mvs(
-        args.colmap_dir,
-        args.out,
-        images=args.images,
-        undistort=args.undistort,
-        percentiles=(args.low, args.high),
-        margin=args.margin,
-        num_depth=args.num_depth,
-        max_sources=args.max_sources,
-        overwrite=args.overwrite,
-    )
-    print_table(
-        [
-            (
-                v.view,
-                v.name,
-                f"{v.depth_min:.4g}",
-                f"{v.depth_max:.4g}",
-                v.num_points,
-                " ".join(str(s) for s in v.sources[:4]) + (" ..." if len(v.sources) > 4 else ""),
-            )
-            for v in views
-        ],
-        ("view", "image", "depth_min", "depth_max", "points", "sources"),
-    )
-    lonely = [v.view for v in views if not v.sources]
-    if lonely:
-        print(f"warning: views {lonely} share no point with another view and have no sources")
-    print(
-        f"wrote {len(views)} views to {args.out} (depth ranges: percentiles "
-        f"{args.low:g}-{args.high:g} of the observed points, margin {args.margin:g})"
-    )
-    return 0
-
-
-def register(sub: argparse._SubParsersAction) -> None:
-    p = add_command(
-        sub,
-        "colmap2mvs",
-        colmap2mvs,
-        "convert a COLMAP sparse model (text or binary) to an MVSNet-format scan folder",
-    )
+def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "colmap_dir",
         metavar="COLMAP_DIR",
@@ -98,3 +55,29 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="source views listed per view in pair.txt (default 10)",
     )
     add_overwrite(p, "OUT, if an earlier `mvskit colmap2mvs` wrote it and it holds nothing else")
+
+
+def colmap2mvs(args: argparse.Namespace) -> int:
+    # lazy: a command imports its job's packages only when it runs (fast --help)
+    from mvskit.colmap.convert import colmap_to_mvs
+
+    views = colmap_to_mvs(
+        args.colmap_dir,
+        args.out,
+        images=args.images,
+        undistort=args.undistort,
+        percentiles=(args.low, args.high),
+        margin=args.margin,
+        num_depth=args.num_depth,
+        max_sources=args.max_sources,
+        overwrite=args.overwrite,
+    )
+    print_views(views)
+    print(
+        f"wrote {len(views)} views to {args.out} (depth ranges: percentiles "
+        f"{args.low:g}-{args.high:g} of the observed points, margin {args.margin:g})"
+    )
+    return 0
+
+
+register = command("colmap2mvs", colmap2mvs, HELP, arguments=_arguments)

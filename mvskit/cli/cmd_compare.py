@@ -5,7 +5,52 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from mvskit.cli.common import CLIError, add_command, output_folder
+from mvskit.cli.common import CLIError, command, output_folder
+
+HELP = (
+    "train, test, fuse, score and profile the variants "
+    "of a comparison spec, and report the differences with intervals and verdicts"
+)
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "spec",
+        nargs="?",
+        help="comparison spec: a YAML file, or the name of a comparison a plugin registers "
+        "(an unknown name lists them; a file of that name wins)",
+    )
+    p.add_argument(
+        "--data",
+        help="a `mvskit synth` folder (train on its lists/train.txt scans, test on lists/val.txt)",
+    )
+    p.add_argument(
+        "--out", type=output_folder("--out"), help="output folder (re-running continues it)"
+    )
+    p.add_argument("--views", type=int, help="views per sample (default: the dataset's)")
+    p.add_argument("--seeds", type=int, nargs="+", help="replace the spec's seeds")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override applied to every variant (e.g. train.max_steps=100)",
+    )
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        metavar="N",
+        help="training runs (variants x seeds) at once, in separate processes; torch "
+        "threads are split between them (default 1)",
+    )
+    p.add_argument(
+        "--report-only",
+        metavar="DIR",
+        help="rewrite DIR's report.md, results.csv and plots from DIR/results.json, "
+        "training nothing",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
 def compare(args: argparse.Namespace) -> int:
@@ -67,48 +112,4 @@ def compare(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = add_command(
-        sub,
-        "compare",
-        compare,
-        "train, test, fuse, score and profile the variants "
-        "of a comparison spec, and report the differences with intervals and verdicts",
-    )
-    p.add_argument(
-        "spec",
-        nargs="?",
-        help="comparison spec: a YAML file, or the name of a comparison a plugin registers "
-        "(an unknown name lists them; a file of that name wins)",
-    )
-    p.add_argument(
-        "--data",
-        help="a `mvskit synth` folder (train on its lists/train.txt scans, test on lists/val.txt)",
-    )
-    p.add_argument(
-        "--out", type=output_folder("--out"), help="output folder (re-running continues it)"
-    )
-    p.add_argument("--views", type=int, help="views per sample (default: the dataset's)")
-    p.add_argument("--seeds", type=int, nargs="+", help="replace the spec's seeds")
-    p.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override applied to every variant (e.g. train.max_steps=100)",
-    )
-    p.add_argument(
-        "--jobs",
-        type=int,
-        default=1,
-        metavar="N",
-        help="training runs (variants x seeds) at once, in separate processes; torch "
-        "threads are split between them (default 1)",
-    )
-    p.add_argument(
-        "--report-only",
-        metavar="DIR",
-        help="rewrite DIR's report.md, results.csv and plots from DIR/results.json, "
-        "training nothing",
-    )
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
+register = command("compare", compare, HELP, arguments=_arguments)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from mvskit.cli.common import add_command, add_overrides, print_table
+from mvskit.cli.common import add_overrides, command, group, print_table
 from mvskit.kernel.config import config_to_yaml, load_config
 from mvskit.kernel.registry import get_registry
 
@@ -24,21 +24,21 @@ def presets(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser(
-        "config",
-        help="show resolved configs and list presets",
-        description="Show a config resolved from a preset or file with --set overrides, "
-        "or list the presets of the installed plugins.",
-    )
-    actions = parser.add_subparsers(dest="action", metavar="ACTION")
-    actions.required = True
-    s = add_command(
-        actions,
+def _show_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("config", help="config file or preset name")
+    add_overrides(p)
+
+
+register = group(
+    "config",
+    "show resolved configs and list presets",
+    command(
         "show",
         show,
         "print the resolved config (base chain, overrides and defaults applied)",
-    )
-    s.add_argument("config", help="config file or preset name")
-    add_overrides(s)
-    add_command(actions, "presets", presets, "list presets shipped by installed plugins")
+        arguments=_show_arguments,
+    ),
+    command("presets", presets, "list presets shipped by installed plugins"),
+    description="Show a config resolved from a preset or file with --set overrides, "
+    "or list the presets of the installed plugins.",
+)

@@ -4,9 +4,29 @@ from __future__ import annotations
 
 import argparse
 
-from mvskit.cli.common import CLIError, add_command, add_overrides, print_table
+from mvskit.cli.common import CLIError, add_overrides, command, print_table
 from mvskit.kernel.registry import get_registry
 from mvskit.network.checkpoint import convert_checkpoint
+
+HELP = (
+    "convert an official checkpoint into an mvskit checkpoint (weights, resolved config "
+    "and a model card; OUT.safetensors writes the safetensors format)"
+)
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--from", dest="fmt", metavar="FORMAT", help="source format, e.g. icg-official")
+    p.add_argument("--config", help="config (preset or file) instead of the format's default")
+    p.add_argument(
+        "--trained-on",
+        metavar="TEXT",
+        help="what the official weights were trained on, for the model card (e.g. 'DTU "
+        "training set, official release'); official containers do not record it",
+    )
+    p.add_argument("--list", action="store_true", help="list known formats")
+    add_overrides(p)
+    p.add_argument("input", nargs="?", metavar="IN")
+    p.add_argument("output", nargs="?", metavar="OUT")
 
 
 def convert(args: argparse.Namespace) -> int:
@@ -32,23 +52,4 @@ def convert(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = add_command(
-        sub,
-        "convert",
-        convert,
-        "convert an official checkpoint into an mvskit checkpoint (weights, resolved config "
-        "and a model card; OUT.safetensors writes the safetensors format)",
-    )
-    p.add_argument("--from", dest="fmt", metavar="FORMAT", help="source format, e.g. icg-official")
-    p.add_argument("--config", help="config (preset or file) instead of the format's default")
-    p.add_argument(
-        "--trained-on",
-        metavar="TEXT",
-        help="what the official weights were trained on, for the model card (e.g. 'DTU "
-        "training set, official release'); official containers do not record it",
-    )
-    p.add_argument("--list", action="store_true", help="list known formats")
-    add_overrides(p)
-    p.add_argument("input", nargs="?", metavar="IN")
-    p.add_argument("output", nargs="?", metavar="OUT")
+register = command("convert", convert, HELP, arguments=_arguments)

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from mvskit.cli.common import CLIError, add_command, dataset_options
+from mvskit.cli.common import CLIError, add_dataset_selection, command, dataset_options, group
 
 
 def _options(args: argparse.Namespace) -> dict[str, Any]:
@@ -83,53 +83,41 @@ def info(args: argparse.Namespace) -> int:
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("dir", metavar="DIR", help="dataset root")
-    p.add_argument(
-        "--kind",
-        default="auto",
-        help="layout: auto (default), mvsnet, dtu_train, dtu_test, blendedmvs, tanks",
-    )
-    p.add_argument("--num-views", type=int, help="views per sample (0: every listed source)")
-    p.add_argument("--scans", help="comma-separated scan names, one scan name, or a list file")
+    add_dataset_selection(p)
     p.add_argument("--interval-scale", type=float, help="depth interval scale")
     p.add_argument(
         "--depth-end",
         choices=("arange", "half", "full", "file"),
         help="rule for the far end of the depth range",
     )
-    p.add_argument("--resize", help="resolution policy, e.g. official:864x1152")
-    p.add_argument(
-        "--option",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="any other dataset option (YAML value)",
-    )
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = add_command(
-        sub,
-        "data",
-        lambda a: a.data_handler(a),
-        "inspect dataset folders (check every file, summarise)",
-    )
-    inner = p.add_subparsers(dest="data_command", metavar="ACTION")
-    inner.required = True
-    c = inner.add_parser(
+CHECK = (
+    "Read every camera, pair list, image and depth map of a dataset folder and report "
+    "each problem with its file (malformed or non-finite cameras, singular intrinsics, "
+    "inverted depth ranges, pairs naming missing views, missing or mis-sized images and "
+    "depths). Exit 1 if there are errors."
+)
+INFO = (
+    "Detect (or take) the layout of a dataset folder and print its scans, the number of "
+    "samples and the shapes and depth range of the first sample."
+)
+
+register = group(
+    "data",
+    "inspect dataset folders (check every file, summarise)",
+    command(
         "check",
-        help="report every problem of a dataset (exit 1 on errors)",
-        description="Read every camera, pair list, image and depth map of a dataset folder "
-        "and report each problem with its file (malformed or non-finite cameras, singular "
-        "intrinsics, inverted depth ranges, pairs naming missing views, missing or "
-        "mis-sized images and depths). Exit 1 if there are errors.",
-    )
-    _common(c)
-    c.set_defaults(data_handler=check)
-    i = inner.add_parser(
+        check,
+        "report every problem of a dataset (exit 1 on errors)",
+        CHECK,
+        arguments=_common,
+    ),
+    command(
         "info",
-        help="layout, scans, samples and the first sample's shapes",
-        description="Detect (or take) the layout of a dataset folder and print its scans, "
-        "the number of samples and the shapes and depth range of the first sample.",
-    )
-    _common(i)
-    i.set_defaults(data_handler=info)
+        info,
+        "layout, scans, samples and the first sample's shapes",
+        INFO,
+        arguments=_common,
+    ),
+)

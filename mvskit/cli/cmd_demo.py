@@ -12,11 +12,51 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from mvskit.cli.common import CLIError, add_command, output_folder, size_type
+from mvskit.cli.common import CLIError, command, output_folder, size_type
 
 #: The recipe of a 15-minute run on two CPU cores (docs/compare.md gives its measured
 #: wall time and noise level).
 BASE_BUDGET_MINUTES = 15.0
+
+
+HELP = "the main job: a module-swap comparison over seeds on synthetic phenomena"
+DESCRIPTION = (__doc__ or "").replace("``", "'")
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--out",
+        default="demo_out",
+        type=output_folder("--out"),
+        help="output folder (default demo_out/)",
+    )
+    p.add_argument(
+        "--spec",
+        default=None,
+        help="a registered comparison to run instead of the demo (see mvskit plugins)",
+    )
+    p.add_argument(
+        "--budget",
+        type=float,
+        default=BASE_BUDGET_MINUTES,
+        metavar="MINUTES",
+        help="compute minutes to spend; scales seeds, steps and scenes (default 15)",
+    )
+    p.add_argument("--scenes", type=int, default=10, help="scenes of the 15-minute recipe")
+    p.add_argument("--steps", type=int, default=100, help="steps of the 15-minute recipe")
+    p.add_argument(
+        "--size",
+        default=(64, 128),
+        type=size_type(8),
+        metavar="HxW",
+        help="image size HxW (default 64x128; multiples of 64 avoid padding)",
+    )
+    p.add_argument(
+        "--views", type=int, default=3, help="views per sample (reference and its best sources)"
+    )
+    p.add_argument("--jobs", type=int, default=2, help="training runs at once (default 2)")
+    p.add_argument("--threads", type=int, default=2, help="torch threads in all (default 2)")
+    p.add_argument("--quiet", action="store_true")
 
 
 @dataclass(frozen=True)
@@ -105,44 +145,4 @@ def demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = add_command(
-        sub,
-        "demo",
-        demo,
-        "the main job: a module-swap comparison over seeds on synthetic phenomena",
-        (__doc__ or "").replace("``", "'"),
-    )
-    p.add_argument(
-        "--out",
-        default="demo_out",
-        type=output_folder("--out"),
-        help="output folder (default demo_out/)",
-    )
-    p.add_argument(
-        "--spec",
-        default=None,
-        help="a registered comparison to run instead of the demo (see mvskit plugins)",
-    )
-    p.add_argument(
-        "--budget",
-        type=float,
-        default=BASE_BUDGET_MINUTES,
-        metavar="MINUTES",
-        help="compute minutes to spend; scales seeds, steps and scenes (default 15)",
-    )
-    p.add_argument("--scenes", type=int, default=10, help="scenes of the 15-minute recipe")
-    p.add_argument("--steps", type=int, default=100, help="steps of the 15-minute recipe")
-    p.add_argument(
-        "--size",
-        default=(64, 128),
-        type=size_type(8),
-        metavar="HxW",
-        help="image size HxW (default 64x128; multiples of 64 avoid padding)",
-    )
-    p.add_argument(
-        "--views", type=int, default=3, help="views per sample (reference and its best sources)"
-    )
-    p.add_argument("--jobs", type=int, default=2, help="training runs at once (default 2)")
-    p.add_argument("--threads", type=int, default=2, help="torch threads in all (default 2)")
-    p.add_argument("--quiet", action="store_true")
+register = command("demo", demo, HELP, DESCRIPTION, arguments=_arguments)

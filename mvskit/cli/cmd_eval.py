@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from mvskit.cli.common import CLIError, add_command, output_file, print_table
+from mvskit.cli.common import CLIError, command, group, output_file, print_table
 
 
 def add_json(p: argparse.ArgumentParser) -> None:
@@ -198,75 +198,91 @@ def eval_tnt(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = add_command(
-        sub,
-        "eval",
-        lambda a: a.eval_handler(a),
-        "score depth maps (ade, tde) or point clouds (DTU, Tanks and Temples)",
-    )
-    kinds = p.add_subparsers(dest="eval_kind", metavar="KIND")
-    kinds.required = True
+DEPTH = (
+    "Match prediction and ground-truth PFM files (or folders of them) by view number and "
+    "report ade (mean |error|, depth units) and tde_X (% of valid pixels with |error| > X), "
+    "averaged over images."
+)
+DTU = (
+    "DTU point-cloud evaluation (0.2 mm thinning, ObsMask and plane masks when present, "
+    "distances >= 20 mm dropped)."
+)
+TNT = (
+    "Tanks and Temples toolbox evaluation: optional trajectory alignment and ICP "
+    "refinement, crop, tau/2 voxels, P/R/F at tau."
+)
 
-    d = kinds.add_parser(
-        "depth",
-        help="ade and tde(X) of depth maps (PFM) against ground truth",
-        description="Match prediction and ground-truth PFM files (or folders of "
-        "them) by view number and report ade (mean |error|, depth units) and "
-        "tde_X (% of valid pixels with |error| > X), averaged over images.",
-    )
-    d.set_defaults(eval_handler=eval_depth)
-    d.add_argument("pred", help="predicted depth .pfm, or a folder of them (depth_est/)")
-    d.add_argument("--gt", required=True, help="ground-truth .pfm or folder")
-    d.add_argument("--mask", help="validity masks (PNG > 10, or PFM > 0.5); default gt > 0")
-    d.add_argument("--thresholds", default="1,2,4,8,16", help="X values (default 1,2,4,8,16)")
-    d.add_argument("--per-view", action="store_true", help="also print every view")
-    d.add_argument(
+
+def _depth_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("pred", help="predicted depth .pfm, or a folder of them (depth_est/)")
+    p.add_argument("--gt", required=True, help="ground-truth .pfm or folder")
+    p.add_argument("--mask", help="validity masks (PNG > 10, or PFM > 0.5); default gt > 0")
+    p.add_argument("--thresholds", default="1,2,4,8,16", help="X values (default 1,2,4,8,16)")
+    p.add_argument("--per-view", action="store_true", help="also print every view")
+    p.add_argument(
         "--partial",
         action="store_true",
         help="score only the views that have a prediction (default: every ground-truth view "
         "needs one)",
     )
-    d.add_argument(
+    p.add_argument(
         "--regions",
         metavar="SCAN",
         help="scan folder with phenomenon masks (masks/<phenomenon>/<view:08d>.png); "
         "default: --gt's folder or the one above it, when it has such masks",
     )
-    d.add_argument("--no-regions", action="store_true", help="no per-phenomenon breakdown")
-    add_json(d)
+    p.add_argument("--no-regions", action="store_true", help="no per-phenomenon breakdown")
+    add_json(p)
 
-    t = kinds.add_parser(
+
+def _dtu_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("pred", nargs="+", help="predicted .ply cloud(s), e.g. mvsnet001.ply")
+    p.add_argument("--gt-root", help="DTU evaluation root: Points/stl/, ObsMask/")
+    p.add_argument("--scan", type=int, help="scan number (default: from the file name)")
+    p.add_argument("--gt", help="ground-truth .ply (instead of --gt-root)")
+    p.add_argument("--obs-mask", help="with --gt: ObsMask<scan>_10.mat")
+    p.add_argument("--plane", help="with --gt: Plane<scan>.mat")
+    p.add_argument("--downsample", type=float, default=0.2, help="thinning spacing (mm)")
+    p.add_argument("--max-dist", type=float, default=20.0, help="outlier cut (mm)")
+    p.add_argument("--patch", type=float, default=60.0, help="inbound box margin (mm)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the thinning order")
+    p.add_argument("--vis", help="write coloured distance clouds vis_<scan>_{d2s,s2d}.ply here")
+    add_json(p)
+
+
+def _tnt_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("recon", help="reconstruction .ply")
+    p.add_argument("--scene-dir", required=True, help="folder <Scene> with <Scene>.ply, .json, ...")
+    p.add_argument("--traj", help="the reconstruction's camera trajectory (.log) for alignment")
+    p.add_argument("--transform", help="4x4 reconstruction-to-ground-truth transform (txt/json)")
+    p.add_argument("--threshold", type=float, help="tau (default: the scene's)")
+    p.add_argument("--no-refine", action="store_true", help="skip the ICP refinement")
+    add_json(p)
+
+
+register = group(
+    "eval",
+    "score depth maps (ade, tde) or point clouds (DTU, Tanks and Temples)",
+    command(
+        "depth",
+        eval_depth,
+        "ade and tde(X) of depth maps (PFM) against ground truth",
+        DEPTH,
+        arguments=_depth_arguments,
+    ),
+    command(
         "dtu",
-        help="accuracy, completeness, overall (mm), DTU protocol",
-        description="DTU point-cloud evaluation (0.2 mm thinning, ObsMask and "
-        "plane masks when present, distances >= 20 mm dropped).",
-    )
-    t.set_defaults(eval_handler=eval_dtu)
-    t.add_argument("pred", nargs="+", help="predicted .ply cloud(s), e.g. mvsnet001.ply")
-    t.add_argument("--gt-root", help="DTU evaluation root: Points/stl/, ObsMask/")
-    t.add_argument("--scan", type=int, help="scan number (default: from the file name)")
-    t.add_argument("--gt", help="ground-truth .ply (instead of --gt-root)")
-    t.add_argument("--obs-mask", help="with --gt: ObsMask<scan>_10.mat")
-    t.add_argument("--plane", help="with --gt: Plane<scan>.mat")
-    t.add_argument("--downsample", type=float, default=0.2, help="thinning spacing (mm)")
-    t.add_argument("--max-dist", type=float, default=20.0, help="outlier cut (mm)")
-    t.add_argument("--patch", type=float, default=60.0, help="inbound box margin (mm)")
-    t.add_argument("--seed", type=int, default=0, help="seed of the thinning order")
-    t.add_argument("--vis", help="write coloured distance clouds vis_<scan>_{d2s,s2d}.ply here")
-    add_json(t)
-
-    n = kinds.add_parser(
+        eval_dtu,
+        "accuracy, completeness, overall (mm), DTU protocol",
+        DTU,
+        arguments=_dtu_arguments,
+    ),
+    command(
         "tnt",
-        help="precision, recall, F-score at the scene threshold",
-        description="Tanks and Temples toolbox evaluation: optional trajectory "
-        "alignment and ICP refinement, crop, tau/2 voxels, P/R/F at tau.",
-    )
-    n.set_defaults(eval_handler=eval_tnt)
-    n.add_argument("recon", help="reconstruction .ply")
-    n.add_argument("--scene-dir", required=True, help="folder <Scene> with <Scene>.ply, .json, ...")
-    n.add_argument("--traj", help="the reconstruction's camera trajectory (.log) for alignment")
-    n.add_argument("--transform", help="4x4 reconstruction-to-ground-truth transform (txt/json)")
-    n.add_argument("--threshold", type=float, help="tau (default: the scene's)")
-    n.add_argument("--no-refine", action="store_true", help="skip the ICP refinement")
-    add_json(n)
+        eval_tnt,
+        "precision, recall, F-score at the scene threshold",
+        TNT,
+        arguments=_tnt_arguments,
+    ),
+    metavar="KIND",
+)

@@ -9,9 +9,9 @@ from pathlib import Path
 
 from mvskit.cli.common import (
     CLIError,
-    add_command,
     add_overrides,
     add_overwrite,
+    command,
     output_file,
     output_path,
     prepare_output,
@@ -21,6 +21,43 @@ from mvskit.cli.common import (
 )
 
 DEFAULT_FUSER = "mvskit.dynamic_dtu"
+
+
+HELP = "fuse a scene's depth maps (MVSNet output layout) into a coloured point cloud"
+DESCRIPTION = (
+    "Read SCENE/{depth_est,confidence}/%08d.pfm, cams/%08d_cam.txt, "
+    "images/%08d.jpg and pair.txt (what `mvskit infer` writes) and fuse every "
+    "reference view with a registered fuser into a binary PLY, written atomically. "
+    "Fusers: mvskit.dynamic_dtu (default), mvskit.dynamic_tnt (--set scene=Horse, or "
+    "scene=auto for the scene of each folder's name), "
+    "mvskit.pcd; see docs/fusion.md."
+)
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scene", nargs="+", metavar="SCENE", help="scene folder(s)")
+    p.add_argument(
+        "--out",
+        required=True,
+        type=output_path("--out"),
+        help="output .ply (or a folder: <scene>.ply each)",
+    )
+    add_overwrite(p, "a .ply (or the <scene>.ply files of a folder)")
+    p.add_argument("--fuser", help=f"registered fuser name (default {DEFAULT_FUSER})")
+    p.add_argument("--config", help="YAML file with a fusion: section (or a fuser mapping)")
+    add_overrides(p)
+    p.add_argument("--pair", help="pair file (default SCENE/pair.txt)")
+    p.add_argument("--device", help="cpu, cuda, cuda:N or auto (default cpu)", default="cpu")
+    p.add_argument("--threads", type=int, help="CPU threads for torch (default: torch's)")
+    p.add_argument(
+        "--masks", action="store_true", help="also write SCENE/mask/*_{photo,geo,final}.png"
+    )
+    p.add_argument(
+        "--json",
+        type=output_file("--json"),
+        help="write a JSON report (per-view counts and mask fractions)",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _device(name: str | None):
@@ -114,39 +151,4 @@ def fuse(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = add_command(
-        sub,
-        "fuse",
-        fuse,
-        "fuse a scene's depth maps (MVSNet output layout) into a coloured point cloud",
-        description="Read SCENE/{depth_est,confidence}/%08d.pfm, cams/%08d_cam.txt, "
-        "images/%08d.jpg and pair.txt (what `mvskit infer` writes) and fuse every "
-        "reference view with a registered fuser into a binary PLY, written atomically. "
-        "Fusers: mvskit.dynamic_dtu (default), mvskit.dynamic_tnt (--set scene=Horse, or "
-        "scene=auto for the scene of each folder's name), "
-        "mvskit.pcd; see docs/fusion.md.",
-    )
-    p.add_argument("scene", nargs="+", metavar="SCENE", help="scene folder(s)")
-    p.add_argument(
-        "--out",
-        required=True,
-        type=output_path("--out"),
-        help="output .ply (or a folder: <scene>.ply each)",
-    )
-    add_overwrite(p, "a .ply (or the <scene>.ply files of a folder)")
-    p.add_argument("--fuser", help=f"registered fuser name (default {DEFAULT_FUSER})")
-    p.add_argument("--config", help="YAML file with a fusion: section (or a fuser mapping)")
-    add_overrides(p)
-    p.add_argument("--pair", help="pair file (default SCENE/pair.txt)")
-    p.add_argument("--device", help="cpu, cuda, cuda:N or auto (default cpu)", default="cpu")
-    p.add_argument("--threads", type=int, help="CPU threads for torch (default: torch's)")
-    p.add_argument(
-        "--masks", action="store_true", help="also write SCENE/mask/*_{photo,geo,final}.png"
-    )
-    p.add_argument(
-        "--json",
-        type=output_file("--json"),
-        help="write a JSON report (per-view counts and mask fractions)",
-    )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+register = command("fuse", fuse, HELP, DESCRIPTION, arguments=_arguments)

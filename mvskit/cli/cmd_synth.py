@@ -4,9 +4,52 @@ from __future__ import annotations
 
 import argparse
 
-from mvskit.cli.common import CLIError, add_command, add_overwrite, output_folder, size_type
+from mvskit.cli.common import CLIError, add_overwrite, command, output_folder, size_type
 
 parse_size = size_type(8)
+
+
+HELP = "render synthetic multi-view scenes with exact depth (MVSNet and DTU layouts)"
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "out", metavar="OUT", type=output_folder("OUT"), help="output folder (must not exist)"
+    )
+    p.add_argument("--scenes", type=int, default=2, help="number of scenes (default 2)")
+    p.add_argument("--views", type=int, default=5, help="views per scene (default 5)")
+    p.add_argument(
+        "--size",
+        type=parse_size,
+        default=(64, 80),
+        metavar="HxW",
+        help="image size (default 64x80)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument(
+        "--lights", type=int, default=7, help="lighting variants in the DTU layout (default 7)"
+    )
+    p.add_argument(
+        "--image-format",
+        choices=("png", "jpg"),
+        default="png",
+        help="test-layout image format (default png, lossless)",
+    )
+    p.add_argument(
+        "--phenomena",
+        default="",
+        metavar="LIST",
+        help="failure cases to put into the scenes, with a mask each: comma-separated "
+        "textureless,repetitive,occlusion,thin,specular,exposure or 'all' (default none)",
+    )
+    p.add_argument(
+        "--phenomena-settings",
+        metavar="KEY=VALUE,...",
+        help="their strengths, e.g. thin_rods=8,specular_strength=0.5 (fields of "
+        "mvskit.synth.phenomena.PhenomenaSettings; see docs/synthetic.md)",
+    )
+    add_overwrite(p, "OUT, if an earlier `mvskit synth` wrote it and it holds nothing else")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def _settings(text: str | None) -> dict[str, str]:
@@ -54,47 +97,4 @@ def synth(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = add_command(
-        sub,
-        "synth",
-        synth,
-        "render synthetic multi-view scenes with exact depth (MVSNet and DTU layouts)",
-    )
-    p.add_argument(
-        "out", metavar="OUT", type=output_folder("OUT"), help="output folder (must not exist)"
-    )
-    p.add_argument("--scenes", type=int, default=2, help="number of scenes (default 2)")
-    p.add_argument("--views", type=int, default=5, help="views per scene (default 5)")
-    p.add_argument(
-        "--size",
-        type=parse_size,
-        default=(64, 80),
-        metavar="HxW",
-        help="image size (default 64x80)",
-    )
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument(
-        "--lights", type=int, default=7, help="lighting variants in the DTU layout (default 7)"
-    )
-    p.add_argument(
-        "--image-format",
-        choices=("png", "jpg"),
-        default="png",
-        help="test-layout image format (default png, lossless)",
-    )
-    p.add_argument(
-        "--phenomena",
-        default="",
-        metavar="LIST",
-        help="failure cases to put into the scenes, with a mask each: comma-separated "
-        "textureless,repetitive,occlusion,thin,specular,exposure or 'all' (default none)",
-    )
-    p.add_argument(
-        "--phenomena-settings",
-        metavar="KEY=VALUE,...",
-        help="their strengths, e.g. thin_rods=8,specular_strength=0.5 (fields of "
-        "mvskit.synth.phenomena.PhenomenaSettings; see docs/synthetic.md)",
-    )
-    add_overwrite(p, "OUT, if an earlier `mvskit synth` wrote it and it holds nothing else")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+register = command("synth", synth, HELP, arguments=_arguments)

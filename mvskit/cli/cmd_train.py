@@ -8,7 +8,36 @@ from __future__ import annotations
 
 import argparse
 
-from mvskit.cli.common import CLIError, add_command, add_overrides, output_folder, require_folder
+from mvskit.cli.common import CLIError, add_overrides, command, output_folder, require_folder
+
+HELP = "train a network (checkpoints, logs and the resolved config go to --out)"
+DESCRIPTION = (
+    "Train the network a config describes on a dataset folder. Writes "
+    "RUN/config.yaml, RUN/checkpoints/step_*.ckpt, RUN/model.ckpt (final), "
+    "RUN/train_log.csv, RUN/val_log.csv and RUN/tensorboard/. Under torchrun "
+    "(torchrun --nproc_per_node N -m mvskit.cli train ...) it trains data-parallel."
+)
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("config", metavar="CONFIG", help="preset name or YAML file")
+    p.add_argument("--data", required=True, metavar="DIR", help="training dataset folder")
+    p.add_argument(
+        "--out", required=True, metavar="RUN", type=output_folder("--out"), help="run folder"
+    )
+    p.add_argument(
+        "--val-data", metavar="DIR", help="validation dataset folder (default: data.val)"
+    )
+    p.add_argument("--kind", help="dataset layout instead of data.kind (e.g. mvsnet, dtu_train)")
+    p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint")
+    p.add_argument(
+        "--deterministic",
+        action="store_true",
+        help="deterministic kernels (same as --set train.deterministic=true)",
+    )
+    p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda when available)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_overrides(p)
 
 
 def _datasets(config, args: argparse.Namespace):
@@ -65,32 +94,4 @@ def train(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = add_command(
-        sub,
-        "train",
-        train,
-        "train a network (checkpoints, logs and the resolved config go to --out)",
-        description="Train the network a config describes on a dataset folder. Writes "
-        "RUN/config.yaml, RUN/checkpoints/step_*.ckpt, RUN/model.ckpt (final), "
-        "RUN/train_log.csv, RUN/val_log.csv and RUN/tensorboard/. Under torchrun "
-        "(torchrun --nproc_per_node N -m mvskit.cli train ...) it trains data-parallel.",
-    )
-    p.add_argument("config", metavar="CONFIG", help="preset name or YAML file")
-    p.add_argument("--data", required=True, metavar="DIR", help="training dataset folder")
-    p.add_argument(
-        "--out", required=True, metavar="RUN", type=output_folder("--out"), help="run folder"
-    )
-    p.add_argument(
-        "--val-data", metavar="DIR", help="validation dataset folder (default: data.val)"
-    )
-    p.add_argument("--kind", help="dataset layout instead of data.kind (e.g. mvsnet, dtu_train)")
-    p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint")
-    p.add_argument(
-        "--deterministic",
-        action="store_true",
-        help="deterministic kernels (same as --set train.deterministic=true)",
-    )
-    p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda when available)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    add_overrides(p)
+register = command("train", train, HELP, DESCRIPTION, arguments=_arguments)

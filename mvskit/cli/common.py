@@ -128,6 +128,51 @@ def add_command(
     return parser
 
 
+Handler = Callable[[argparse.Namespace], "int | None"]
+Register = Callable[[Any], argparse.ArgumentParser]
+
+
+def command(
+    name: str,
+    handler: Handler,
+    help: str,
+    description: str | None = None,
+    *,
+    arguments: Callable[[argparse.ArgumentParser], None] | None = None,
+) -> Register:
+    """The ``register(subparsers)`` of a command module: adds ``mvskit NAME`` (or an action
+    of a :func:`group`), run by ``handler``, with the options ``arguments`` adds."""
+
+    def register(sub: Any) -> argparse.ArgumentParser:
+        parser = add_command(sub, name, handler, help, description)
+        if arguments is not None:
+            arguments(parser)
+        return parser
+
+    return register
+
+
+def group(
+    name: str,
+    help: str,
+    *actions: Register,
+    description: str | None = None,
+    metavar: str = "ACTION",
+) -> Register:
+    """The ``register(subparsers)`` of a command with actions (``mvskit data check``): each
+    of ``actions`` is a :func:`command` registered below ``mvskit NAME``."""
+
+    def register(sub: Any) -> argparse.ArgumentParser:
+        parser = sub.add_parser(name, help=help, description=description or help)
+        inner = parser.add_subparsers(dest=f"{name}_action", metavar=metavar)
+        inner.required = True
+        for action in actions:
+            action(inner)
+        return parser
+
+    return register
+
+
 def add_overrides(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--set",
@@ -148,21 +193,53 @@ def print_table(rows: Sequence[Sequence[Any]], header: Sequence[str]) -> None:
             print("  ".join("-" * w for w in widths))
 
 
+def print_views(views: Sequence[Any]) -> None:
+    """The table of the views of an imported scan (``colmap2mvs``, ``sfm``): id, image,
+    depth range, points and first sources; and a warning for views without sources."""
+    print_table(
+        [
+            (
+                v.view,
+                v.name,
+                f"{v.depth_min:.4g}",
+                f"{v.depth_max:.4g}",
+                v.num_points,
+                " ".join(str(s) for s in v.sources[:4]) + (" ..." if len(v.sources) > 4 else ""),
+            )
+            for v in views
+        ],
+        ("view", "image", "depth_min", "depth_max", "points", "sources"),
+    )
+    lonely = [v.view for v in views if not v.sources]
+    if lonely:
+        print(f"warning: views {lonely} share no point with another view and have no sources")
+
+
 def print_json(data: Any) -> None:
     print(json.dumps(data, indent=2, sort_keys=False))
 
 
 def add_dataset_arguments(p: argparse.ArgumentParser) -> None:
-    """``--data``, ``--kind``, ``--num-views``, ``--scans``, ``--resize``, ``--option``: the
-    dataset selection shared by the commands that read a dataset folder."""
+    """``--data`` and the dataset selection (:func:`add_dataset_selection`) shared by the
+    commands that read a dataset folder."""
     p.add_argument("--data", required=True, metavar="DIR", help="dataset folder")
-    p.add_argument("--kind", default="auto", help="dataset layout (default: detect)")
+    add_dataset_selection(p)
+
+
+def add_dataset_selection(p: argparse.ArgumentParser) -> None:
+    """``--kind``, ``--num-views``, ``--scans``, ``--resize``, ``--option``: which samples
+    of a dataset folder, and how they are read."""
+    p.add_argument(
+        "--kind",
+        default="auto",
+        help="layout: auto (default: detect), mvsnet, dtu_train, dtu_test, blendedmvs, tanks",
+    )
     p.add_argument(
         "--num-views",
         type=int,
         help="views per sample, reference included (0: every listed source)",
     )
-    p.add_argument("--scans", help="comma-separated scan names, or a list file")
+    p.add_argument("--scans", help="comma-separated scan names, one scan name, or a list file")
     p.add_argument("--resize", help="resolution policy, e.g. official:864x1152 (docs/data.md)")
     p.add_argument(
         "--option",

@@ -68,6 +68,6 @@ def test_a_bad_mask_names_its_file(tmp_path: Path, capsys) -> None:
     _scan(tmp_path, np.random.default_rng(2), views=2)
     write_mask(tmp_path / "scan1" / "masks" / "thin" / "00000001.png", np.zeros((10, 11), bool))
     args = ["eval", "depth", str(tmp_path / "pred"), "--gt", str(tmp_path / "scan1" / "depths")]
-    assert main(args) == 2
+    assert main(args) == 3
     err = capsys.readouterr().err
-    assert "thin/00000001.png" in err and "11x10" in err
+    assert "thin/00000001.png" in err and "10x11 (HxW)" in err

@@ -129,7 +129,7 @@ def test_read_masks_refuses_bad_files(tmp_path: Path) -> None:
     scan = tmp_path / "scan1"
     write_pfm(scan / "depths" / "00000000.pfm", np.ones((4, 6), np.float32))
     write_mask(scan / "masks" / "occlusion" / "00000000.png", np.zeros((4, 5), bool))
-    with pytest.raises(DataError, match=r"occlusion.00000000\.png.*5x4, expected 6x4"):
+    with pytest.raises(DataError, match=r"occlusion.00000000\.png.*4x5 \(HxW\), expected 4x6"):
         read_phenomenon_masks(scan, 0)
     write_mask(scan / "masks" / "occlusion" / "00000000.png", np.zeros((4, 6), bool))
     (scan / "masks" / "specular").mkdir()
