@@ -10,6 +10,7 @@ both volumes, the x2 upsampling and the ``n D_f + d`` split of each branch.
 from __future__ import annotations
 
 import copy
+import re
 from dataclasses import replace
 from typing import Any
 
@@ -206,3 +207,51 @@ def test_known_answer_of_the_flattening_upsampling_and_stacking(stages) -> None:
         want = np.roll(flat, -1, axis=1).reshape(stack.shape)
         np.testing.assert_allclose(out.volume.numpy(), want, rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(out.shared.numpy(), fused, rtol=1e-9, atol=1e-12)
+
+
+def _spec(prev_stride: int, stride: int, prev_cost: tuple[int, int], groups_d: int):
+    from mvskit.kernel.records import AggregatorSpec, CostSpec, RegularizerSpec
+
+    first = RegularizerSpec(
+        index=0,
+        num_stages=2,
+        stride=prev_stride,
+        feature_channels=32,
+        num_hypotheses=prev_cost[1],
+        cost_channels=prev_cost[0],
+    )
+    return AggregatorSpec(
+        index=1,
+        num_stages=2,
+        stride=stride,
+        feature_channels=32,
+        num_hypotheses=groups_d,
+        previous=first,
+        previous_cost=CostSpec(*prev_cost),
+    )
+
+
+def test_a_previous_stage_at_another_stride_ratio_is_refused() -> None:
+    from mvskit_icg.cva import CrossViewAggregation
+
+    config = CrossViewAggregation.Config(groups=8, coarse_channels=1, fine_channels=1)
+    message = (
+        "cross-view aggregation upsamples the previous cost volume x2, but the previous "
+        "stage has stride 8 and this one 2"
+    )
+    with pytest.raises(ValueError, match="^" + re.escape(message) + "$"):
+        CrossViewAggregation(config, _spec(8, 2, (8, 4), 4))
+    assert CrossViewAggregation(config, _spec(4, 2, (8, 4), 4)).out_channels == 10
+
+
+def test_shared_branches_need_equal_volumes() -> None:
+    from mvskit_icg.cva import CrossViewAggregation
+
+    config = CrossViewAggregation.Config(
+        groups=8, coarse_channels=1, fine_channels=1, share_branches=True
+    )
+    message = "share_branches needs equal coarse and fine volumes, got G*D 64 vs 32 and D 8 vs 4"
+    with pytest.raises(ValueError, match="^" + re.escape(message) + "$"):
+        CrossViewAggregation(config, _spec(8, 4, (8, 8), 4))
+    shared = CrossViewAggregation(config, _spec(8, 4, (8, 4), 4))
+    assert not hasattr(shared, "fine") and shared.out_channels == 10
