@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from mvskit.cli.common import CLIError, add_overrides, command, print_table
+from mvskit.cli.common import CLIError, add_overrides, command, output_file, print_table
 from mvskit.kernel.registry import get_registry
 from mvskit.network.checkpoint import convert_checkpoint
 
@@ -26,7 +26,7 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--list", action="store_true", help="list known formats")
     add_overrides(p)
     p.add_argument("input", nargs="?", metavar="IN")
-    p.add_argument("output", nargs="?", metavar="OUT")
+    p.add_argument("output", nargs="?", metavar="OUT", type=output_file("OUT"))
 
 
 def convert(args: argparse.Namespace) -> int:

@@ -308,10 +308,10 @@ def test_max_steps_validation_is_labelled_and_printed_once(mvs: Path, tmp_path: 
 def test_a_bug_shows_its_traceback_and_says_so(monkeypatch: pytest.MonkeyPatch) -> None:
     import mvskit.cli.cmd_config as cmd_config
 
-    def broken(args):
+    def broken():
         return {}["missing"]
 
-    monkeypatch.setattr(cmd_config, "presets", broken)
+    monkeypatch.setattr(cmd_config, "get_registry", broken)
     r = mvskit("config", "presets")
     assert r.code == ExitCode.INTERNAL
     assert "Traceback" in r.err and "This is a bug in mvskit" in r.err
@@ -320,10 +320,10 @@ def test_a_bug_shows_its_traceback_and_says_so(monkeypatch: pytest.MonkeyPatch) 
 def test_ctrl_c_and_debug(monkeypatch: pytest.MonkeyPatch) -> None:
     import mvskit.cli.cmd_config as cmd_config
 
-    def interrupted(args):
+    def interrupted():
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(cmd_config, "presets", interrupted)
+    monkeypatch.setattr(cmd_config, "get_registry", interrupted)
     r = mvskit("config", "presets")
     assert r.code == ExitCode.INTERRUPTED and r.err == "mvskit config: error: interrupted\n"
     monkeypatch.setenv("MVSKIT_DEBUG", "1")
