@@ -6,10 +6,8 @@ single-threaded nearest neighbours) in the same run.
 
 The synthetic case matches the size of the specification's timing (959 169 predicted and
 1 000 000 ground-truth points on a 200 x 200 mm surface, an all-true observation mask).
-The script prints both times, their ratio, whether the results are identical, and mvskit's
-time against the official Python evaluation's time measured on the project's 2-core
-machine (a reference number from the fixture specification: the official code is not
-run here).
+The script prints both times, their ratio and whether the results are identical; the
+ratio is to the implementation run in the same process, never to a typed-in figure.
 """
 
 from __future__ import annotations
@@ -27,10 +25,6 @@ sys.path.insert(0, str(ROOT))
 
 from mvskit.evaluation.dtu import ObsMask, dtu_eval  # noqa: E402
 from mvskit.evaluation.thinning import thinning_order  # noqa: E402
-
-#: the official DTUeval-python on ~1M points, seconds, on the project's 2-core CPU
-#: (fusion_eval/SPEC.md: 51.4 s with the trivial mask, 44.4 s with a masked BB)
-OFFICIAL_S = (44.4, 51.4)
 
 
 def surface(n: int, rng: np.random.Generator, jitter: float) -> np.ndarray:
@@ -111,11 +105,6 @@ def main() -> int:
             and abs(comp - r.completeness) < 1e-12
         )
         print(f"results identical: {same} (|d overall| = {abs(overall - r.overall):.1e} mm)")
-    lo_s, hi_s = OFFICIAL_S
-    print(
-        f"official DTUeval-python (reference number, not run here): {lo_s}-{hi_s} s -> "
-        f"mvskit is {lo_s / mine_s:.1f}-{hi_s / mine_s:.1f}x faster (target: at least 5x)"
-    )
     return 0
 
 

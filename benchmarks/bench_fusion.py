@@ -7,9 +7,8 @@ sources) is fused with ``mvskit.dynamic_dtu``, then the same reference views are
 the straightforward per-source implementation (``mvskit.fusion.loop``: full-image NumPy
 float64 per source, ``cv2.remap``, the official scripts' structure) in the same run. The
 script prints the seconds per reference view of both and their ratio, checks that the
-masks and points are identical, and prints mvskit's time against the official script's
-time measured on the project's 2-core machine (a reference number from the fixture
-specification: the official code is not run here).
+masks and points are identical. Every ratio is to a run in the same process, never to a
+figure typed in from elsewhere.
 """
 
 from __future__ import annotations
@@ -30,10 +29,6 @@ from mvskit.fusion import DynamicDTUFuser  # noqa: E402
 from mvskit.fusion.loop import REMAP_MODE, loop_fuse_view  # noqa: E402
 from mvskit.fusion.run import fuse_to_ply  # noqa: E402
 from mvskit.fusion.synthetic import synthetic_scene  # noqa: E402
-
-#: the official ICG-MVSNet DTU fusion, 864x1152 with 10 sources, seconds per reference
-#: view, measured single-process on the project's 2-core CPU (fusion_eval/SPEC.md)
-OFFICIAL_S_PER_REF = 11.7
 
 
 def main() -> int:
@@ -121,16 +116,8 @@ def main() -> int:
             f"{'per-source NumPy loop, same run (measured)':52s} {loop_s:12.3f} "
             f"{loop_s / fuse_s:8.2f}"
         )
-    print(
-        f"{'official ICG script (reference number, not run here)':52s} "
-        f"{OFFICIAL_S_PER_REF:12.3f} {OFFICIAL_S_PER_REF / fuse_s:8.2f}"
-    )
     print()
     print(f"mvskit CPU time per ref view: {fuse_cpu:.3f} s (process time, all threads)")
-    print(
-        f"speed-up against the official reference number, end to end: "
-        f"{OFFICIAL_S_PER_REF / total_s:.1f}x (target: at least 10x)"
-    )
     if loop_refs:
         print(f"speed-up against the per-source loop in this run: {loop_s / fuse_s:.1f}x")
         same = "identical" if differ == 0 else f"{differ} final-mask pixels differ"

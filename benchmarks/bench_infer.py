@@ -15,9 +15,7 @@ process with the given thread count:
   implementation's op structure (``benchmarks/icg_reference.py``, ICG configs only);
 - ``mvskit-forward``: one forward pass of mvskit's network (``mvskit.profiling.forward``).
 
-Prints peak RSS, time and ratios to the reference structure; the core target for
-ICG-MVSNet is a peak at most 0.8x the official one (1.75-1.85 GiB on the reference
-machine).
+Prints peak RSS, time and ratios to the reference structure run in the same run.
 """
 
 from __future__ import annotations
@@ -34,8 +32,6 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from mvskit.profiling.forward import run_isolated  # noqa: E402
-
-OFFICIAL_PEAK_GIB = (1.75, 1.85)
 
 
 def _script(name: str) -> str:
@@ -174,12 +170,6 @@ def main() -> int:
             )
             print(
                 f"  ({infer['views']} views; the command printed: {' / '.join(infer['printed'])})"
-            )
-            lo, hi = OFFICIAL_PEAK_GIB
-            gib = infer["peak_mib"] / 1024
-            print(
-                f"  mvskit infer peak {gib:.2f} GiB = {gib / hi:.2f}-{gib / lo:.2f}x the "
-                f"official {lo}-{hi} GiB (target <= 0.8x)"
             )
     return 0
 
