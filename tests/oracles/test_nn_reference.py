@@ -68,10 +68,49 @@ def _fpn_reference(fpn: Any, x: Tensor, train: bool) -> list[Tensor]:
     return outs
 
 
+def _shapes(module: nn.Module) -> dict[str, tuple[int, ...]]:
+    """Parameter shapes, BatchNorm's left out."""
+    return {
+        k: tuple(v.shape)
+        for k, v in module.named_parameters()
+        if not k.endswith(("bn.weight", "bn.bias"))
+    }
+
+
+def test_fpn_parameters_follow_the_layer_table() -> None:
+    b = 2  # unlike the 3 image channels, so that no width can stand in for another
+    want = {
+        "conv0.0.conv.weight": (b, 3, 3, 3),
+        "conv0.1.conv.weight": (b, b, 3, 3),
+        "conv1.0.conv.weight": (2 * b, b, 5, 5),
+        "conv1.1.conv.weight": (2 * b, 2 * b, 3, 3),
+        "conv1.2.conv.weight": (2 * b, 2 * b, 3, 3),
+        "conv2.0.conv.weight": (4 * b, 2 * b, 5, 5),
+        "conv2.1.conv.weight": (4 * b, 4 * b, 3, 3),
+        "conv2.2.conv.weight": (4 * b, 4 * b, 3, 3),
+        "conv3.0.conv.weight": (8 * b, 4 * b, 5, 5),
+        "conv3.1.conv.weight": (8 * b, 8 * b, 3, 3),
+        "conv3.2.conv.weight": (8 * b, 8 * b, 3, 3),
+        "inner1.weight": (8 * b, 4 * b, 1, 1),
+        "inner1.bias": (8 * b,),
+        "inner2.weight": (8 * b, 2 * b, 1, 1),
+        "inner2.bias": (8 * b,),
+        "inner3.weight": (8 * b, b, 1, 1),
+        "inner3.bias": (8 * b,),
+        "out1.weight": (8 * b, 8 * b, 1, 1),
+        "out2.weight": (4 * b, 8 * b, 3, 3),
+        "out3.weight": (2 * b, 8 * b, 3, 3),
+        "out4.weight": (b, 8 * b, 3, 3),
+    }
+    assert _shapes(FPN4(base_channels=b)) == want
+    default = FPN4()
+    assert default.channels == [64, 32, 16, 8] and default.conv0[0].conv.weight.shape[0] == 8
+
+
 @pytest.mark.parametrize("mode", ["eval", "eval-grad", "train"])
 def test_fpn_equals_its_layer_table(mode: str) -> None:
     torch.manual_seed(0)
-    fpn = FPN4(base_channels=3).double()
+    fpn = FPN4(base_channels=2).double()
     _randomise_batchnorm(fpn, 1)
     train = mode == "train"
     fpn.train(train)
@@ -81,12 +120,12 @@ def test_fpn_equals_its_layer_table(mode: str) -> None:
     with torch.no_grad():
         want = _fpn_reference(fpn, x, train)
     assert [tuple(g.shape) for g in got] == [
-        (2, 24, 2, 3),
-        (2, 12, 4, 6),
-        (2, 6, 8, 12),
-        (2, 3, 16, 24),
+        (2, 16, 2, 3),
+        (2, 8, 4, 6),
+        (2, 4, 8, 12),
+        (2, 2, 16, 24),
     ]
-    assert fpn.channels == [24, 12, 6, 3] and fpn.strides == [8, 4, 2, 1]
+    assert fpn.channels == [16, 8, 4, 2] and fpn.strides == [8, 4, 2, 1]
     for level, (g, w) in enumerate(zip(got, want)):
         torch.testing.assert_close(
             g.detach(), w, rtol=1e-10, atol=1e-12, msg=f"pyramid level {level}"
@@ -114,6 +153,27 @@ def _reg2d_reference(reg: Any, cost: Tensor, train: bool) -> Tensor:
     y = x2 + dbr(y, reg.conv9)
     y = x0 + dbr(y, reg.conv11)
     return F.conv3d(y, reg.prob.weight, reg.prob.bias).squeeze(1)
+
+
+def test_reg2d_parameters_follow_the_layer_table() -> None:
+    G, b = 3, 2
+    want = {
+        "conv0.conv.weight": (b, G, 1, 3, 3),
+        "conv1.conv.weight": (2 * b, b, 1, 3, 3),
+        "conv2.conv.weight": (2 * b, 2 * b, 3, 3, 3),
+        "conv3.conv.weight": (4 * b, 2 * b, 1, 3, 3),
+        "conv4.conv.weight": (4 * b, 4 * b, 3, 3, 3),
+        "conv5.conv.weight": (8 * b, 4 * b, 1, 3, 3),
+        "conv6.conv.weight": (8 * b, 8 * b, 3, 3, 3),
+        # transposed convolutions: (in, out, ...)
+        "conv7.conv.weight": (8 * b, 4 * b, 1, 3, 3),
+        "conv9.conv.weight": (4 * b, 2 * b, 1, 3, 3),
+        "conv11.conv.weight": (2 * b, b, 1, 3, 3),
+        "prob.weight": (1, b, 1, 1, 1),
+        "prob.bias": (1,),
+    }
+    assert _shapes(Reg2d(in_channels=G, base_channels=b)) == want
+    assert Reg2d(in_channels=G).conv0.conv.weight.shape[0] == 8  # default base width
 
 
 @pytest.mark.parametrize("mode", ["eval", "eval-grad", "train"])
