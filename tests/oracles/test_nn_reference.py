@@ -103,7 +103,7 @@ def test_fpn_parameters_follow_the_layer_table() -> None:
         "out4.weight": (b, 8 * b, 3, 3),
     }
     assert _shapes(FPN4(base_channels=b)) == want
-    default = FPN4()
+    default: Any = FPN4()
     assert default.channels == [64, 32, 16, 8] and default.conv0[0].conv.weight.shape[0] == 8
 
 
