@@ -34,6 +34,28 @@ SCRATCH = ".mvskit-tmp"
 
 #: output root (resolved) -> this process's scratch folder in it
 _ACTIVE: dict[Path, Path] = {}
+#: output roots (resolved) this process created: removed again if nothing was written
+_CREATED: set[Path] = set()
+
+
+def _make_root(root: Path) -> None:
+    key = root.resolve()
+    if not key.exists():
+        _CREATED.add(key)
+    root.mkdir(parents=True, exist_ok=True)
+
+
+def _drop_if_unused(key: Path) -> None:
+    """Removes an output folder this process created when a failure left nothing in it
+    but the marker (which then lists only what was never written)."""
+    if key not in _CREATED or not key.is_dir():
+        return
+    names = {p.name for p in key.iterdir()}
+    if names <= {MARKER, SCRATCH}:
+        with contextlib.suppress(OSError):
+            (key / MARKER).unlink(missing_ok=True)
+            key.rmdir()
+        _CREATED.discard(key)
 
 
 def _nearest_existing(path: Path) -> Path:
@@ -140,7 +162,7 @@ def scratch(root: str | os.PathLike[str]) -> Iterator[Path]:
     if key in _ACTIVE:
         yield _ACTIVE[key]
         return
-    key.mkdir(parents=True, exist_ok=True)
+    _make_root(key)
     sweep_stale(key)
     folder = key / SCRATCH / f"{os.getpid()}-{secrets.token_hex(4)}"
     folder.mkdir(parents=True)
@@ -149,6 +171,7 @@ def scratch(root: str | os.PathLike[str]) -> Iterator[Path]:
         yield folder
     finally:
         _release(key)
+        _drop_if_unused(key)
 
 
 def temp_file(target: str | os.PathLike[str], suffix: str = ".tmp") -> Path:
@@ -242,7 +265,7 @@ class OutputFolder:
         data = self.read() or {"written_by": "mvskit", "command": self.command}
         entries = list(dict.fromkeys([*data.get("entries", []), *names, *finished]))
         done = list(dict.fromkeys([*data.get("finished", []), *finished]))
-        self.root.mkdir(parents=True, exist_ok=True)
+        _make_root(self.root)
         self._write({**data, "entries": entries, "finished": done})
 
     def earlier_results(self, names: Iterable[str] | None = None) -> list[str]:

@@ -125,7 +125,7 @@ def test_a_missing_png_is_named_as_the_png_with_and_without_workers(
         assert r.code == ExitCode.DATA, r.err
         assert "Traceback" not in r.err and "DataLoader worker" not in r.err, r.err
         errs.append(r.err.replace(str(out), "OUT"))
-        assert stray_files(out) == []
+        assert not out.exists(), "a failed infer left its output folder behind"
     assert errs[0] == errs[1]
     assert "images/00000000.png: image not found" in errs[0] and ".jpg:" not in errs[0]
 
