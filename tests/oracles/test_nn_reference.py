@@ -114,11 +114,11 @@ def test_fpn_equals_its_layer_table(mode: str) -> None:
     _randomise_batchnorm(fpn, 1)
     train = mode == "train"
     fpn.train(train)
-    x = torch.rand(2, 3, 16, 24, dtype=torch.float64, generator=torch.Generator().manual_seed(2))
+    gen = torch.Generator().manual_seed(2)
+    x = torch.rand(2, 3, 16, 24, dtype=torch.float64, generator=gen)
     with torch.set_grad_enabled(mode != "eval"):
-        got = fpn(x)
-    with torch.no_grad():
-        want = _fpn_reference(fpn, x, train)
+        got = fpn(x.requires_grad_(mode != "eval"))
+    want = _fpn_reference(fpn, x, train)
     assert [tuple(g.shape) for g in got] == [
         (2, 16, 2, 3),
         (2, 8, 4, 6),
@@ -126,10 +126,21 @@ def test_fpn_equals_its_layer_table(mode: str) -> None:
         (2, 2, 16, 24),
     ]
     assert fpn.channels == [16, 8, 4, 2] and fpn.strides == [8, 4, 2, 1]
+    # handed on in the default memory order in every mode
+    assert all(g.is_contiguous() for g in got)
     for level, (g, w) in enumerate(zip(got, want)):
         torch.testing.assert_close(
-            g.detach(), w, rtol=1e-10, atol=1e-12, msg=f"pyramid level {level}"
+            g.detach(), w.detach(), rtol=1e-10, atol=1e-12, msg=f"pyramid level {level}"
         )
+    if mode != "eval":  # the same gradient as the reference's
+        weights = [torch.randn(g.shape, generator=gen, dtype=g.dtype) for g in got]
+        (grad,) = torch.autograd.grad(
+            torch.stack([(g * c).sum() for g, c in zip(got, weights)]).sum(), x
+        )
+        (ref,) = torch.autograd.grad(
+            torch.stack([(w * c).sum() for w, c in zip(want, weights)]).sum(), x
+        )
+        torch.testing.assert_close(grad, ref, rtol=1e-9, atol=1e-12)
 
 
 def _reg2d_reference(reg: Any, cost: Tensor, train: bool) -> Tensor:
@@ -189,9 +200,14 @@ def test_reg2d_equals_its_layer_table(mode: str, batch: int) -> None:
     reg.train(train)
     gen = torch.Generator().manual_seed(4)
     cost = torch.randn(batch, 3, 4, 16, 24, dtype=torch.float64, generator=gen)
+    cost.requires_grad_(mode != "eval")
     with torch.set_grad_enabled(mode != "eval"):
         got = reg(cost)
-    with torch.no_grad():
-        want = _reg2d_reference(reg, cost, train)
+    want = _reg2d_reference(reg, cost, train)
     assert got.shape == (batch, 4, 16, 24)
-    torch.testing.assert_close(got.detach(), want, rtol=1e-10, atol=1e-12)
+    torch.testing.assert_close(got.detach(), want.detach(), rtol=1e-10, atol=1e-12)
+    if mode != "eval":  # the same gradient as the reference's
+        weight = torch.randn(got.shape, generator=gen, dtype=got.dtype)
+        (grad,) = torch.autograd.grad((got * weight).sum(), cost)
+        (ref,) = torch.autograd.grad((want * weight).sum(), cost)
+        torch.testing.assert_close(grad, ref, rtol=1e-9, atol=1e-12)
