@@ -50,7 +50,10 @@ def _format_validation(exc: ValidationError, model: type[BaseModel] | None = Non
         shown = f" (got {value!r})" if not isinstance(value, dict | list) else ""
         lines.append(f"{where}: {err['msg']}{shown}")
     unique = list(dict.fromkeys(lines))
-    return unique[0] if len(unique) == 1 else "\n  " + "\n  ".join(unique)
+    if len(unique) == 1:
+        return unique[0]
+    # a config's problems one per line; other callers (no model) keep one line
+    return "\n  " + "\n  ".join(unique) if model is not None else "; ".join(unique)
 
 
 @dataclass(frozen=True)
