@@ -28,7 +28,7 @@ from benchmarks.baselines_reference import (  # noqa: E402
     build_reference,
     calibrate,
 )
-from benchmarks.side_by_side import run_pair  # noqa: E402
+from benchmarks.side_by_side import add_precision_argument, run_pair  # noqa: E402
 from mvskit.profiling.forward import bench_batch  # noqa: E402
 
 #: Least fraction of pixels with the same depth at stages after the first (the first must
@@ -72,13 +72,7 @@ def main() -> int:
     parser.add_argument("--views", type=int, default=5)
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument(
-        "--precision",
-        nargs="+",
-        choices=("fp32", "bf16", "fp16"),
-        default=["fp32"],
-        help="mvskit rows to measure (the reference structure runs in float32)",
-    )
+    add_precision_argument(parser)
     parser.add_argument("--check", action="store_true")
     args = parser.parse_args()
     h, w = (int(v) for v in args.size.split("x"))

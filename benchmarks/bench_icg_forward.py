@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.icg_reference import build_mvskit, build_reference  # noqa: E402
-from benchmarks.side_by_side import run_pair  # noqa: E402
+from benchmarks.side_by_side import add_precision_argument, run_pair  # noqa: E402
 from mvskit.profiling.forward import bench_batch  # noqa: E402
 
 
@@ -46,13 +46,7 @@ def main() -> int:
     parser.add_argument("--views", type=int, default=5)
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument(
-        "--precision",
-        nargs="+",
-        choices=("fp32", "bf16", "fp16"),
-        default=["fp32"],
-        help="mvskit rows to measure (the reference structure runs in float32)",
-    )
+    add_precision_argument(parser)
     parser.add_argument("--config", default="icg_mvsnet")
     parser.add_argument("--check", action="store_true")
     args = parser.parse_args()

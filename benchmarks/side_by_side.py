@@ -3,6 +3,7 @@ fresh process, and printing the two side by side (ratios mvskit / reference-stru
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 from mvskit.profiling.forward import BenchResult, format_results, run_isolated
@@ -47,3 +48,14 @@ def run_pair(
     print(f"\n{config} forward, {h}x{w}, V={views}, {threads} thread(s)")
     print(format_results(results, baseline=0), flush=True)
     return results
+
+
+def add_precision_argument(parser: argparse.ArgumentParser) -> None:
+    """``--precision fp32 [bf16 ...]``: the mvskit rows :func:`run_pair` measures."""
+    parser.add_argument(
+        "--precision",
+        nargs="+",
+        choices=("fp32", "bf16", "fp16"),
+        default=["fp32"],
+        help="mvskit rows to measure (the reference structure runs in float32)",
+    )

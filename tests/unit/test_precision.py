@@ -10,11 +10,9 @@ from mvskit.network.cascade import PRECISIONS
 from mvskit.profiling.breakdown import PARTS, format_breakdown, profile_forward
 from mvskit.testing.conformance import tiny_batch
 
-SMALL = [
-    "model.feature.base_channels=4",
-    "model.regularizer.base_channels=4",
-    "model.sampler.num_hypotheses=[8,8,4,4]",
-]
+#: a narrow ICG network (D = 8, 8, 4, 4: CVA shares equal coarse and fine volumes)
+SMALL = ["model.feature.base_channels=4", "model.regularizer.base_channels=4"]
+SMALL.append("model.sampler.num_hypotheses=[8,8,4,4]")
 
 
 @pytest.fixture(scope="module")
