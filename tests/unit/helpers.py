@@ -18,3 +18,13 @@ def registry_with(plugin: str, *components: type) -> Registry:
 
     reg.add_plugin(Plugin(), plugin)
     return reg
+
+
+def small_icg(hypotheses: str = "[4,4,4,4]") -> list[str]:
+    """Overrides that make ``icg_mvsnet`` small enough for unit tests (narrow pyramid and
+    regularizers, few hypotheses per stage)."""
+    return [
+        "model.feature.base_channels=4",
+        "model.regularizer.base_channels=4",
+        f"model.sampler.num_hypotheses={hypotheses}",
+    ]

@@ -9,10 +9,10 @@ import mvskit
 from mvskit.network.cascade import PRECISIONS
 from mvskit.profiling.breakdown import PARTS, format_breakdown, profile_forward
 from mvskit.testing.conformance import tiny_batch
+from tests.unit.helpers import small_icg
 
 #: a narrow ICG network (D = 8, 8, 4, 4: CVA shares equal coarse and fine volumes)
-SMALL = ["model.feature.base_channels=4", "model.regularizer.base_channels=4"]
-SMALL.append("model.sampler.num_hypotheses=[8,8,4,4]")
+SMALL = small_icg("[8,8,4,4]")
 
 
 @pytest.fixture(scope="module")
