@@ -19,6 +19,7 @@ from tqdm.auto import tqdm
 from mvskit.fusion.diagnosis import FusionStatistics, empty_cloud_hint
 from mvskit.fusion.voxel import VoxelGrid
 from mvskit.io import write_mask
+from mvskit.io.output import scratch
 from mvskit.io.ply import PlyWriter
 from mvskit.kernel.interfaces.fuser import Fuser, FusionView
 
@@ -91,56 +92,57 @@ def fuse_to_ply(
     grid = VoxelGrid(fuser.voxel_size) if fuser.voxel_size else None
     per_view: list[dict[str, Any]] = []
     stats = FusionStatistics()
-    writer = PlyWriter(out)
-    try:
-        order = fuser.references(views) if refs is None else list(refs)
-        with tqdm(
-            total=len(order),
-            desc=f"fusing ({fuser.component_name()})",
-            unit="view",
-            disable=not progress,
-        ) as bar:
-            for result in fuser.iter_fuse(views, order):
-                bar.set_postfix(points=len(result.points), refresh=False)
-                bar.update(1)
-                pts = result.points
-                if grid is not None:
-                    grid.add(pts)
-                else:
-                    writer.add(pts.xyz, pts.rgb)
-                ref_view = views[result.ref]
-                stats.add(
-                    ref_view.depth,
-                    ref_view.confidence,
-                    result.photo_mask,
-                    result.geo_mask,
-                    result.final_mask,
-                )
-                name = ref_view.name or f"{result.ref:08d}"
-                if masks_dir is not None:
-                    folder = Path(masks_dir)
-                    for key, mask in (
-                        ("photo", result.photo_mask),
-                        ("geo", result.geo_mask),
-                        ("final", result.final_mask),
-                    ):
-                        write_mask(folder / f"{name}_{key}.png", mask.cpu().numpy())
-                per_view.append(
-                    {
-                        "view": name,
-                        "points": len(pts),
-                        "photo": round(float(result.photo_mask.float().mean()), 6),
-                        "geo": round(float(result.geo_mask.float().mean()), 6),
-                        "final": round(float(result.final_mask.float().mean()), 6),
-                    }
-                )
-        if grid is not None:
-            cloud = grid.cloud()
-            writer.add(cloud.xyz, cloud.rgb)
-        path = writer.close()
-    except BaseException:
-        writer.abort()
-        raise
+    with scratch(Path(out).parent):  # the PLY body streams into the folder's .mvskit-tmp/
+        writer = PlyWriter(out)
+        try:
+            order = fuser.references(views) if refs is None else list(refs)
+            with tqdm(
+                total=len(order),
+                desc=f"fusing ({fuser.component_name()})",
+                unit="view",
+                disable=not progress,
+            ) as bar:
+                for result in fuser.iter_fuse(views, order):
+                    bar.set_postfix(points=len(result.points), refresh=False)
+                    bar.update(1)
+                    pts = result.points
+                    if grid is not None:
+                        grid.add(pts)
+                    else:
+                        writer.add(pts.xyz, pts.rgb)
+                    ref_view = views[result.ref]
+                    stats.add(
+                        ref_view.depth,
+                        ref_view.confidence,
+                        result.photo_mask,
+                        result.geo_mask,
+                        result.final_mask,
+                    )
+                    name = ref_view.name or f"{result.ref:08d}"
+                    if masks_dir is not None:
+                        folder = Path(masks_dir)
+                        for key, mask in (
+                            ("photo", result.photo_mask),
+                            ("geo", result.geo_mask),
+                            ("final", result.final_mask),
+                        ):
+                            write_mask(folder / f"{name}_{key}.png", mask.cpu().numpy())
+                    per_view.append(
+                        {
+                            "view": name,
+                            "points": len(pts),
+                            "photo": round(float(result.photo_mask.float().mean()), 6),
+                            "geo": round(float(result.geo_mask.float().mean()), 6),
+                            "final": round(float(result.final_mask.float().mean()), 6),
+                        }
+                    )
+            if grid is not None:
+                cloud = grid.cloud()
+                writer.add(cloud.xyz, cloud.rgb)
+            path = writer.close()
+        except BaseException:
+            writer.abort()
+            raise
     return FusionReport(
         ply=path,
         points=writer.count,
