@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import argparse
 
-from mvskit.cli.common import add_overwrite, command, output_folder, print_views
+from mvskit.cli.common import (
+    add_overwrite,
+    add_scan_import_arguments,
+    command,
+    output_folder,
+    print_views,
+    scan_import_options,
+)
 
 HELP = "convert a COLMAP sparse model (text or binary) to an MVSNet-format scan folder"
 
@@ -24,36 +31,7 @@ def _arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="undistort distorted camera models with OpenCV instead of refusing",
     )
-    p.add_argument(
-        "--low",
-        type=float,
-        default=1.0,
-        help="percentile of point depths for depth_min (default 1)",
-    )
-    p.add_argument(
-        "--high",
-        type=float,
-        default=99.0,
-        help="percentile of point depths for depth_max (default 99)",
-    )
-    p.add_argument(
-        "--margin",
-        type=float,
-        default=0.1,
-        help="widen the range by this fraction on each side (default 0.1)",
-    )
-    p.add_argument(
-        "--num-depth",
-        type=int,
-        default=192,
-        help="NUM_DEPTH written to the cam files (default 192)",
-    )
-    p.add_argument(
-        "--max-sources",
-        type=int,
-        default=10,
-        help="source views listed per view in pair.txt (default 10)",
-    )
+    add_scan_import_arguments(p)
     add_overwrite(p, "OUT, if an earlier `mvskit colmap2mvs` wrote it and it holds nothing else")
 
 
@@ -66,11 +44,8 @@ def colmap2mvs(args: argparse.Namespace) -> int:
         args.out,
         images=args.images,
         undistort=args.undistort,
-        percentiles=(args.low, args.high),
-        margin=args.margin,
-        num_depth=args.num_depth,
-        max_sources=args.max_sources,
         overwrite=args.overwrite,
+        **scan_import_options(args),
     )
     print_views(views)
     print(

@@ -42,7 +42,7 @@ def _arguments(p: argparse.ArgumentParser) -> None:
         type=output_path("--out"),
         help="output .ply (or a folder: <scene>.ply each)",
     )
-    add_overwrite(p, "a .ply (or the <scene>.ply files of a folder)")
+    add_overwrite(p, "an earlier .ply (or the <scene>.ply files of a folder --out)")
     p.add_argument("--fuser", help=f"registered fuser name (default {DEFAULT_FUSER})")
     p.add_argument("--config", help="YAML file with a fusion: section (or a fuser mapping)")
     add_overrides(p)

@@ -103,7 +103,7 @@ def add_overwrite(parser: argparse.ArgumentParser, what: str = "earlier results"
     parser.add_argument(
         "--overwrite",
         action="store_true",
-        help=f"replace {what} that mvskit wrote there (nothing else is ever deleted)",
+        help=f"replace {what} (mvskit deletes only what it wrote)",
     )
 
 
@@ -191,6 +191,30 @@ def print_table(rows: Sequence[Sequence[Any]], header: Sequence[str]) -> None:
         print("  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip())
         if n == 0:
             print("  ".join("-" * w for w in widths))
+
+
+def add_scan_import_arguments(p: argparse.ArgumentParser) -> None:
+    """``--low``, ``--high``, ``--margin``, ``--num-depth``, ``--max-sources``: how a scan
+    imported from a sparse reconstruction (``colmap2mvs``, ``sfm``) gets its depth ranges
+    and pairs (:func:`scan_import_options`)."""
+    for flag, kind, default, text in (
+        ("--low", float, 1.0, "percentile of point depths for depth_min"),
+        ("--high", float, 99.0, "percentile of point depths for depth_max"),
+        ("--margin", float, 0.1, "widen the range by this fraction on each side"),
+        ("--num-depth", int, 192, "NUM_DEPTH written to the cam files"),
+        ("--max-sources", int, 10, "source views listed per view in pair.txt"),
+    ):
+        p.add_argument(flag, type=kind, default=default, help=f"{text} (default {default:g})")
+
+
+def scan_import_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The keyword arguments of :func:`add_scan_import_arguments`' options."""
+    return {
+        "percentiles": (args.low, args.high),
+        "margin": args.margin,
+        "num_depth": args.num_depth,
+        "max_sources": args.max_sources,
+    }
 
 
 def print_views(views: Sequence[Any]) -> None:
