@@ -345,3 +345,27 @@ def test_atomic_folder_leaves_nothing_after_a_failure(tmp_path: Path) -> None:
         raise RuntimeError("stop")
     assert list(tmp_path.iterdir()) == []
     shutil.rmtree(tmp_path / "out", ignore_errors=True)
+
+
+def test_eval_depth_refuses_a_missing_prediction(dataset: Path, tmp_path: Path) -> None:
+    gt = dataset / "mvs" / SCAN / "depths"
+    pred = tmp_path / "pred"
+    pred.mkdir()
+    shutil.copy(gt / "00000000.pfm", pred / "00000000.pfm")
+    report = tmp_path / "r.json"
+    r = mvskit("eval", "depth", pred, "--gt", gt, "--json", report, "--no-regions")
+    assert r.code == ExitCode.DATA and "no prediction for 2 of the 3 ground-truth views" in r.err
+    assert "--partial" in r.err and not report.exists()
+    r = mvskit("eval", "depth", pred, "--gt", gt, "--json", report, "--no-regions", "--partial")
+    assert r.code == 0 and report.is_file()
+
+
+def test_missing_inputs_name_the_file(dataset: Path, tmp_path: Path) -> None:
+    r = mvskit("infer", tmp_path / "nope.ckpt", "--data", dataset / "mvs", "--out", tmp_path / "o")
+    assert r.code == ExitCode.CHECKPOINT and "nope.ckpt: no such checkpoint file" in r.err
+    r = mvskit("train", "icg_mvsnet", "--data", tmp_path / "none", "--out", tmp_path / "run")
+    assert r.code == ExitCode.DATA and "none: no such folder" in r.err
+    (tmp_path / "bad.yaml").write_text("a: [1\n")
+    r = mvskit("config", "show", tmp_path / "bad.yaml")
+    assert r.code == ExitCode.USAGE and "bad.yaml: not valid YAML" in r.err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.yaml"]

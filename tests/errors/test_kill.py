@@ -67,3 +67,30 @@ def test_kill_during_fuse(tmp_path: Path) -> None:
     r = mvskit("fuse", scene, "--out", f"{out}/", "--no-progress")
     assert r.code == 0, r.err
     assert (out / "scan1.ply").is_file() and stray_files(tmp_path) == []
+
+
+def test_kill_during_infer(dataset: Path, checkpoint: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    depths = out / "scan1" / "depth_est"
+    args = ["infer", str(checkpoint), "--data", str(dataset / "mvs"), "--out", str(out)]
+    quiet = ["--num-workers", "0", "--no-previews", "--no-progress"]
+    _kill_when([*args, *quiet], lambda: depths.is_dir() and any(depths.iterdir()))
+    assert (out / SCRATCH).is_dir(), "the kill came after the command finished"
+    assert not (out / "scan1" / "pair.txt").exists()  # the scan is not finished
+    r = mvskit(*args, *quiet, "--overwrite")
+    assert r.code == 0, r.err
+    assert (out / "scan1" / "pair.txt").is_file() and stray_files(tmp_path) == []
+
+
+def test_kill_during_reconstruct(dataset: Path, checkpoint: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    depths = out / "scan1" / "depth_est"
+    args = ["reconstruct", str(checkpoint), "--data", str(dataset / "mvs"), "--out", str(out)]
+    quiet = ["--num-workers", "0", "--no-previews", "--no-progress", "--no-eval"]
+    _kill_when([*args, *quiet], lambda: depths.is_dir() and any(depths.iterdir()))
+    assert stray_files(tmp_path), "the kill came after the command finished"
+    assert not (out / "reconstruct.json").exists()
+    r = mvskit(*args, *quiet, "--overwrite")
+    assert r.code == 0, r.err
+    assert (out / "reconstruct.json").is_file() and (out / "plys" / "scan1.ply").is_file()
+    assert stray_files(tmp_path) == []
