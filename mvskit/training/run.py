@@ -447,6 +447,7 @@ def train(
     else:
         config = load_config(config, list(overrides))
     owns_group = not torch.distributed.is_initialized()
+    created = not Path(out).exists()
     try:
         with kernel_settings():
             run = _Run(
@@ -461,6 +462,20 @@ def train(
                 log=log,
             )
             return run.run()
+    except BaseException:
+        _discard_unfinished(Path(out), created)
+        raise
     finally:
         if owns_group:
             D.shutdown()
+
+
+def _discard_unfinished(root: Path, created: bool) -> None:
+    """Removes the run folder a failed :func:`train` call created, while it holds no
+    checkpoint (only its config, logs and TensorBoard events): a failure leaves nothing
+    behind. A killed run's folder is replaced by the next start instead."""
+    paths = RunPaths(root)
+    if not created or not root.is_dir() or paths.final.is_file() or paths.step_checkpoints():
+        return
+    if D.from_environment().is_main:
+        shutil.rmtree(root, ignore_errors=True)

@@ -369,3 +369,17 @@ def test_missing_inputs_name_the_file(dataset: Path, tmp_path: Path) -> None:
     r = mvskit("config", "show", tmp_path / "bad.yaml")
     assert r.code == ExitCode.USAGE and "bad.yaml: not valid YAML" in r.err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.yaml"]
+
+
+def test_a_worker_error_in_training_is_one_line_and_leaves_no_run(
+    mvs: Path, tmp_path: Path
+) -> None:
+    image = mvs / SCAN / "images" / "00000001.png"
+    data = image.read_bytes()
+    image.write_bytes(data[: len(data) // 2])  # the header reads, the pixels do not
+    run = tmp_path / "run"
+    r = mvskit(*_train(mvs, run, "--set", "train.num_workers=1"))
+    assert r.code == ExitCode.DATA, r.err
+    assert "00000001.png: cannot decode the image" in r.err and "Traceback" not in r.err
+    assert "DataLoader worker" not in r.err
+    assert not run.exists(), sorted(p.name for p in run.rglob("*"))
