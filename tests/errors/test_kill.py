@@ -16,8 +16,14 @@ from mvskit.io.output import SCRATCH
 from tests.errors.conftest import mvskit, stray_files
 
 
-def _kill_when(args: list[str], ready: Callable[[], bool], timeout: float = 60.0) -> None:
-    """Starts ``mvskit ARGS``, SIGKILLs it as soon as ``ready()``; fails if it ended first."""
+def _kill_when(
+    args: list[str],
+    ready: Callable[[], bool],
+    timeout: float = 60.0,
+    sig: signal.Signals = signal.SIGKILL,
+) -> int:
+    """Starts ``mvskit ARGS``, sends ``sig`` as soon as ``ready()``; fails if it ended
+    first. Returns the exit status."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "mvskit.cli", *args],
         stdout=subprocess.DEVNULL,
@@ -32,12 +38,14 @@ def _kill_when(args: list[str], ready: Callable[[], bool], timeout: float = 60.0
             if time.monotonic() > deadline:
                 pytest.fail("the command never started writing")
             time.sleep(0.005)
-        proc.send_signal(signal.SIGKILL)
+        proc.send_signal(sig)
     finally:
         proc.wait(timeout=30)
         if proc.stderr:
             proc.stderr.close()
-    assert proc.returncode == -signal.SIGKILL
+    if sig == signal.SIGKILL:
+        assert proc.returncode == -signal.SIGKILL
+    return proc.returncode
 
 
 def test_kill_during_synth(tmp_path: Path) -> None:
@@ -94,3 +102,19 @@ def test_kill_during_reconstruct(dataset: Path, checkpoint: Path, tmp_path: Path
     assert r.code == 0, r.err
     assert (out / "reconstruct.json").is_file() and (out / "plys" / "scan1.ply").is_file()
     assert stray_files(tmp_path) == []
+
+
+def test_sigterm_during_fuse_cleans_up_at_once(tmp_path: Path) -> None:
+    """SIGTERM is an exit Python sees: exit 143, and the temporary files are gone without
+    waiting for a next run (as is the output folder the command created)."""
+    from mvskit.fusion.synthetic import synthetic_scene, write_mvsnet_scene
+
+    scene = write_mvsnet_scene(synthetic_scene(6, 96, 128, seed=2), tmp_path / "scan1")
+    out = tmp_path / "plys"
+    code = _kill_when(
+        ["fuse", str(scene), "--out", f"{out}/", "--no-progress"],
+        lambda: (out / SCRATCH).is_dir(),
+        sig=signal.SIGTERM,
+    )
+    assert code == 143
+    assert not out.exists() and stray_files(tmp_path) == []
