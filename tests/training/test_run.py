@@ -59,7 +59,9 @@ def test_run_folder(tmp_path: Path) -> None:
 
 def test_existing_run_needs_resume(tmp_path: Path) -> None:
     _run(tmp_path, "train.epochs=1", n=2)
-    with pytest.raises(TrainingError, match="already holds a training run with checkpoints; pass --resume"):
+    with pytest.raises(
+        TrainingError, match="already holds a training run with checkpoints; pass --resume"
+    ):
         _run(tmp_path, "train.epochs=1", n=2)
 
 
