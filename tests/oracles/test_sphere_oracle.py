@@ -152,7 +152,10 @@ def warp_errors(rig: dict, size: float) -> dict[int, tuple[float, float, int]]:
                 to_eye = eye - points
                 facing = (normal * to_eye).sum(1) / np.linalg.norm(to_eye, axis=1)
                 cam = E[b, s, :3, :3] @ points.T + E[b, s, :3, 3:]
-                uv = (Kv @ cam)[:2] / (Kv @ cam)[2]
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    uv = (Kv @ cam)[:2] / (Kv @ cam)[2]
+                # a point behind or in the source's plane is outside it
+                uv = np.where(np.isfinite(uv) & (cam[2] > 0), uv, -1.0)
                 x0, y0 = np.floor(uv[0]).astype(int), np.floor(uv[1]).astype(int)
                 inside = (x0 >= 0) & (x0 + 1 < shape[1]) & (y0 >= 0) & (y0 + 1 < shape[0])
                 xs, ys = np.clip(x0, 0, shape[1] - 2), np.clip(y0, 0, shape[0] - 2)
