@@ -1,0 +1,119 @@
+"""Convolution blocks: defaults, refusals and the shapes the fast paths must not change.
+
+``PlaneConv3d`` on the plane-major layout is compared with ``torch.nn.functional.conv3d``
+on the volume for the kernels its fast paths special-case (one output channel, one input
+channel, 1x1 with a stride, two planes, unequal strides and paddings per axis).
+"""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from mvskit.nn import (
+    ConvBnReLU2d,
+    PlaneConv3d,
+    PlaneConvBnReLU3d,
+    cat_channels,
+    fold_batchnorm,
+    from_plane_major,
+    to_plane_major,
+)
+
+F64 = torch.float64
+
+
+@pytest.mark.parametrize(
+    ("cin", "cout", "kernel", "stride", "padding", "depth"),
+    [
+        (3, 1, (1, 1, 1), (1, 1, 1), (0, 0, 0), 3),  # one output: the matmul path
+        (3, 1, (1, 3, 3), (1, 1, 1), (0, 1, 1), 3),  # one output, not pointwise
+        (3, 1, (1, 1, 1), (1, 2, 2), (0, 0, 0), 3),  # one output, strided
+        (1, 2, (1, 1, 1), (1, 1, 1), (0, 0, 0), 3),  # one input channel
+        (3, 2, (1, 1, 1), (1, 1, 1), (0, 0, 0), 3),  # pointwise, two outputs
+        (2, 3, (3, 3, 3), (1, 1, 1), (1, 1, 1), 2),  # depth taps with two planes
+        (2, 3, (1, 3, 3), (1, 1, 2), (0, 1, 0), 3),  # unequal strides and paddings
+        (2, 3, (3, 3, 3), (1, 2, 1), (1, 0, 1), 4),
+    ],
+)
+def test_plane_conv_equals_conv3d_on_its_special_cases(
+    cin: int, cout: int, kernel, stride, padding, depth: int
+) -> None:
+    torch.manual_seed(0)
+    conv = PlaneConv3d(cin, cout, kernel, stride, padding, bias=True).double()
+    x = torch.randn(2, cin, depth, 6, 7, dtype=F64, generator=torch.Generator().manual_seed(1))
+    want = F.conv3d(x, conv.weight, conv.bias, stride, padding)
+    got = from_plane_major(conv(to_plane_major(x), depth), depth)
+    assert got.shape == want.shape
+    torch.testing.assert_close(got, want, rtol=1e-12, atol=1e-12)
+
+
+def test_plane_conv_defaults_are_stride_one_and_no_padding() -> None:
+    conv = PlaneConv3d(2, 3, 1)
+    assert conv.stride == (1, 1, 1) and conv.padding == (0, 0, 0) and conv.bias is None
+    block = PlaneConvBnReLU3d(2, 3)
+    assert block.conv.kernel_size == (3, 3, 3) and block.conv.padding == (1, 1, 1)
+
+
+@pytest.mark.parametrize(
+    ("kernel", "stride", "padding"),
+    [
+        ((1, 3, 3), (1, 1, 1), (1, 1, 1)),
+        ((1, 3, 3), (2, 1, 1), (0, 1, 1)),
+        ((3, 3, 3), (1, 1, 1), (0, 1, 1)),
+        ((3, 3, 3), (2, 1, 1), (1, 1, 1)),
+        ((2, 3, 3), (1, 1, 1), (1, 1, 1)),
+        ((5, 3, 3), (1, 1, 1), (1, 1, 1)),
+    ],
+)
+def test_unsupported_depth_kernels_are_refused_with_the_settings(kernel, stride, padding) -> None:
+    message = (
+        "PlaneConv3d supports depth kernels 1 (padding 0) and 3 (padding 1) with depth "
+        f"stride 1, got kernel {kernel}, stride {stride}, padding {padding}"
+    )
+    with pytest.raises(ValueError, match="^" + re.escape(message) + "$"):
+        PlaneConv3d(2, 3, kernel, stride, padding)
+
+
+def test_conv_bn_relu_defaults_and_explicit_padding() -> None:
+    assert ConvBnReLU2d(2, 3).conv.kernel_size == (3, 3)
+    assert ConvBnReLU2d(2, 3).conv.padding == (1, 1)
+    assert ConvBnReLU2d(2, 3, 5).conv.padding == (2, 2)  # kernel // 2
+    assert ConvBnReLU2d(2, 3, 5, 2, 0).conv.padding == (0, 0)  # as given
+
+
+def test_folding_batchnorm_into_a_conv_with_a_bias() -> None:
+    gen = torch.Generator().manual_seed(2)
+    bn = nn.BatchNorm2d(3).double().eval()
+    assert bn.running_mean is not None and bn.running_var is not None
+    with torch.no_grad():
+        bn.running_mean.copy_(torch.randn(3, generator=gen, dtype=F64))
+        bn.running_var.copy_(0.5 + torch.rand(3, generator=gen, dtype=F64))
+        bn.weight.copy_(torch.randn(3, generator=gen, dtype=F64))
+        bn.bias.copy_(torch.randn(3, generator=gen, dtype=F64))
+    weight = torch.randn(3, 2, 3, 3, generator=gen, dtype=F64)
+    bias = torch.randn(3, generator=gen, dtype=F64)
+    x = torch.randn(2, 2, 5, 5, generator=gen, dtype=F64)
+    w, b = fold_batchnorm(weight, bias, bn)
+    want = bn(F.conv2d(x, weight, bias, padding=1))
+    torch.testing.assert_close(F.conv2d(x, w, b, padding=1), want, rtol=1e-12, atol=1e-12)
+
+
+def test_channel_concatenation_keeps_the_dtype_and_values() -> None:
+    gen = torch.Generator().manual_seed(3)
+    parts = [
+        torch.randn(2, c, 4, 5, generator=gen, dtype=F64).contiguous(
+            memory_format=torch.channels_last
+        )
+        for c in (2, 1, 3)
+    ]
+    out = cat_channels(parts)
+    assert out.dtype == F64 and out.is_contiguous(memory_format=torch.channels_last)
+    torch.testing.assert_close(out, torch.cat(parts, 1), rtol=0, atol=0)
+    # a two-channel part in channels-last order is wide enough to keep that order
+    two = [parts[0], torch.randn(2, 1, 4, 5, generator=gen, dtype=F64)]
+    assert cat_channels(two).is_contiguous(memory_format=torch.channels_last)
