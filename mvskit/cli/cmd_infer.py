@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from mvskit.cli.common import (
     CLIError,
     add_checkpoint_run_arguments,
     add_command,
+    add_precision,
     dataset_options,
+    prepare_run_output,
+    require_folder,
     scan_pairs,
 )
 
@@ -24,13 +26,13 @@ def infer(args: argparse.Namespace) -> int:
     from mvskit.network.checkpoint import load_network
     from mvskit.training.distributed import DistInfo, resolve_device
 
-    if not Path(args.data).is_dir():
-        raise CLIError(f"--data {args.data}: not a folder")
+    require_folder(args.data, "--data")
     device = resolve_device(args.device, DistInfo())
-    network = load_network(args.checkpoint, map_location=device)
+    network = load_network(args.checkpoint, map_location=device).set_precision(args.precision)
     dataset = build_dataset(args.kind, args.data, **dataset_options(args))
     if len(dataset) == 0:
         raise CLIError(f"{args.data}: the dataset has no samples ({dataset!r})")
+    dataset = prepare_run_output(args, dataset, "infer")
     print(f"dataset: {dataset!r}")
     loader = DataLoader(
         dataset,
@@ -85,5 +87,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--batch-size", type=int, default=1, help="samples per forward pass")
     p.add_argument("--num-workers", type=int, default=1, help="data-loading processes")
     p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda when available)")
+    add_precision(p)
     p.add_argument("--no-previews", action="store_true", help="skip the PNG previews")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -8,14 +8,19 @@ import json
 from pathlib import Path
 from typing import Any
 
+from mvskit.cli.cmd_sfm import add_sfm_arguments
 from mvskit.cli.common import (
     CLIError,
     add_checkpoint_run_arguments,
     add_command,
     add_overrides,
+    add_precision,
     dataset_options,
+    prepare_run_output,
     print_table,
+    require_folder,
     scan_pairs,
+    warn_empty,
 )
 
 DEFAULT_FUSER = "mvskit.dynamic_dtu"
@@ -54,6 +59,24 @@ def _gt_cloud(args: argparse.Namespace, scan: str) -> tuple[str, dict[str, Any]]
     return None
 
 
+def _sfm_data(args: argparse.Namespace) -> Path:
+    """Runs ``mvskit sfm`` on ``--images`` into ``OUT/colmap`` (a dataset root), or reuses
+    what an earlier run wrote there unless ``--redo-sfm``."""
+    # lazy: a command imports its job's packages only when it runs (fast --help)
+    from mvskit.cli.cmd_sfm import run_sfm_command
+
+    root = Path(args.out) / "colmap"
+    if (root / "sfm.json").is_file() and not args.redo_sfm:
+        print(f"sfm: reusing {root} (pass --redo-sfm to run it again)")
+        return root
+    report = run_sfm_command(args, root, overwrite=args.redo_sfm)
+    print(
+        f"sfm: registered {len(report.registered)} of {len(report.images)} images, "
+        f"{report.points} points; wrote {report.scan_dir}"
+    )
+    return root
+
+
 def reconstruct(args: argparse.Namespace) -> int:
     # lazy: a command imports its job's packages only when it runs (fast --help)
     import torch
@@ -63,16 +86,21 @@ def reconstruct(args: argparse.Namespace) -> int:
     from mvskit.evaluation.files import evaluate_dtu_file, jsonable
     from mvskit.fusion import MVSNetScene, build_fuser, fuse_to_ply
     from mvskit.inference import run_inference
+    from mvskit.io.output import atomic_write_text
     from mvskit.network.checkpoint import load_network
     from mvskit.training.distributed import DistInfo, resolve_device
-    from mvskit.utils.atomic import atomic_write_text
 
-    if not Path(args.data).is_dir():
-        raise CLIError(f"--data {args.data}: not a folder")
+    if args.images:
+        if args.data:
+            raise CLIError("give --data DIR (a dataset) or --images DIR (photos), not both")
+        args.data, args.kind = str(_sfm_data(args)), "mvsnet"
+    elif not args.data:
+        raise CLIError("give --data DIR (a dataset) or --images DIR (photos to run sfm on)")
+    require_folder(args.data, "--data")
     if args.config and args.fuser:
         raise CLIError("give either --fuser NAME or --config FILE (its fusion: section), not both")
     device = resolve_device(args.device, DistInfo())
-    network = load_network(args.checkpoint, map_location=device)
+    network = load_network(args.checkpoint, map_location=device).set_precision(args.precision)
     stored = getattr(network.config, "fusion", None)
     spec = args.config or args.fuser or stored or DEFAULT_FUSER
     fuser = build_fuser(spec, args.overrides, device=device)
@@ -87,6 +115,8 @@ def reconstruct(args: argparse.Namespace) -> int:
         raise CLIError(f"{args.data}: the dataset has no samples ({dataset!r})")
     for scan in getattr(dataset, "scans", ()):
         fuser.for_scene(scan)  # a scene-dependent fuser refuses unknown scenes before inference
+    scans = list(getattr(dataset, "scans", ()))
+    dataset = prepare_run_output(args, dataset, "reconstruct")
     out = Path(args.out)
     print(f"dataset: {dataset!r}")
     loader = DataLoader(dataset, batch_size=1, num_workers=args.num_workers, collate_fn=collate)
@@ -120,11 +150,14 @@ def reconstruct(args: argparse.Namespace) -> int:
         "scans": [],
     }
     rows = []
-    for scan in inference.scans:
+    # with --resume, the scans an earlier run inferred are fused (again) too
+    done = [s for s in scans if s not in inference.scans and (out / s / "pair.txt").is_file()]
+    for scan in [*done, *inference.scans]:
         scene = MVSNetScene(out / scan)
         fused = fuse_to_ply(
             fuser, scene, out / "plys" / f"{scan}.ply", progress=not args.no_progress
         )
+        warn_empty(scan, fused)
         entry: dict[str, Any] = {"scan": scan, "fusion": fused.to_dict()}
         gt = None if args.no_eval else _gt_cloud(args, scan)
         acc = comp = overall = "-"
@@ -159,6 +192,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         "protocol). Writes OUT/reconstruct.json.",
     )
     add_checkpoint_run_arguments(p)
+    # --data or --images (the shared --data is required in the other commands)
+    next(a for a in p._actions if a.dest == "data").required = False
+    p.add_argument(
+        "--images",
+        metavar="DIR",
+        help="folder of photos: run `mvskit sfm` on it into OUT/colmap and use that as "
+        "--data (docs/sfm.md)",
+    )
+    p.add_argument(
+        "--redo-sfm",
+        action="store_true",
+        help="with --images: run sfm again even where OUT/colmap exists",
+    )
+    add_sfm_arguments(p, seed_flag="--sfm-seed")
     p.add_argument(
         "--confidence",
         choices=("last", "product"),
@@ -180,6 +227,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--vis", action="store_true", help="write distance-coloured clouds")
     p.add_argument("--no-eval", action="store_true", help="skip the cloud evaluation")
     p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda when available)")
+    add_precision(p)
     p.add_argument("--num-workers", type=int, default=1, help="data-loading processes")
     p.add_argument("--no-previews", action="store_true", help="skip the PNG previews")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")

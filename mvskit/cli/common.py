@@ -107,6 +107,17 @@ def add_overwrite(parser: argparse.ArgumentParser, what: str = "earlier results"
     )
 
 
+def add_precision(parser: argparse.ArgumentParser) -> None:
+    """``--precision fp32|bf16|fp16``: the network's compute type (docs/benchmarks.md)."""
+    parser.add_argument(
+        "--precision",
+        choices=("fp32", "bf16", "fp16"),
+        default="fp32",
+        help="compute type of the extractor, aggregators and regularizers; hypotheses, "
+        "geometry and the depth head stay float32 (default fp32)",
+    )
+
+
 def require_folder(path: str, flag: str) -> Path:
     """``path`` as a folder that exists, else a data error naming ``flag``."""
     folder = Path(path)

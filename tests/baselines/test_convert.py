@@ -214,5 +214,5 @@ def test_convert_through_the_installed_command(tmp_path: Path) -> None:
         str(tmp_path / "mvster.ckpt"),
         str(tmp_path / "x.ckpt"),
     )
-    assert code == 2 and "not a GeoMVSNet checkpoint" in err
+    assert code == 4 and "not a GeoMVSNet checkpoint" in err
     assert not (tmp_path / "x.ckpt").exists()

@@ -128,3 +128,31 @@ def test_an_unrelated_image_is_named_and_partial_goes_on(
     assert report.unregistered == ["other.png"]
     assert [v.name for v in report.views] == [p.name for p in images]
     assert (out / "s" / "pair.txt").is_file() and (out / "sfm" / "sparse").is_dir()
+
+
+def test_reconstruct_from_photos_runs_sfm_then_inference_and_fusion(
+    scenes: SynthDataset, tmp_path: Path
+) -> None:
+    """``mvskit reconstruct --images``: sfm into OUT/colmap, then the whole job on it; a
+    second run reuses the sfm result."""
+    import torch
+
+    from mvskit import CascadeMVSNet, load_config, save_network
+
+    torch.manual_seed(0)
+    ckpt = tmp_path / "net.ckpt"
+    save_network(CascadeMVSNet(load_config("mvster", ["model.feature.base_channels=4"])), ckpt)
+    photos = _photos(tmp_path / "photos", sorted((scenes.mvs / "scan1" / "images").glob("*.png")))
+    out = tmp_path / "out"
+    args = [str(ckpt), "--images", str(photos), "--out", str(out), "--threads", "1"]
+    args += ["--num-views", "3", "--no-progress", "--no-previews", "--no-eval"]
+    proc = run_cli("reconstruct", *args)
+    assert proc.returncode == 0, proc.stderr
+    assert "sfm: registered 5 of 5 images" in proc.stdout
+    assert (out / "colmap" / "sfm.json").is_file() and (out / "photos" / "pair.txt").is_file()
+    summary = json.loads((out / "reconstruct.json").read_text())
+    assert [s["scan"] for s in summary["scans"]] == ["photos"]
+    assert (out / "plys" / "photos.ply").is_file()
+    again = run_cli("reconstruct", *args, "--overwrite")
+    assert again.returncode == 0, again.stderr
+    assert "sfm: reusing" in again.stdout
