@@ -10,6 +10,7 @@ from mvskit.cli.common import CLIError, add_overrides, command, output_file, siz
 from mvskit.io.output import atomic_write_text
 from mvskit.kernel.config import load_config
 from mvskit.network.checkpoint import load_checkpoint
+from mvskit.profiling.breakdown import Breakdown, format_breakdown
 from mvskit.profiling.forward import format_results, run_isolated
 
 HELP = "measure forward time, peak memory and parameters"
@@ -37,6 +38,19 @@ def _arguments(p: argparse.ArgumentParser) -> None:
         nargs="+",
         default=[1],
         help="torch thread counts to measure (each in its own process)",
+    )
+    p.add_argument(
+        "--precision",
+        nargs="+",
+        choices=("fp32", "bf16", "fp16"),
+        default=["fp32"],
+        help="compute precisions to measure, each in its own process (default fp32)",
+    )
+    p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
+    p.add_argument(
+        "--profile",
+        action="store_true",
+        help="also print where one forward's time goes, per stage and part and per operator",
     )
     p.add_argument("--warmup", type=int, default=1)
     p.add_argument("--repeats", type=int, default=3)
@@ -74,26 +88,41 @@ def bench(args: argparse.Namespace) -> int:
             load_checkpoint(config)
         else:
             load_config(config, args.overrides)
+    if args.device.startswith("cuda"):
+        # lazy: torch is only needed to ask for the device
+        import torch
+
+        if not torch.cuda.is_available():
+            raise CLIError(f"--device {args.device}: no CUDA device here")
     results = []
     for config in args.configs:
-        for threads in args.threads:
-            spec = {
-                "label": config,
-                "threads": threads,
-                "size": size,
-                "views": args.views,
-                "batch": args.batch,
-                "warmup": args.warmup,
-                "repeats": args.repeats,
-                "overrides": args.overrides,
-            }
-            spec["checkpoint" if _is_checkpoint(config) else "config"] = config
-            results.append(run_isolated(spec))
+        for precision in args.precision:
+            for threads in args.threads:
+                spec = {
+                    "label": config,
+                    "threads": threads,
+                    "size": size,
+                    "views": args.views,
+                    "batch": args.batch,
+                    "warmup": args.warmup,
+                    "repeats": args.repeats,
+                    "overrides": args.overrides,
+                    "precision": precision,
+                    "device": args.device,
+                    "profile": args.profile,
+                }
+                spec["checkpoint" if _is_checkpoint(config) else "config"] = config
+                results.append(run_isolated(spec))
     print(
         f"forward at {size[0]}x{size[1]}, V={args.views}, B={args.batch}, eval, "
-        f"inference_mode; {args.warmup} warm-up, median of {args.repeats}; one process each"
+        f"inference_mode, {args.device}; {args.warmup} warm-up, median of {args.repeats}; "
+        "one process each"
     )
     print(format_results(results, baseline=0 if len(results) > 1 else None))
+    for r in results:
+        if r.breakdown is not None:
+            print(f"\n{r.label}, {r.precision}, {r.threads} thread(s):")
+            print(format_breakdown(Breakdown.from_dict(r.breakdown)))
     if args.json:
         atomic_write_text(args.json, json.dumps([asdict(r) for r in results], indent=2) + "\n")
     return 0

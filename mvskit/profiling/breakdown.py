@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
+from typing import Any
 
 import torch
 from torch.profiler import ProfilerActivity, profile
@@ -37,8 +38,22 @@ class Breakdown:
     total_s: float = 0.0
     device: str = "cpu"
 
-    def to_dict(self) -> dict[str, object]:
-        return {"scopes": self.scopes, "ops": self.ops, "total_s": self.total_s}
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "scopes": self.scopes,
+            "ops": [list(op) for op in self.ops],
+            "total_s": self.total_s,
+            "device": self.device,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Breakdown:
+        return cls(
+            scopes=dict(data["scopes"]),
+            ops=[(str(n), float(s), float(c)) for n, s, c in data["ops"]],
+            total_s=float(data["total_s"]),
+            device=str(data.get("device", "cpu")),
+        )
 
 
 def profile_forward(network: torch.nn.Module, batch: MVSBatch, *, repeats: int = 1) -> Breakdown:

@@ -104,3 +104,16 @@ def test_plane_sweep_of_low_precision_features_samples_in_float32() -> None:
     low = plane_sweep(src.bfloat16(), proj, hyp)
     assert low.dtype == torch.float32
     assert torch.equal(full, low)
+
+
+def test_bench_measures_each_precision_and_prints_the_profile(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from mvskit.cli import main
+
+    args = ["bench", "mvster", "--size", "32x64", "--views", "2", "--repeats", "1"]
+    assert main([*args, "--precision", "fp32", "bf16", "--profile"]) == 0
+    out = capsys.readouterr().out
+    rows = [line.split() for line in out.splitlines() if line.startswith("mvster ")]
+    assert [r[1] for r in rows] == ["fp32", "bf16"]
+    assert out.count("time per forward by part") == 2 and "aten::grid_sampler_2d" in out
