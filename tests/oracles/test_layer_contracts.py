@@ -117,3 +117,47 @@ def test_channel_concatenation_keeps_the_dtype_and_values() -> None:
     # a two-channel part in channels-last order is wide enough to keep that order
     two = [parts[0], torch.randn(2, 1, 4, 5, generator=gen, dtype=F64)]
     assert cat_channels(two).is_contiguous(memory_format=torch.channels_last)
+
+
+@pytest.mark.parametrize("train", [False, True])
+def test_deconv_bn_relu_defaults_are_k4_s2_p1_and_both_modes_match_the_formula(
+    train: bool,
+) -> None:
+    from mvskit.nn import DeconvBnReLU2d
+
+    gen = torch.Generator().manual_seed(4)
+    block = DeconvBnReLU2d(3, 2).double()
+    assert block.conv.kernel_size == (4, 4) and block.conv.stride == (2, 2)
+    assert block.conv.padding == (1, 1) and block.conv.output_padding == (0, 0)
+    assert block.conv.bias is None
+    bn = block.bn
+    assert bn.running_mean is not None and bn.running_var is not None
+    with torch.no_grad():
+        block.conv.weight.copy_(torch.randn(block.conv.weight.shape, generator=gen, dtype=F64))
+        bn.running_mean.copy_(torch.randn(2, generator=gen, dtype=F64))
+        bn.running_var.copy_(0.5 + torch.rand(2, generator=gen, dtype=F64))
+        bn.weight.copy_(torch.randn(2, generator=gen, dtype=F64))
+        bn.bias.copy_(torch.randn(2, generator=gen, dtype=F64))
+    block.train(train)
+    x = torch.randn(2, 3, 4, 5, generator=gen, dtype=F64)
+    y = F.conv_transpose2d(x, block.conv.weight, None, 2, 1)
+    mean, var = bn.running_mean.clone(), bn.running_var.clone()
+    want = F.relu(F.batch_norm(y, mean, var, bn.weight, bn.bias, train, 0.0, bn.eps))
+    got = block(x)
+    assert got.shape == (2, 2, 8, 10)
+    torch.testing.assert_close(got, want, rtol=1e-12, atol=1e-12)
+
+
+def test_a_one_output_unpadded_3x3_plane_conv_is_not_the_pointwise_path() -> None:
+    torch.manual_seed(0)
+    conv = PlaneConv3d(3, 1, (1, 3, 3), 1, 0).double()
+    x = torch.randn(2, 3, 2, 6, 7, dtype=F64, generator=torch.Generator().manual_seed(1))
+    want = F.conv3d(x, conv.weight, None)
+    torch.testing.assert_close(from_plane_major(conv(to_plane_major(x), 2), 2), want)
+
+
+def test_grouped_mean_refuses_unequal_groups_with_the_numbers() -> None:
+    from mvskit.nn import grouped_mean
+
+    with pytest.raises(ValueError, match=r"^6 channels cannot be split into 4 equal groups$"):
+        grouped_mean(torch.zeros(1, 6, 2), 1, 4)
