@@ -6,7 +6,13 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from mvskit.cli.common import CLIError, add_command, print_table
+from mvskit.cli.common import (
+    CLIError,
+    add_command,
+    add_scan_import_arguments,
+    print_views,
+    scan_import_options,
+)
 
 # the choices of mvskit.colmap.pairs and mvskit.colmap.sfm, spelled out so that --help does
 # not import them (tests/sfm/test_sfm_cli.py checks that they agree)
@@ -36,11 +42,8 @@ def sfm_options(args: argparse.Namespace) -> Any:
             num_threads=args.threads,
             seed=args.sfm_seed,
             allow_partial=args.allow_partial,
-            percentiles=(args.low, args.high),
-            margin=args.margin,
-            num_depth=args.num_depth,
-            max_sources=args.max_sources,
             verbose=args.verbose,
+            **scan_import_options(args),
         )
     except ValueError as exc:
         raise CLIError(str(exc)) from None
@@ -73,20 +76,7 @@ def run_sfm_command(
 
 def sfm(args: argparse.Namespace) -> int:
     report = run_sfm_command(args, args.out, args.scan, overwrite=args.overwrite)
-    print_table(
-        [
-            (
-                v.view,
-                v.name,
-                f"{v.depth_min:.4g}",
-                f"{v.depth_max:.4g}",
-                v.num_points,
-                " ".join(str(s) for s in v.sources[:4]) + (" ..." if len(v.sources) > 4 else ""),
-            )
-            for v in report.views
-        ],
-        ("view", "image", "depth_min", "depth_max", "points", "sources"),
-    )
+    print_views(report.views)
     if report.unregistered:
         print(
             f"warning: {len(report.unregistered)} images did not register and were left "
@@ -183,20 +173,7 @@ def add_sfm_arguments(p: argparse.ArgumentParser, seed_flag: str = "--seed") -> 
         help="go on with the registered images when some do not register",
     )
     g.add_argument("--verbose", action="store_true", help="show COLMAP's log")
-    m = p.add_argument_group("MVSNet import (as mvskit colmap2mvs)")
-    m.add_argument(
-        "--low", type=float, default=1.0, help="percentile of point depths for depth_min (1)"
-    )
-    m.add_argument(
-        "--high", type=float, default=99.0, help="percentile of point depths for depth_max (99)"
-    )
-    m.add_argument(
-        "--margin", type=float, default=0.1, help="widen each range by this fraction (0.1)"
-    )
-    m.add_argument("--num-depth", type=int, default=192, help="NUM_DEPTH of the cam files (192)")
-    m.add_argument(
-        "--max-sources", type=int, default=10, help="source views per view in pair.txt (10)"
-    )
+    add_scan_import_arguments(p.add_argument_group("MVSNet import (as mvskit colmap2mvs)"))
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -204,7 +204,7 @@ def print_table(rows: Sequence[Sequence[Any]], header: Sequence[str]) -> None:
             print("  ".join("-" * w for w in widths))
 
 
-def add_scan_import_arguments(p: argparse.ArgumentParser) -> None:
+def add_scan_import_arguments(p: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
     """``--low``, ``--high``, ``--margin``, ``--num-depth``, ``--max-sources``: how a scan
     imported from a sparse reconstruction (``colmap2mvs``, ``sfm``) gets its depth ranges
     and pairs (:func:`scan_import_options`)."""
