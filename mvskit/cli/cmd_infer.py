@@ -7,8 +7,8 @@ import argparse
 from mvskit.cli.common import (
     CLIError,
     add_checkpoint_run_arguments,
-    add_command,
-    add_precision,
+    add_inference_flags,
+    command,
     dataset_options,
     prepare_run_output,
     require_folder,
@@ -67,16 +67,7 @@ def infer(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = add_command(
-        sub,
-        "infer",
-        infer,
-        "write depth and confidence maps of every view (MVSNet output layout, previews)",
-        description="Run a checkpoint (trained, or converted with `mvskit convert`) over a "
-        "dataset folder. Writes OUT/<scan>/{depth_est,confidence}/%08d.pfm, "
-        "cams/%08d_cam.txt, images/%08d.jpg, pair.txt and previews/*.png.",
-    )
+def _arguments(p: argparse.ArgumentParser) -> None:
     add_checkpoint_run_arguments(p)
     p.add_argument(
         "--confidence",
@@ -85,8 +76,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="final-stage confidence, or the product of all stages' (Tanks and Temples)",
     )
     p.add_argument("--batch-size", type=int, default=1, help="samples per forward pass")
-    p.add_argument("--num-workers", type=int, default=1, help="data-loading processes")
-    p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda when available)")
-    add_precision(p)
-    p.add_argument("--no-previews", action="store_true", help="skip the PNG previews")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_inference_flags(p)
+
+
+register = command(
+    "infer",
+    infer,
+    "write depth and confidence maps of every view (MVSNet output layout, previews)",
+    "Run a checkpoint (trained, or converted with `mvskit convert`) over a "
+    "dataset folder. Writes OUT/<scan>/{depth_est,confidence}/%08d.pfm, "
+    "cams/%08d_cam.txt, images/%08d.jpg, pair.txt and previews/*.png.",
+    arguments=_arguments,
+)

@@ -1,4 +1,4 @@
-"""``mvskit info CHECKPOINT``: the model card of a checkpoint."""
+"""``mvskit info CHECKPOINT``: the model card of a checkpoint or an exported ONNX model."""
 
 from __future__ import annotations
 
@@ -80,9 +80,17 @@ def info(args: argparse.Namespace) -> int:
     )
 
     path = Path(args.checkpoint)
-    data = load_checkpoint(path)
-    card, fmt, config = data["card"], file_format(path), data["config"]
-    ok = None if args.no_verify else verify_card(data)
+    ok: bool | None = None
+    if path.suffix.lower() == ".onnx":
+        # lazy: onnx is needed only for exported models
+        from mvskit.export import read_onnx_metadata
+
+        meta = read_onnx_metadata(path)
+        card, fmt, config = meta["card"], "onnx", meta["config"]
+    else:
+        data = load_checkpoint(path)
+        card, fmt, config = data["card"], file_format(path), data["config"]
+        ok = None if args.no_verify else verify_card(data)
     if args.config:
         # lazy: a command imports its job's packages only when it runs (fast --help)
         import yaml
@@ -115,9 +123,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         "validation metrics, versions, weights digest",
         description="Print the model card stored in an mvskit checkpoint (safetensors or "
         "torch format) and check the weights against the card's SHA-256 (a checkpoint error "
-        "when they differ).",
+        "when they differ), or the card an ONNX model exported by `mvskit export` carries.",
     )
-    p.add_argument("checkpoint", metavar="CHECKPOINT", help="mvskit checkpoint")
+    p.add_argument(
+        "checkpoint", metavar="CHECKPOINT", help="mvskit checkpoint or exported .onnx model"
+    )
     p.add_argument("--json", action="store_true", help="print the card as JSON")
     p.add_argument("--config", action="store_true", help="print the resolved config (YAML)")
     p.add_argument(

@@ -12,9 +12,9 @@ from mvskit.cli.cmd_sfm import add_sfm_arguments
 from mvskit.cli.common import (
     CLIError,
     add_checkpoint_run_arguments,
-    add_command,
+    add_inference_flags,
     add_overrides,
-    add_precision,
+    command,
     dataset_options,
     prepare_run_output,
     print_table,
@@ -180,17 +180,7 @@ def reconstruct(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = add_command(
-        sub,
-        "reconstruct",
-        reconstruct,
-        "inference, fusion and evaluation of a dataset in one command",
-        description="Run a checkpoint over a dataset (as `mvskit infer`), fuse every scan "
-        "(as `mvskit fuse`, into OUT/plys/<scan>.ply) and, where ground truth exists, score "
-        "the depth maps (ade, tde) and the clouds (accuracy, completeness, overall, DTU "
-        "protocol). Writes OUT/reconstruct.json.",
-    )
+def _arguments(p: argparse.ArgumentParser) -> None:
     add_checkpoint_run_arguments(p)
     # --data or --images (the shared --data is required in the other commands)
     next(a for a in p._actions if a.dest == "data").required = False
@@ -226,8 +216,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="thinning order of the evaluation")
     p.add_argument("--vis", action="store_true", help="write distance-coloured clouds")
     p.add_argument("--no-eval", action="store_true", help="skip the cloud evaluation")
-    p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda when available)")
-    add_precision(p)
-    p.add_argument("--num-workers", type=int, default=1, help="data-loading processes")
-    p.add_argument("--no-previews", action="store_true", help="skip the PNG previews")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_inference_flags(p)
+
+
+register = command(
+    "reconstruct",
+    reconstruct,
+    "inference, fusion and evaluation of a dataset in one command",
+    "Run a checkpoint over a dataset (as `mvskit infer`), fuse every scan "
+    "(as `mvskit fuse`, into OUT/plys/<scan>.ply) and, where ground truth exists, score "
+    "the depth maps (ade, tde) and the clouds (accuracy, completeness, overall, DTU "
+    "protocol). Writes OUT/reconstruct.json.",
+    arguments=_arguments,
+)

@@ -8,8 +8,8 @@ from typing import Any
 
 from mvskit.cli.common import (
     CLIError,
-    add_command,
     add_scan_import_arguments,
+    command,
     print_views,
     scan_import_options,
 )
@@ -176,17 +176,7 @@ def add_sfm_arguments(p: argparse.ArgumentParser, seed_flag: str = "--seed") -> 
     add_scan_import_arguments(p.add_argument_group("MVSNet import (as mvskit colmap2mvs)"))
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = add_command(
-        sub,
-        "sfm",
-        sfm,
-        "structure-from-motion from photos (pycolmap) to an MVSNet-format scan",
-        description="Extract SIFT features, match image pairs, map incrementally, undistort "
-        "to pinhole cameras and import the model as an MVSNet scan OUT/<scan>/ (view "
-        "selection and depth ranges from the sparse points), ready for `mvskit infer "
-        "--data OUT`. Needs pycolmap (pip install 'mvskit[sfm]'). See docs/sfm.md.",
-    )
+def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("images", metavar="IMAGES", help="folder of photos (not searched recursively)")
     p.add_argument("out", metavar="OUT", help="output dataset root (must not exist)")
     p.add_argument(
@@ -197,3 +187,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     add_sfm_arguments(p)
+
+
+register = command(
+    "sfm",
+    sfm,
+    "structure-from-motion from photos (pycolmap) to an MVSNet-format scan",
+    "Extract SIFT features, match image pairs, map incrementally, undistort "
+    "to pinhole cameras and import the model as an MVSNet scan OUT/<scan>/ (view "
+    "selection and depth ranges from the sparse points), ready for `mvskit infer "
+    "--data OUT`. Needs pycolmap (pip install 'mvskit[sfm]'). See docs/sfm.md.",
+    arguments=_arguments,
+)

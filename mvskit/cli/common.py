@@ -107,8 +107,12 @@ def add_overwrite(parser: argparse.ArgumentParser, what: str = "earlier results"
     )
 
 
-def add_precision(parser: argparse.ArgumentParser) -> None:
-    """``--precision fp32|bf16|fp16``: the network's compute type (docs/benchmarks.md)."""
+def add_inference_flags(parser: argparse.ArgumentParser) -> None:
+    """How a command that runs a network over a dataset runs it: ``--num-workers``,
+    ``--device``, ``--precision`` (the network's compute type, docs/inference.md),
+    ``--no-previews`` and ``--no-progress``."""
+    parser.add_argument("--num-workers", type=int, default=1, help="data-loading processes")
+    parser.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda when available)")
     parser.add_argument(
         "--precision",
         choices=("fp32", "bf16", "fp16"),
@@ -116,6 +120,8 @@ def add_precision(parser: argparse.ArgumentParser) -> None:
         help="compute type of the extractor, aggregators and regularizers; hypotheses, "
         "geometry and the depth head stay float32 (default fp32)",
     )
+    parser.add_argument("--no-previews", action="store_true", help="skip the PNG previews")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
 def require_folder(path: str, flag: str) -> Path:
