@@ -13,5 +13,5 @@ export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
 # the property tests once more with a fresh random seed (printed; replay with HYPOTHESIS_SEED)
 echo "[test] property tests, randomised profile"
 HYPOTHESIS_PROFILE=random .venv/bin/python -m pytest -p no:xdist -q \
-  tests/property tests/unit/test_warping_oracle.py
+  tests/property tests/unit/test_warping_oracle.py tests/oracles/test_sphere_oracle.py
 exec .venv/bin/python -m pytest -n "${MVSKIT_TEST_WORKERS:-2}" "$@"
