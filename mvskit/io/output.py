@@ -28,12 +28,19 @@ from pathlib import Path
 from typing import Any
 
 from mvskit.io.errors import OutputError
+from mvskit.utils.atomic import (
+    SCRATCH_FOLDERS,
+    atomic_path,
+    atomic_write_bytes,
+    atomic_write_text,
+    temp_file,
+)
 
 MARKER = ".mvskit-output.json"
 SCRATCH = ".mvskit-tmp"
 
-#: output root (resolved) -> this process's scratch folder in it
-_ACTIVE: dict[Path, Path] = {}
+#: output root (resolved) -> this process's scratch folder in it (shared with the writers)
+_ACTIVE = SCRATCH_FOLDERS
 #: output roots (resolved) this process created: removed again if nothing was written
 _CREATED: set[Path] = set()
 
@@ -172,55 +179,6 @@ def scratch(root: str | os.PathLike[str]) -> Iterator[Path]:
     finally:
         _release(key)
         _drop_if_unused(key)
-
-
-def temp_file(target: str | os.PathLike[str], suffix: str = ".tmp") -> Path:
-    """A new empty temporary file for the contents of ``target``: in the scratch folder of
-    the active output root that holds ``target``, else next to it as ``.NAME.XXXX.tmp``."""
-    path = Path(target)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    resolved = path.parent.resolve() / path.name
-    folder = path.parent
-    for root, where in _ACTIVE.items():
-        if resolved.is_relative_to(root):
-            folder = where
-            break
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=folder)
-    os.close(fd)
-    return Path(name)
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-@contextlib.contextmanager
-def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
-    """Yields a temporary path (see :func:`temp_file`) that replaces ``path`` when the
-    block succeeds; on any error it is removed and ``path`` is left as it was."""
-    target = Path(path)
-    tmp = temp_file(target)
-    try:
-        yield tmp
-        # mkstemp creates 0600 files; give the result the mode a plain open() would
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, target)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-        raise
-
-
-def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(data)
-
-
-def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
-    with atomic_path(path) as tmp:
-        tmp.write_text(text, encoding="utf-8")
 
 
 # ----------------------------------------------------------------------------- marker

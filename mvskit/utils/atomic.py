@@ -11,19 +11,38 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+#: output root (resolved) -> the folder that holds the temporary files of writes below it,
+#: while :func:`mvskit.io.output.scratch` is active for that root
+SCRATCH_FOLDERS: dict[Path, Path] = {}
+
+
+def temp_file(target: str | os.PathLike[str], suffix: str = ".tmp") -> Path:
+    """A new empty temporary file for the contents of ``target``: in the scratch folder of
+    the active output root that holds ``target`` (:data:`SCRATCH_FOLDERS`), else next to it
+    as ``.NAME.XXXX.tmp``."""
+    path = Path(target)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    resolved = path.parent.resolve() / path.name
+    folder = path.parent
+    for root, where in SCRATCH_FOLDERS.items():
+        if resolved.is_relative_to(root):
+            folder = where
+            break
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=folder)
+    os.close(fd)
+    return Path(name)
+
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
-    """Yields a temporary path next to ``path``; on success it replaces ``path``.
+    """Yields a temporary path (:func:`temp_file`) that replaces ``path`` when the block
+    succeeds; on any error it is removed and ``path`` is left as it was.
 
     >>> with atomic_path("out.ply") as tmp:  # doctest: +SKIP
     ...     write_ply(tmp, points)
     """
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
+    tmp = temp_file(target)
     try:
         yield tmp
         # mkstemp creates 0600 files; give the result the mode a plain open() would
