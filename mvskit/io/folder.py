@@ -18,6 +18,7 @@ from pathlib import Path
 
 from mvskit.io.errors import OutputError, OutputExistsError
 from mvskit.io.output import MARKER, SCRATCH, OutputFolder, check_writable
+from mvskit.utils.atomic import process_alive
 
 
 def _check_replaceable(target: Path, command: str) -> None:
@@ -96,11 +97,4 @@ def _in_use(folder: Path, name: str) -> bool:
     pid_text = folder.name[len(name) + 2 :].split(".", 1)[0]
     if not pid_text.isdigit():
         return False
-    pid = int(pid_text)
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+    return process_alive(int(pid_text))

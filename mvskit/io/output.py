@@ -33,6 +33,7 @@ from mvskit.utils.atomic import (
     atomic_path,
     atomic_write_bytes,
     atomic_write_text,
+    process_alive,
     temp_file,
 )
 
@@ -107,16 +108,6 @@ def check_writable(path: str | os.PathLike[str], *, folder: bool = True, flag: s
 
 
 # ----------------------------------------------------------------------------- scratch
-def _alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return True
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def sweep_stale(root: str | os.PathLike[str]) -> list[Path]:
@@ -130,7 +121,7 @@ def sweep_stale(root: str | os.PathLike[str]) -> list[Path]:
     for child in base.iterdir():
         pid_text = child.name.split("-", 1)[0]
         pid = int(pid_text) if pid_text.isdigit() else None
-        if pid is None or not _alive(pid) or (pid == os.getpid() and child not in mine):
+        if pid is None or not process_alive(pid) or (pid == os.getpid() and child not in mine):
             _remove(child)
             removed.append(child)
     with contextlib.suppress(OSError):

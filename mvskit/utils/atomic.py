@@ -54,6 +54,20 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
         raise
 
 
+def process_alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (this one does): the owner of a temporary file or
+    folder named after it, which must not be swept while it lives."""
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # runs, as another user
+        return True
+    return True
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
