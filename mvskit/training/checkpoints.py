@@ -120,16 +120,15 @@ def _argument(argv: list[str], flag: str) -> str | None:
 
 
 def training_data(payload: Mapping[str, Any], argv: list[str] | None = None) -> dict[str, Any]:
-    """What a run was trained on: ``meta["data"]`` where the run recorded it, else the
-    config's ``data:`` section and, for ``mvskit train``, its ``--data``/``--val-data``
-    folders and ``--kind``."""
+    """What a run was trained on: ``meta["data"]`` where the run recorded it (e.g. the
+    datasets' descriptions), the config's ``data:`` section and, for ``mvskit train``, its
+    ``--data``/``--val-data`` folders and ``--kind``."""
     meta = payload.get("meta") or {}
-    if isinstance(meta.get("data"), Mapping):
-        return dict(meta["data"])
-    data: dict[str, Any] = {}
+    recorded = meta.get("data")
+    data: dict[str, Any] = dict(recorded) if isinstance(recorded, Mapping) else {}
     section = (payload.get("config") or {}).get("data")
     if section:
-        data["config"] = section
+        data.setdefault("config", section)
     argv = list(sys.argv if argv is None else argv)
     if command_line(argv).startswith("mvskit train"):
         for flag, key in (

@@ -29,7 +29,7 @@ from mvskit.network.checkpoint import (
     verify_card,
     weights_sha256,
 )
-from mvskit.training.checkpoints import RunPaths
+from mvskit.training.checkpoints import RunPaths, training_data
 from mvskit.training.run import train
 from tests.parity.conftest import fixture_dir
 from tests.training.helpers import TINY, RandomScenes
@@ -263,3 +263,20 @@ def test_training_checkpoints_carry_a_card(tmp_path: Path, capsys) -> None:
         assert re.search(r"^origin +trained$", text, re.M), text
         validated = re.search(r"^validation +ade ", text, re.M)
         assert bool(validated) == (path != paths.step_checkpoints()[0][1]), text
+
+
+def test_training_data_of_the_card(tmp_path: Path) -> None:
+    payload = {
+        "config": {"data": {"kind": "mvsnet", "train": {"scans": "lists/train.txt"}}},
+        "meta": {"data": {"train": "MVSNetDataset(3 scans, 15 samples)"}},
+    }
+    argv = ["/venv/bin/mvskit", "train", "icg_mvsnet", "--data", str(tmp_path), "--kind=mvsnet"]
+    data = training_data(payload, argv)
+    assert data == {
+        "train": "MVSNetDataset(3 scans, 15 samples)",
+        "config": {"kind": "mvsnet", "train": {"scans": "lists/train.txt"}},
+        "train_folder": str(tmp_path.resolve()),
+        "kind": "mvsnet",
+    }
+    # another program's command line names no folders
+    assert "train_folder" not in training_data(payload, ["script.py", "--data", "x"])
