@@ -235,6 +235,9 @@ def test_view_count_is_fixed_at_export(exported: Exported) -> None:
     fewer = MVSBatch(b.images[:, :3], b.intrinsics[:, :3], b.cam_from_world[:, :3], b.depth_range)
     with pytest.raises(ValueError, match=f"exported for {b.num_views} views"):
         exported.runtime(fewer)
+    assert exported.runtime.set_precision("fp32") is exported.runtime
+    with pytest.raises(ValueError, match="fp32 only"):
+        exported.runtime.set_precision("bf16")
 
 
 def test_small_inverse_matches_linalg() -> None:
