@@ -271,7 +271,11 @@ def _check(
     # lazy: onnxruntime is needed only to run exported models
     import onnxruntime as ort
 
-    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    options = ort.SessionOptions()
+    options.log_severity_level = 4  # fatal only: a refused shape is reported by the caller
+    session = ort.InferenceSession(
+        str(path), sess_options=options, providers=["CPUExecutionProvider"]
+    )
     feed = {name: t.numpy() for name, t in zip(INPUTS, inputs)}
     depth = session.run(["depth"], feed)[0]
     with torch.inference_mode():

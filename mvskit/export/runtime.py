@@ -100,6 +100,7 @@ class OnnxRuntimeNetwork:
             options = ort.SessionOptions()
             options.intra_op_num_threads = self.threads
             options.inter_op_num_threads = 1
+            options.log_severity_level = 3  # errors only: not its constant-folding notes
             providers = self._providers
             if providers is None:
                 available = ort.get_available_providers()
