@@ -61,7 +61,7 @@ def _arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _is_checkpoint(config: str) -> bool:
-    return config.endswith((".ckpt", ".pth", ".pt"))
+    return config.endswith((".ckpt", ".pth", ".pt", ".safetensors"))
 
 
 def bench(args: argparse.Namespace) -> int:

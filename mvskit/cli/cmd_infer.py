@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from mvskit.cli.common import (
     CLIError,
@@ -28,7 +29,30 @@ def infer(args: argparse.Namespace) -> int:
 
     require_folder(args.data, "--data")
     device = resolve_device(args.device, DistInfo())
-    network = load_network(args.checkpoint, map_location=device).set_precision(args.precision)
+    network: Any  # a CascadeMVSNet, or the onnxruntime adapter that stands in for one
+    if args.backend == "onnxruntime":
+        if args.model is None:
+            raise CLIError(
+                "--backend onnxruntime needs --model OUT.onnx (write one with `mvskit export`)"
+            )
+        if args.checkpoint is not None:
+            raise CLIError("give CHECKPOINT or --backend onnxruntime --model OUT.onnx, not both")
+        if args.precision != "fp32":
+            raise CLIError(
+                f"--precision {args.precision}: the onnxruntime backend runs the exported "
+                "float32 graph (fp32 only)"
+            )
+        # lazy: onnxruntime is needed only for exported models
+        from mvskit.export import load_onnx_network
+
+        network = load_onnx_network(args.model, device).set_precision(args.precision)
+    else:
+        if args.checkpoint is None:
+            raise CLIError("need CHECKPOINT (or --backend onnxruntime --model OUT.onnx)")
+        if args.model is not None:
+            raise CLIError("--model goes with --backend onnxruntime")
+        network = load_network(args.checkpoint, map_location=device)
+        network.set_precision(args.precision)
     dataset = build_dataset(args.kind, args.data, **dataset_options(args))
     if len(dataset) == 0:
         raise CLIError(f"{args.data}: the dataset has no samples ({dataset!r})")
@@ -68,7 +92,19 @@ def infer(args: argparse.Namespace) -> int:
 
 
 def _arguments(p: argparse.ArgumentParser) -> None:
-    add_checkpoint_run_arguments(p)
+    add_checkpoint_run_arguments(p, checkpoint_optional=True)
+    p.add_argument(
+        "--backend",
+        choices=("pytorch", "onnxruntime"),
+        default="pytorch",
+        help="run CHECKPOINT with PyTorch (default), or an exported model (--model) with "
+        "onnxruntime; both write the same output layout",
+    )
+    p.add_argument(
+        "--model",
+        metavar="OUT.onnx",
+        help="the ONNX file `mvskit export` wrote, for --backend onnxruntime",
+    )
     p.add_argument(
         "--confidence",
         choices=("last", "product"),

@@ -291,10 +291,19 @@ def add_dataset_selection(p: argparse.ArgumentParser) -> None:
     )
 
 
-def add_checkpoint_run_arguments(p: argparse.ArgumentParser) -> None:
+def add_checkpoint_run_arguments(
+    p: argparse.ArgumentParser, *, checkpoint_optional: bool = False
+) -> None:
     """``CHECKPOINT``, the dataset selection (:func:`add_dataset_arguments`) and ``--out``:
-    what every command that runs a checkpoint over a dataset folder reads."""
-    p.add_argument("checkpoint", metavar="CHECKPOINT", help="mvskit checkpoint")
+    what every command that runs a checkpoint over a dataset folder reads.
+    ``checkpoint_optional``: the command can run something else instead (``infer
+    --backend onnxruntime --model``)."""
+    p.add_argument(
+        "checkpoint",
+        metavar="CHECKPOINT",
+        nargs="?" if checkpoint_optional else None,
+        help="mvskit checkpoint",
+    )
     add_dataset_arguments(p)
     p.add_argument(
         "--out", required=True, metavar="OUT", type=output_folder("--out"), help="output folder"

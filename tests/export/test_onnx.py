@@ -269,3 +269,29 @@ def test_bad_requests_and_files(tmp_path: Path) -> None:
     onnx.save(onnx.helper.make_model(onnx.helper.make_graph([], "g", [], [])), tmp_path / "o.onnx")
     with pytest.raises(CheckpointError, match="not one exported by mvskit"):
         OnnxRuntimeNetwork(tmp_path / "o.onnx")
+
+
+def test_infer_command_with_the_onnxruntime_backend(exported: Exported, tmp_path: Path) -> None:
+    """``mvskit infer --backend onnxruntime --model`` writes what ``mvskit infer CKPT``
+    writes, on a rendered scene of the view count the graph was exported for."""
+    if exported.onnx.stem != "icg_mvsnet":
+        pytest.skip("one network is enough for the command")
+    from mvskit.synth import generate
+
+    V = exported.batch.num_views
+    data = tmp_path / "synth"
+    generate(data, scenes=1, views=V, size=(64, 128), lights=1, progress=False)
+    common = ["--data", str(data / "mvs"), "--num-views", str(V), "--num-workers", "0"]
+    common += ["--no-progress", "--no-previews"]
+    torch_out, onnx_out = tmp_path / "torch", tmp_path / "onnx"
+    assert main(["infer", str(exported.checkpoint), "--out", str(torch_out), *common]) == 0
+    args = ["infer", "--backend", "onnxruntime", "--model", str(exported.onnx)]
+    assert main([*args, "--out", str(onnx_out), *common]) == 0
+    files = sorted(p.relative_to(torch_out) for p in torch_out.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(onnx_out) for p in onnx_out.rglob("*") if p.is_file())
+    for rel in files:
+        if "depth_est" in rel.parts:
+            x, y = read_pfm(torch_out / rel), read_pfm(onnx_out / rel)
+            assert (np.abs(y - x) <= DEPTH_RTOL * np.abs(x)).mean() >= 1 - RELAXED_FRACTION
+    assert main([*args, "--out", str(tmp_path / "x"), *common, "--precision", "bf16"]) == 2
+    assert main(["infer", "--out", str(tmp_path / "y"), *common]) == 2
