@@ -272,6 +272,12 @@ class _Run:
                 "torch": str(torch.__version__),
                 "samples_seen": self.trainer.step * self.tc.batch_size,
                 "steps_per_epoch": self.steps_per_epoch,
+                # what the model card names as the training data (runs started from
+                # Python have no command line to read it from)
+                "data": {
+                    "train": repr(self.train_set),
+                    "val": repr(self.val_set) if self.val_set is not None else None,
+                },
             },
         }
 
