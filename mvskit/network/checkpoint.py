@@ -25,6 +25,7 @@ weights (:func:`weights_sha256`, the same for both formats).
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import hashlib
 import json
@@ -679,6 +680,19 @@ def official_state_dict(checkpoint: Any, source: str) -> dict[str, Any]:
     )
 
 
+@dataclass(frozen=True)
+class OfficialOrigin:
+    """Where a converter's weights come from, for the model card: the project, its
+    repository, and the official script that wrote such checkpoints."""
+
+    project: str
+    repository: str
+    written_by: str
+
+    def to_dict(self) -> dict[str, str]:
+        return dataclasses.asdict(self)
+
+
 def converted_checkpoint(
     checkpoint: Any,
     state: Mapping[str, Any],
@@ -686,7 +700,7 @@ def converted_checkpoint(
     preset: str,
     overrides: Iterable[str] = (),
     *,
-    origin: Mapping[str, Any] | None = None,
+    origin: OfficialOrigin | Mapping[str, Any] | None = None,
 ) -> ConvertedCheckpoint:
     """What a converter returns: ``state`` mapped through ``key_map``, on the config of
     ``preset`` with ``overrides``; the official epoch, when the container has one, goes to
@@ -699,7 +713,8 @@ def converted_checkpoint(
     meta: dict[str, Any] = {}
     if isinstance(checkpoint, Mapping) and "epoch" in checkpoint:
         meta["official_epoch"] = int(checkpoint["epoch"])
-    card_origin = {**dict(origin or {}), "preset": preset}
+    given = origin.to_dict() if isinstance(origin, OfficialOrigin) else dict(origin or {})
+    card_origin = {**given, "preset": preset}
     if overrides:
         card_origin["read_off_the_weights"] = overrides
     return ConvertedCheckpoint(

@@ -13,6 +13,7 @@ from mvskit.network import (
     CheckpointError,
     ConvertedCheckpoint,
     KeyMap,
+    OfficialOrigin,
     converted_checkpoint,
     official_state_dict,
 )
@@ -62,11 +63,11 @@ KEY_MAP = KeyMap(
 DEFAULT_PRESET = "icg_mvsnet"
 
 #: Where converted weights come from, for the model card.
-ORIGIN = {
-    "project": "ICG-MVSNet",
-    "repository": "https://github.com/YuhsiHu/ICG-MVSNet",
-    "written_by": "train_dtu.py (official training container)",
-}
+ORIGIN = OfficialOrigin(
+    "ICG-MVSNet",
+    "https://github.com/YuhsiHu/ICG-MVSNet",
+    "train_dtu.py (official training container)",
+)
 
 
 def convert_official(checkpoint: Any) -> ConvertedCheckpoint:

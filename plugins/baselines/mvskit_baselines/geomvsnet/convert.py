@@ -25,6 +25,7 @@ from mvskit.network import (
     CheckpointError,
     ConvertedCheckpoint,
     KeyMap,
+    OfficialOrigin,
     converted_checkpoint,
     official_state_dict,
 )
@@ -107,11 +108,11 @@ KEY_MAP = KeyMap(rules=_rules())  # type: ignore[arg-type]
 DEFAULT_PRESET = "geomvsnet"
 
 #: Where converted weights come from, for the model card.
-ORIGIN = {
-    "project": "GeoMVSNet",
-    "repository": "https://github.com/doubleZ0108/GeoMVSNet",
-    "written_by": "train.py (official training container)",
-}
+ORIGIN = OfficialOrigin(
+    "GeoMVSNet",
+    "https://github.com/doubleZ0108/GeoMVSNet",
+    "train.py (official training container)",
+)
 
 
 def convert_official(checkpoint: Any) -> ConvertedCheckpoint:

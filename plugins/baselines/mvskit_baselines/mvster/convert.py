@@ -19,6 +19,7 @@ from mvskit.network import (
     CheckpointError,
     ConvertedCheckpoint,
     KeyMap,
+    OfficialOrigin,
     converted_checkpoint,
     official_state_dict,
 )
@@ -47,11 +48,9 @@ KEY_MAP = KeyMap(
 DEFAULT_PRESET = "mvster"
 
 #: Where converted weights come from, for the model card.
-ORIGIN = {
-    "project": "MVSTER",
-    "repository": "https://github.com/JeffWang987/MVSTER",
-    "written_by": "train_mvs4.py (official training container)",
-}
+ORIGIN = OfficialOrigin(
+    "MVSTER", "https://github.com/JeffWang987/MVSTER", "train_mvs4.py (official training container)"
+)
 
 
 def convert_official(checkpoint: Any) -> ConvertedCheckpoint:
