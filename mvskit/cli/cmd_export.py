@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from mvskit.cli.common import CLIError, add_command, size_type
+from mvskit.cli.common import CLIError, command, size_type
 
 
 def export(args: argparse.Namespace) -> int:
@@ -46,19 +46,7 @@ def export(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = add_command(
-        sub,
-        "export",
-        export,
-        "export a checkpoint's network to ONNX (images, cameras, depth range -> depth, "
-        "confidence; any height and width within the size multiple)",
-        description="Export the network of an mvskit checkpoint to an ONNX file for "
-        "onnxruntime and other runtimes (the signature, opset and what does not export: "
-        "docs/deploy.md). The file carries the checkpoint's model card (`mvskit info "
-        "OUT.onnx`) and is checked with onnxruntime against PyTorch before the command "
-        "returns. Run it with `mvskit infer --backend onnxruntime --model OUT.onnx`.",
-    )
+def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("checkpoint", metavar="CHECKPOINT", help="mvskit checkpoint")
     p.add_argument("output", metavar="OUT", help="the ONNX file to write (*.onnx)")
     p.add_argument("--format", default="onnx", choices=("onnx",), help="export format")
@@ -81,3 +69,17 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="HxW",
         help="size of the traced example input (multiples of the size multiple; default 2m x 3m)",
     )
+
+
+register = command(
+    "export",
+    export,
+    "export a checkpoint's network to ONNX (images, cameras, depth range -> depth, "
+    "confidence; any height and width within the size multiple)",
+    "Export the network of an mvskit checkpoint to an ONNX file for "
+    "onnxruntime and other runtimes (the signature, opset and what does not export: "
+    "docs/deploy.md). The file carries the checkpoint's model card (`mvskit info "
+    "OUT.onnx`) and is checked with onnxruntime against PyTorch before the command "
+    "returns. Run it with `mvskit infer --backend onnxruntime --model OUT.onnx`.",
+    arguments=_arguments,
+)

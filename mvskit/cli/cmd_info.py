@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from mvskit.cli.common import add_command, print_json
+from mvskit.cli.common import command, print_json
 
 
 def _text(value: Any) -> str:
@@ -114,17 +114,7 @@ def info(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = add_command(
-        sub,
-        "info",
-        info,
-        "print the model card of a checkpoint: origin, training data and command, "
-        "validation metrics, versions, weights digest",
-        description="Print the model card stored in an mvskit checkpoint (safetensors or "
-        "torch format) and check the weights against the card's SHA-256 (a checkpoint error "
-        "when they differ), or the card an ONNX model exported by `mvskit export` carries.",
-    )
+def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "checkpoint", metavar="CHECKPOINT", help="mvskit checkpoint or exported .onnx model"
     )
@@ -133,3 +123,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--no-verify", action="store_true", help="do not hash the weights to check the card"
     )
+
+
+register = command(
+    "info",
+    info,
+    "print the model card of a checkpoint: origin, training data and command, "
+    "validation metrics, versions, weights digest",
+    "Print the model card stored in an mvskit checkpoint (safetensors or "
+    "torch format) and check the weights against the card's SHA-256 (a checkpoint error "
+    "when they differ), or the card an ONNX model exported by `mvskit export` carries.",
+    arguments=_arguments,
+)
