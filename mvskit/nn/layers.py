@@ -12,6 +12,7 @@ BatchNorm over the plane-major layout is :class:`torch.nn.BatchNorm2d`, whose st
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from typing import Any, cast
 
@@ -38,7 +39,8 @@ def from_plane_major(planes: Tensor, depth: int) -> Tensor:
 def cat_channels(parts: Sequence[Tensor]) -> Tensor:
     """``torch.cat(parts, dim=1)`` of :math:`(N, C_i, h, w)` maps, in channels-last memory
     order when any part with more than one channel is (``torch.cat`` falls back to the
-    default order when a one-channel map, whose order is ambiguous, joins in)."""
+    default order when a one-channel map, whose order is ambiguous, joins in); parts of
+    different dtypes promote as in ``torch.cat``."""
     if len(parts) == 1:
         return parts[0]
     wide = [p for p in parts if p.shape[1] > 1]
@@ -47,7 +49,7 @@ def cat_channels(parts: Sequence[Tensor]) -> Tensor:
     N, _, H, W = parts[0].shape
     out = torch.empty(
         (N, sum(p.shape[1] for p in parts), H, W),
-        dtype=parts[0].dtype,
+        dtype=functools.reduce(torch.promote_types, (p.dtype for p in parts)),
         device=parts[0].device,
         memory_format=torch.channels_last,
     )

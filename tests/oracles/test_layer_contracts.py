@@ -119,6 +119,25 @@ def test_channel_concatenation_keeps_the_dtype_and_values() -> None:
     assert cat_channels(two).is_contiguous(memory_format=torch.channels_last)
 
 
+@pytest.mark.parametrize("first", [torch.float32, F64])
+def test_channel_concatenation_of_mixed_dtypes_promotes_like_torch_cat(
+    first: torch.dtype,
+) -> None:
+    gen = torch.Generator().manual_seed(4)
+    second = F64 if first == torch.float32 else torch.float32
+    parts = [
+        torch.randn(1, 2, 3, 4, generator=gen, dtype=dtype).contiguous(
+            memory_format=torch.channels_last
+        )
+        for dtype in (first, second)
+    ]
+    out = cat_channels(parts)
+    want = torch.cat(parts, 1)
+    assert out.dtype == want.dtype == F64
+    assert out.is_contiguous(memory_format=torch.channels_last)
+    torch.testing.assert_close(out, want, rtol=0, atol=0)
+
+
 @pytest.mark.parametrize("train", [False, True])
 def test_deconv_bn_relu_defaults_are_k4_s2_p1_and_both_modes_match_the_formula(
     train: bool,
