@@ -17,8 +17,6 @@ import argparse
 import sys
 from pathlib import Path
 
-import torch
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
@@ -28,7 +26,7 @@ from benchmarks.baselines_reference import (  # noqa: E402
     build_reference,
     calibrate,
 )
-from benchmarks.side_by_side import add_precision_argument, run_pair  # noqa: E402
+from benchmarks.side_by_side import add_arguments, run_pairs, stage_agreement  # noqa: E402
 from mvskit.profiling.forward import bench_batch  # noqa: E402
 
 #: Least fraction of pixels with the same depth at stages after the first (the first must
@@ -43,13 +41,7 @@ def compare(size: tuple[int, int], views: int, config: str) -> list[tuple[float,
     batch = bench_batch(size, views)
     ours, ref = build_mvskit(config), build_reference(config)
     calibrate(ours, batch)
-    ref.net.load_state_dict(ours.state_dict())
-    with torch.inference_mode():
-        a, b = ours(batch), ref(batch)
-    return [
-        ((x.depth == y.depth).float().mean().item(), (x.prob - y.prob).abs().max().item())
-        for x, y in zip(a.stages, b, strict=True)
-    ]
+    return stage_agreement(ours, ref, batch)
 
 
 def check(size: tuple[int, int], views: int, config: str) -> bool:
@@ -68,14 +60,8 @@ def check(size: tuple[int, int], views: int, config: str) -> bool:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", nargs="+", choices=CONFIGS, default=list(CONFIGS))
-    parser.add_argument("--size", default="512x640")
-    parser.add_argument("--views", type=int, default=5)
-    parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    parser.add_argument("--repeats", type=int, default=3)
-    add_precision_argument(parser)
-    parser.add_argument("--check", action="store_true")
+    add_arguments(parser)
     args = parser.parse_args()
-    h, w = (int(v) for v in args.size.split("x"))
     if args.check:
         failed = [c for c in args.config if not check((128, 192), args.views, c)]
         if failed:
@@ -84,17 +70,7 @@ def main() -> int:
                 file=sys.stderr,
             )
             return 1
-    for config in args.config:
-        for threads in args.threads:
-            run_pair(
-                "benchmarks.baselines_reference",
-                config,
-                (h, w),
-                args.views,
-                threads,
-                args.repeats,
-                tuple(args.precision),
-            )
+    run_pairs("benchmarks.baselines_reference", args.config, args)
     return 0
 
 

@@ -14,13 +14,11 @@ import argparse
 import sys
 from pathlib import Path
 
-import torch
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.icg_reference import build_mvskit, build_reference  # noqa: E402
-from benchmarks.side_by_side import add_precision_argument, run_pair  # noqa: E402
+from benchmarks.side_by_side import add_arguments, run_pairs, stage_agreement  # noqa: E402
 from mvskit.profiling.forward import bench_batch  # noqa: E402
 
 
@@ -28,13 +26,8 @@ def check(size: tuple[int, int], views: int, config: str) -> bool:
     """Whether both structures choose the same depth at every pixel of every stage."""
     batch = bench_batch(size, views)
     ours, ref = build_mvskit(config), build_reference(config)
-    ref.net.load_state_dict(ours.state_dict())
-    with torch.inference_mode():
-        a, b = ours(batch), ref(batch)
     ok = True
-    for s, (x, y) in enumerate(zip(a.stages, b)):
-        same = (x.depth == y.depth).float().mean().item()
-        err = (x.prob - y.prob).abs().max().item()
+    for s, (same, err) in enumerate(stage_agreement(ours, ref, batch)):
         print(f"check stage {s + 1}: depth equal on {same:.2%} of pixels, max prob diff {err:.2e}")
         ok = ok and same == 1.0
     return ok
@@ -42,28 +35,13 @@ def check(size: tuple[int, int], views: int, config: str) -> bool:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--size", default="512x640")
-    parser.add_argument("--views", type=int, default=5)
-    parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    parser.add_argument("--repeats", type=int, default=3)
-    add_precision_argument(parser)
     parser.add_argument("--config", default="icg_mvsnet")
-    parser.add_argument("--check", action="store_true")
+    add_arguments(parser)
     args = parser.parse_args()
-    h, w = (int(v) for v in args.size.split("x"))
     if args.check and not check((128, 192), args.views, args.config):
         print("check failed: the two structures choose different depths", file=sys.stderr)
         return 1
-    for threads in args.threads:
-        run_pair(
-            "benchmarks.icg_reference",
-            args.config,
-            (h, w),
-            args.views,
-            threads,
-            args.repeats,
-            tuple(args.precision),
-        )
+    run_pairs("benchmarks.icg_reference", [args.config], args)
     return 0
 
 

@@ -1,11 +1,19 @@
 """Measuring mvskit's network and a reference structure with the same weights, each in a
-fresh process, and printing the two side by side (ratios mvskit / reference-structure)."""
+fresh process, and printing the two side by side (ratios mvskit / reference-structure);
+what the side-by-side benchmarks (``bench_icg_forward.py``, ``bench_baselines_forward.py``)
+share: their options, the loop over configs and thread counts, and the per-stage
+agreement their ``--check`` prints."""
 
 from __future__ import annotations
 
 import argparse
+from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
+import torch
+
+from mvskit.cli.common import add_forward_timing
 from mvskit.profiling.forward import BenchResult, format_results, run_isolated
 
 #: the repository root, where the ``benchmarks`` package of reference structures lives
@@ -50,12 +58,43 @@ def run_pair(
     return results
 
 
-def add_precision_argument(parser: argparse.ArgumentParser) -> None:
-    """``--precision fp32 [bf16 ...]``: the mvskit rows :func:`run_pair` measures."""
-    parser.add_argument(
-        "--precision",
-        nargs="+",
-        choices=("fp32", "bf16", "fp16"),
-        default=["fp32"],
-        help="mvskit rows to measure (the reference structure runs in float32)",
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--size``, ``--views``, ``--threads`` (default 1 2), ``--repeats``, ``--precision``
+    (the mvskit rows :func:`run_pair` measures) and ``--check``."""
+    add_forward_timing(
+        parser,
+        threads=[1, 2],
+        precision_help="mvskit rows to measure (the reference structure runs in float32)",
     )
+    parser.add_argument(
+        "--check", action="store_true", help="first check on a small input that both agree"
+    )
+
+
+def run_pairs(module: str, configs: Iterable[str], args: argparse.Namespace) -> None:
+    """:func:`run_pair` for each of ``configs`` at each of ``args.threads``, with the
+    options of :func:`add_arguments`."""
+    for config in configs:
+        for threads in args.threads:
+            run_pair(
+                module,
+                config,
+                args.size,
+                args.views,
+                threads,
+                args.repeats,
+                tuple(args.precision),
+            )
+
+
+def stage_agreement(ours: Any, ref: Any, batch: Any) -> list[tuple[float, float]]:
+    """Loads ``ours``' weights into the reference structure ``ref``, runs both on
+    ``batch`` and returns per stage the fraction of pixels where both choose the same
+    depth and the largest probability difference."""
+    ref.net.load_state_dict(ours.state_dict())
+    with torch.inference_mode():
+        a, b = ours(batch), ref(batch)
+    return [
+        ((x.depth == y.depth).float().mean().item(), (x.prob - y.prob).abs().max().item())
+        for x, y in zip(a.stages, b, strict=True)
+    ]

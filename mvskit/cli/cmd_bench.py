@@ -6,7 +6,7 @@ import argparse
 import json
 from dataclasses import asdict
 
-from mvskit.cli.common import CLIError, add_overrides, command, output_file, size_type
+from mvskit.cli.common import CLIError, add_forward_timing, add_overrides, command, output_file
 from mvskit.io.output import atomic_write_text
 from mvskit.kernel.config import load_config
 from mvskit.network.checkpoint import load_checkpoint
@@ -23,29 +23,12 @@ def _arguments(p: argparse.ArgumentParser) -> None:
         metavar="CONFIG",
         help="preset, config file or mvskit checkpoint; several are compared",
     )
-    p.add_argument(
-        "--size",
-        default=(512, 640),
-        type=size_type(),
-        metavar="HxW",
-        help="input size HxW (default 512x640)",
+    add_forward_timing(
+        p,
+        threads=[1],
+        precision_help="compute precisions to measure, each in its own process (default fp32)",
     )
-    p.add_argument("--views", type=int, default=5)
     p.add_argument("--batch", type=int, default=1)
-    p.add_argument(
-        "--threads",
-        type=int,
-        nargs="+",
-        default=[1],
-        help="torch thread counts to measure (each in its own process)",
-    )
-    p.add_argument(
-        "--precision",
-        nargs="+",
-        choices=("fp32", "bf16", "fp16"),
-        default=["fp32"],
-        help="compute precisions to measure, each in its own process (default fp32)",
-    )
     p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
     p.add_argument(
         "--profile",
@@ -53,7 +36,6 @@ def _arguments(p: argparse.ArgumentParser) -> None:
         help="also print where one forward's time goes, per stage and part and per operator",
     )
     p.add_argument("--warmup", type=int, default=1)
-    p.add_argument("--repeats", type=int, default=3)
     p.add_argument(
         "--json", type=output_file("--json"), help="also write the results to this JSON file"
     )

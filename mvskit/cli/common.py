@@ -107,6 +107,38 @@ def add_overwrite(parser: argparse.ArgumentParser, what: str = "earlier results"
     )
 
 
+#: The compute types a network runs in: the keys of :data:`mvskit.network.PRECISIONS`,
+#: named here so that ``--help`` does not import torch (a test checks that they agree).
+PRECISIONS = ("fp32", "bf16", "fp16")
+
+
+def add_forward_timing(
+    parser: argparse.ArgumentParser, *, threads: Sequence[int], precision_help: str
+) -> None:
+    """``--size HxW``, ``--views``, ``--threads``, ``--repeats`` and ``--precision fp32
+    [bf16 ...]``: what a forward benchmark measures (``mvskit bench`` and the side-by-side
+    benchmarks of ``benchmarks/``), each thread count and precision a row of its table."""
+    parser.add_argument(
+        "--size",
+        default=(512, 640),
+        type=size_type(),
+        metavar="HxW",
+        help="input size HxW (default 512x640)",
+    )
+    parser.add_argument("--views", type=int, default=5)
+    parser.add_argument(
+        "--threads",
+        type=int,
+        nargs="+",
+        default=list(threads),
+        help="torch thread counts to measure (each in its own process)",
+    )
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument(
+        "--precision", nargs="+", choices=PRECISIONS, default=["fp32"], help=precision_help
+    )
+
+
 def add_inference_flags(parser: argparse.ArgumentParser) -> None:
     """How a command that runs a network over a dataset runs it: ``--num-workers``,
     ``--device``, ``--precision`` (the network's compute type, docs/inference.md),
@@ -115,7 +147,7 @@ def add_inference_flags(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda when available)")
     parser.add_argument(
         "--precision",
-        choices=("fp32", "bf16", "fp16"),
+        choices=PRECISIONS,
         default="fp32",
         help="compute type of the extractor, aggregators and regularizers; hypotheses, "
         "geometry and the depth head stay float32 (default fp32)",

@@ -65,6 +65,12 @@ def test_unknown_precision_is_refused(net: mvskit.CascadeMVSNet) -> None:
     assert set(PRECISIONS) == {"fp32", "bf16", "fp16"}
 
 
+def test_cli_names_the_same_precisions() -> None:
+    from mvskit.cli.common import PRECISIONS as CLI_PRECISIONS
+
+    assert tuple(PRECISIONS) == CLI_PRECISIONS
+
+
 def test_profile_covers_every_stage_and_part(net: mvskit.CascadeMVSNet) -> None:
     b = profile_forward(net, tiny_batch())
     expected = {"features"} | {f"stage{s}.{p}" for s in range(4) for p in PARTS}
