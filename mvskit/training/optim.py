@@ -9,33 +9,24 @@ from torch import nn
 
 from mvskit.kernel.config.jobs import AdamConfig, AdamWConfig, OptimizerConfig, SGDConfig
 
+#: Each optimiser config and the torch class it configures: every field of the config but
+#: ``type`` is the keyword argument of that name (a test checks that the class takes it).
+OPTIMIZERS: dict[type, type[torch.optim.Optimizer]] = {
+    AdamConfig: torch.optim.Adam,
+    AdamWConfig: torch.optim.AdamW,
+    SGDConfig: torch.optim.SGD,
+}
+
 
 def build_optimizer(
     config: OptimizerConfig, params: Iterable[nn.Parameter], lr: float | None = None
 ) -> torch.optim.Optimizer:
     """The optimiser of ``config`` over ``params`` (in the given order), with ``lr``
     replacing the configured one when given (after lr scaling)."""
-    lr = config.lr if lr is None else lr
-    params = list(params)
-    if isinstance(config, AdamConfig):
-        return torch.optim.Adam(
-            params,
-            lr=lr,
-            betas=config.betas,
-            eps=config.eps,
-            weight_decay=config.weight_decay,
-            amsgrad=config.amsgrad,
-        )
-    if isinstance(config, AdamWConfig):
-        return torch.optim.AdamW(
-            params, lr=lr, betas=config.betas, eps=config.eps, weight_decay=config.weight_decay
-        )
-    if isinstance(config, SGDConfig):
-        return torch.optim.SGD(
-            params,
-            lr=lr,
-            momentum=config.momentum,
-            nesterov=config.nesterov,
-            weight_decay=config.weight_decay,
-        )
+    for kind, optimizer in OPTIMIZERS.items():
+        if isinstance(config, kind):
+            settings = config.model_dump(exclude={"type"})
+            if lr is not None:
+                settings["lr"] = lr
+            return optimizer(list(params), **settings)
     raise TypeError(f"unknown optimizer config {type(config).__name__}")

@@ -116,34 +116,20 @@ def build_scheduler(
 ) -> LRScheduler:
     """The schedule of ``config`` for a run of ``total_steps`` optimiser steps with
     ``steps_per_epoch`` steps per epoch (milestones in epochs become iterations)."""
+    # the fields of a config but ``type`` are the keyword arguments of its schedule's class
+    settings = config.model_dump(exclude={"type"})
     if isinstance(config, WarmupMultiStepConfig):
-        milestones = [round(e * steps_per_epoch) for e in config.milestones]
-        return WarmupMultiStepLR(
-            optimizer,
-            milestones,
-            gamma=config.gamma,
-            warmup_factor=config.warmup_factor,
-            warmup_iters=config.warmup_iters,
-            warmup_method=config.warmup_method,
-        )
+        settings["milestones"] = [round(e * steps_per_epoch) for e in config.milestones]
+        return WarmupMultiStepLR(optimizer, **settings)
     if isinstance(config, CosineConfig):
-        return WarmupCosineLR(
-            optimizer,
-            total_steps,
-            warmup_iters=config.warmup_iters,
-            warmup_factor=config.warmup_factor,
-            min_factor=config.min_factor,
-        )
+        return WarmupCosineLR(optimizer, total_steps, **settings)
     if isinstance(config, OneCycleConfig):
         return OneCycleLR(
             optimizer,
             max_lr=[g["lr"] for g in optimizer.param_groups],
             total_steps=max(total_steps, 2),
-            pct_start=config.pct_start,
-            div_factor=config.div_factor,
-            final_div_factor=config.final_div_factor,
-            anneal_strategy=config.anneal_strategy,
             cycle_momentum=False,
+            **settings,
         )
     if isinstance(config, ConstantConfig):
         return ConstantLR(optimizer)

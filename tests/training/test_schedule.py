@@ -9,11 +9,15 @@ import pytest
 import torch
 
 from mvskit.kernel.config.jobs import (
+    AdamConfig,
+    AdamWConfig,
     ConstantConfig,
     CosineConfig,
     OneCycleConfig,
+    SGDConfig,
     WarmupMultiStepConfig,
 )
+from mvskit.training.optim import OPTIMIZERS, build_optimizer
 from mvskit.training.schedule import WarmupMultiStepLR, build_scheduler
 
 
@@ -95,3 +99,47 @@ def test_state_round_trip_continues_exactly(cfg) -> None:
     opt_c.param_groups[0]["lr"] = opt_b.param_groups[0]["lr"]
     assert first + _lrs(c, opt_c, 7) == full
     assert all(math.isfinite(x) and x >= 0 for x in full)
+
+
+@pytest.mark.parametrize(
+    "cfg",
+    [
+        AdamConfig(lr=0.003, betas=(0.8, 0.99), eps=1e-7, weight_decay=0.1, amsgrad=True),
+        AdamWConfig(lr=0.004, betas=(0.7, 0.9), eps=1e-6, weight_decay=0.2),
+        SGDConfig(lr=0.05, momentum=0.5, nesterov=True, weight_decay=0.3),
+    ],
+    ids=lambda c: c.type,
+)
+def test_every_optimizer_field_reaches_the_optimizer(cfg) -> None:
+    opt = build_optimizer(cfg, [torch.nn.Parameter(torch.zeros(3))])
+    assert type(opt) is OPTIMIZERS[type(cfg)]
+    for name, value in cfg.model_dump(exclude={"type"}).items():
+        assert opt.defaults[name] == value, name
+    assert build_optimizer(cfg, [torch.nn.Parameter(torch.zeros(3))], lr=0.5).defaults["lr"] == 0.5
+
+
+@pytest.mark.parametrize(
+    "cfg",
+    [
+        WarmupMultiStepConfig(
+            milestones=[1], gamma=0.3, warmup_iters=7, warmup_factor=0.2, warmup_method="constant"
+        ),
+        CosineConfig(warmup_iters=2, warmup_factor=0.4, min_factor=0.1),
+    ],
+    ids=lambda c: c.type,
+)
+def test_every_schedule_field_reaches_the_schedule(cfg) -> None:
+    sched = build_scheduler(cfg, _opt(), steps_per_epoch=4, total_steps=12)
+    settings = cfg.model_dump(exclude={"type"})
+    if "milestones" in settings:
+        settings["milestones"] = [4]
+    for name, value in settings.items():
+        assert getattr(sched, name) == value, name
+
+
+def test_onecycle_settings_reach_the_schedule() -> None:
+    cfg = OneCycleConfig(pct_start=0.4, div_factor=10.0, final_div_factor=100.0)
+    sched = build_scheduler(cfg, _opt(0.002), steps_per_epoch=4, total_steps=12)
+    assert sched.total_steps == 12
+    assert sched.optimizer.param_groups[0]["initial_lr"] == pytest.approx(0.002 / 10.0)
+    assert sched.optimizer.param_groups[0]["min_lr"] == pytest.approx(0.002 / 10.0 / 100.0)
