@@ -38,37 +38,36 @@ SKEWED = _prob(
 )
 
 
-@pytest.mark.parametrize(
-    "prob, depth, confidence",
-    [
-        (ONE_HOT, [[500, 800], [700, 200]], [[1, 1], [1, 1]]),
+DISTRIBUTIONS = {"one-hot": ONE_HOT, "two-peak": TWO_PEAK, "skewed": SKEWED}
+
+#: per head and distribution, the depth and confidence maps ``[b][p]``
+ANSWERS = {
+    winner_take_all: {
+        "one-hot": ([[500, 800], [700, 200]], [[1, 1], [1, 1]]),
         # ties go to the first maximal index
-        (TWO_PEAK, [[800, 400], [300, 100]], [[0.5, 0.7], [0.6, 0.5]]),
-        (SKEWED, [[400, 800], [700, 100]], [[0.4, 0.7], [0.8, 0.6]]),
-    ],
-    ids=["one-hot", "two-peak", "skewed"],
-)
-def test_winner_take_all(prob, depth, confidence) -> None:
-    d, c = assert_samples_independent(winner_take_all, [prob, HYP])
-    torch.testing.assert_close(d, _map(depth))
-    torch.testing.assert_close(c, _map(confidence))
-
-
-@pytest.mark.parametrize(
-    "prob, depth, confidence",
-    [
-        (ONE_HOT, [[500, 800], [700, 200]], [[1, 1], [1, 1]]),
+        "two-peak": ([[800, 400], [300, 100]], [[0.5, 0.7], [0.6, 0.5]]),
+        "skewed": ([[400, 800], [700, 100]], [[0.4, 0.7], [0.8, 0.6]]),
+    },
+    soft_argmax: {
+        "one-hot": ([[500, 800], [700, 200]], [[1, 1], [1, 1]]),
         # 0.5 * 800 + 0.5 * 400 = 600 (a plane: prob 0); 0.3 * 600 + 0.7 * 400 = 460 (nearest 500)
         # 0.4 * 100 + 0.6 * 300 = 220 (nearest 200); 0.5 * 100 + 0.5 * 200 = 150 (tie: first)
-        (TWO_PEAK, [[600, 460], [220, 150]], [[0, 0], [0, 0.5]]),
+        "two-peak": ([[600, 460], [220, 150]], [[0, 0], [0, 0.5]]),
         # 80 + 120 + 150 + 160 = 510 (nearest 500); 560 + 120 + 25 + 20 = 725 (nearest 800)
         # 5 + 10 + 30 + 560 = 605 (nearest 700); 60 + 60 + 30 = 150 (tie: first)
-        (SKEWED, [[510, 725], [605, 150]], [[0.3, 0.7], [0.8, 0.6]]),
-    ],
-    ids=["one-hot", "two-peak", "skewed"],
+        "skewed": ([[510, 725], [605, 150]], [[0.3, 0.7], [0.8, 0.6]]),
+    },
+}
+
+
+@pytest.mark.parametrize(
+    ("head", "case"),
+    [(head, case) for head in ANSWERS for case in DISTRIBUTIONS],
+    ids=lambda v: v if isinstance(v, str) else v.__name__,
 )
-def test_soft_argmax(prob, depth, confidence) -> None:
-    d, c = assert_samples_independent(soft_argmax, [prob, HYP])
+def test_known_answers(head, case) -> None:
+    depth, confidence = ANSWERS[head][case]
+    d, c = assert_samples_independent(head, [DISTRIBUTIONS[case], HYP])
     torch.testing.assert_close(d, _map(depth))
     torch.testing.assert_close(c, _map(confidence))
 
