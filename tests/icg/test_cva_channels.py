@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 from dataclasses import replace
 
 import pytest
@@ -12,25 +11,12 @@ from mvskit_icg.cva import CrossViewAggregation
 import mvskit
 from mvskit.kernel.config import ConfigError
 from mvskit.kernel.records import AggregatorSpec, CostSpec, RegularizerSpec
-from mvskit.network import AssemblyError, CascadeMVSNet
-from mvskit.testing.conformance import BASE_MODEL, capture, tiny_batch
+from mvskit.network import AssemblyError
+from mvskit.testing.conformance import capture, tiny_batch
+from tests.icg.helpers import tiny_cva
 
 # the rows of the paper's Table 3, and a few unequal ones
 COUNTS = [(0, 0), (0, 1), (1, 0), (1, 1), (2, 2), (3, 3), (4, 4), (2, 0), (0, 3), (3, 1)]
-
-
-def tiny_cva(n_c: int, n_f: int, share: bool = False, dtype=torch.float64) -> CascadeMVSNet:
-    """The conformance suite's tiny network (groups 8, 8, 4, 4; D = 4, 4, 3, 3) with CVA."""
-    model = copy.deepcopy(BASE_MODEL)
-    model["aggregator"] = {
-        "type": "icg.cva",
-        "groups": [8, 8, 4, 4],
-        "coarse_channels": n_c,
-        "fine_channels": n_f,
-        "share_branches": [False, share, False, False],
-    }
-    torch.manual_seed(0)
-    return CascadeMVSNet.from_config({"model": model}).to(dtype).eval()
 
 
 @pytest.mark.parametrize("n_c, n_f", COUNTS)

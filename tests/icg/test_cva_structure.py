@@ -19,32 +19,17 @@ import pytest
 import torch
 from torch import Tensor, nn
 
-from mvskit.network import CascadeMVSNet
-from mvskit.testing.conformance import BASE_MODEL, capture, mixed_batch
+from mvskit.testing.conformance import capture, mixed_batch
+from tests.icg.helpers import tiny_cva
 
 N_C, N_F = 2, 3
 TEMPERATURE = 2.0
 
 
-def _network() -> CascadeMVSNet:
-    """The conformance network (groups 8, 8, 4, 4; D = 4, 4, 3, 3) with CVA (2, 3)."""
-    model = copy.deepcopy(BASE_MODEL)
-    model["aggregator"] = {
-        "type": "icg.cva",
-        "groups": [8, 8, 4, 4],
-        "temperature": TEMPERATURE,
-        "coarse_channels": N_C,
-        "fine_channels": N_F,
-        "share_branches": False,
-    }
-    torch.manual_seed(0)
-    return CascadeMVSNet.from_config({"model": model}).double().eval()
-
-
 @pytest.fixture(scope="module")
 def stages() -> list[tuple[Any, ...]]:
     """``(aggregator, ref, warped, ctx)`` of stages 2 and 3 (stage 3: D_c = 4, D_f = 3)."""
-    net = _network()
+    net = tiny_cva(N_C, N_F, temperature=TEMPERATURE)
     seen = capture(net, "aggregator", mixed_batch(dtype=torch.float64))
     return [(net.aggregators[s], *args, ctx) for s, (args, ctx) in enumerate(seen) if s in (1, 2)]
 
