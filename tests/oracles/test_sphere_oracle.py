@@ -14,19 +14,14 @@ texture whose wavelength is 16 stage pixels or more at the sphere's centre.
 
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
-import torch
 from hypothesis import given
 from hypothesis import strategies as st
 
-from mvskit.geometry import plane_sweep
-from mvskit.kernel.records import MVSBatch
-from mvskit.network import CascadeMVSNet
-from mvskit.testing.conformance import tiny_network
 from mvskit.testing.strategies import batched_rigs
+from tests.oracles.raycast import stage_warp_errors
 
 H, W = 96, 128
 WAVELENGTH = 16.0
@@ -34,11 +29,6 @@ MIN_COSINE = 0.5
 # the same tolerances as the plane oracle: a geometric bug moves most pixels, not a few
 MAX_ERROR = 0.07
 MEAN_ERROR = 0.01
-
-
-@functools.cache
-def _network() -> CascadeMVSNet:
-    return tiny_network("mvskit.fpn", dtype=torch.float64)
 
 
 def _cast(K: np.ndarray, E: np.ndarray, size: tuple[int, int], sphere: dict) -> dict:
@@ -112,67 +102,56 @@ def warp_errors(rig: dict, size: float) -> dict[int, tuple[float, float, int]]:
 
     ``size``: the sphere's angular radius as a fraction of the reference's half-height.
     """
-    net = _network()
-    B, V = rig["K"].shape[:2]
+    V = rig["K"].shape[1]
     K, E = rig["K"].numpy(), rig["cam_from_world"].numpy()
-    batch = MVSBatch(
-        images=torch.zeros(B, V, 3, H, W, dtype=torch.float64),
-        intrinsics=rig["K"],
-        cam_from_world=rig["cam_from_world"],
-        depth_range=rig["depth_range"],
-    )
+
+    def render(b: int, stride: int, shape: tuple[int, int]) -> tuple:
+        images = np.zeros((V, 3, *shape))
+        valid = np.zeros((V - 1, *shape), dtype=bool)
+        distance = float(rig["distance"][b])
+        focal = min(K[b, :, 0, 0].min(), K[b, :, 1, 1].min()) / stride
+        radius = distance * math.sin(math.atan(size * (H / 2) / K[b, 0, 1, 1]))
+        k = 2 * math.pi * focal / (WAVELENGTH * distance)
+        sphere = _sphere(np.linalg.inv(E[b, 0]), distance, radius, k)
+        casts = []
+        for v in range(V):
+            Kv = K[b, v].copy()
+            Kv[:2] /= stride
+            cast = _cast(Kv, E[b, v], shape, sphere)
+            tex = _texture(np.nan_to_num(cast["points"]), sphere).reshape(3, *shape)
+            images[v] = np.where(cast["hit"], tex, 0.0)
+            casts.append((Kv, cast))
+        ref = casts[0][1]
+        ref_depth = np.where(ref["hit"], ref["depth"], distance)
+        points = np.nan_to_num(ref["points"])
+        for s in range(1, V):
+            Kv, src = casts[s]
+            eye = -E[b, s, :3, :3].T @ E[b, s, :3, 3]
+            normal = (points - sphere["centre"]) / radius
+            to_eye = eye - points
+            facing = (normal * to_eye).sum(1) / np.linalg.norm(to_eye, axis=1)
+            cam = E[b, s, :3, :3] @ points.T + E[b, s, :3, 3:]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                uv = (Kv @ cam)[:2] / (Kv @ cam)[2]
+            # a point behind or in the source's plane is outside it
+            uv = np.where(np.isfinite(uv) & (cam[2] > 0), uv, -1.0)
+            x0, y0 = np.floor(uv[0]).astype(int), np.floor(uv[1]).astype(int)
+            inside = (x0 >= 0) & (x0 + 1 < shape[1]) & (y0 >= 0) & (y0 + 1 < shape[0])
+            xs, ys = np.clip(x0, 0, shape[1] - 2), np.clip(y0, 0, shape[0] - 2)
+            on = src["hit"]
+            corners = on[ys, xs] & on[ys, xs + 1] & on[ys + 1, xs] & on[ys + 1, xs + 1]
+            ok = (
+                ref["hit"].ravel()
+                & (ref["cosine"] > MIN_COSINE)
+                & (facing > MIN_COSINE)
+                & inside
+                & corners
+            )
+            valid[s - 1] = ok.reshape(shape)
+        return images, ref_depth, valid
+
     errors = {}
-    for stage, stride in enumerate(net.strides):
-        ctx = net.stage_context(stage, batch, None)
-        shape = (math.ceil(H / stride), math.ceil(W / stride))
-        images = np.zeros((B, V, 3, *shape))
-        ref_depth = np.ones((B, 1, *shape))
-        valid = np.zeros((B, V - 1, *shape), dtype=bool)
-        for b in range(B):
-            distance = float(rig["distance"][b])
-            focal = min(K[b, :, 0, 0].min(), K[b, :, 1, 1].min()) / stride
-            radius = distance * math.sin(math.atan(size * (H / 2) / K[b, 0, 1, 1]))
-            k = 2 * math.pi * focal / (WAVELENGTH * distance)
-            sphere = _sphere(np.linalg.inv(E[b, 0]), distance, radius, k)
-            casts = []
-            for v in range(V):
-                Kv = K[b, v].copy()
-                Kv[:2] /= stride
-                cast = _cast(Kv, E[b, v], shape, sphere)
-                tex = _texture(np.nan_to_num(cast["points"]), sphere).reshape(3, *shape)
-                images[b, v] = np.where(cast["hit"], tex, 0.0)
-                casts.append((Kv, cast))
-            ref = casts[0][1]
-            ref_depth[b, 0] = np.where(ref["hit"], ref["depth"], distance)
-            points = np.nan_to_num(ref["points"])
-            for s in range(1, V):
-                Kv, src = casts[s]
-                eye = -E[b, s, :3, :3].T @ E[b, s, :3, 3]
-                normal = (points - sphere["centre"]) / radius
-                to_eye = eye - points
-                facing = (normal * to_eye).sum(1) / np.linalg.norm(to_eye, axis=1)
-                cam = E[b, s, :3, :3] @ points.T + E[b, s, :3, 3:]
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    uv = (Kv @ cam)[:2] / (Kv @ cam)[2]
-                # a point behind or in the source's plane is outside it
-                uv = np.where(np.isfinite(uv) & (cam[2] > 0), uv, -1.0)
-                x0, y0 = np.floor(uv[0]).astype(int), np.floor(uv[1]).astype(int)
-                inside = (x0 >= 0) & (x0 + 1 < shape[1]) & (y0 >= 0) & (y0 + 1 < shape[0])
-                xs, ys = np.clip(x0, 0, shape[1] - 2), np.clip(y0, 0, shape[0] - 2)
-                on = src["hit"]
-                corners = on[ys, xs] & on[ys, xs + 1] & on[ys + 1, xs] & on[ys + 1, xs + 1]
-                ok = (
-                    ref["hit"].ravel()
-                    & (ref["cosine"] > MIN_COSINE)
-                    & (facing > MIN_COSINE)
-                    & inside
-                    & corners
-                )
-                valid[b, s - 1] = ok.reshape(shape)
-        warped = plane_sweep(
-            torch.from_numpy(images[:, 1:]), ctx.proj_src_from_ref, torch.from_numpy(ref_depth)
-        )[:, :, :, 0].numpy()
-        error = np.abs(warped - images[:, :1]).max(axis=2)  # (B, S, h, w)
+    for stride, (error, valid) in stage_warp_errors(rig, rig["K"], (H, W), render).items():
         seen = int(valid.sum())
         errors[stride] = (
             float(np.percentile(error[valid], 99)) if seen else math.inf,

@@ -11,19 +11,14 @@ bilinear interpolation of a texture whose wavelength is 16 stage pixels or more.
 
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
-import torch
 from hypothesis import given
 from hypothesis import strategies as st
 
-from mvskit.geometry import plane_sweep
-from mvskit.kernel.records import MVSBatch
-from mvskit.network import CascadeMVSNet
-from mvskit.testing.conformance import tiny_network
 from mvskit.testing.strategies import batched_rigs
+from tests.oracles.raycast import stage_warp_errors
 
 H, W = 64, 96
 WAVELENGTH = 16.0  # stage pixels or more in every view, at the look-at distance
@@ -72,11 +67,6 @@ def _plane(world_from_ref: np.ndarray, distance: float, tilt: tuple[float, float
     }
 
 
-@functools.cache
-def _network() -> CascadeMVSNet:
-    return tiny_network("mvskit.fpn", dtype=torch.float64)
-
-
 @given(
     rig=batched_rigs(num_views=3, height=H, width=W),
     tilts=st.lists(st.tuples(st.floats(-0.4, 0.4), st.floats(-0.4, 0.4)), min_size=3, max_size=3),
@@ -91,59 +81,48 @@ def test_warp_at_the_true_depth_reproduces_the_reference(rig, tilts) -> None:
         )
 
 
-def warp_errors(rig: dict, tilts: list) -> dict[int, tuple[float, float]]:
+def warp_errors(rig: dict, tilts: list) -> dict[int, tuple[float, float, float]]:
     """Per stride: the 99th percentile and the mean of the error where a source sees the
     plane, and the fraction of pixels where it does."""
-    net = _network()
-    errors = {}
     B, V = rig["K"].shape[:2]
     # one camera model per sample (each sample its own)
     intrinsics = rig["K"][:, :1].expand(B, V, 3, 3).contiguous()
     K, E = intrinsics.numpy(), rig["cam_from_world"].numpy()
-    batch = MVSBatch(
-        images=torch.zeros(B, V, 3, H, W, dtype=torch.float64),
-        intrinsics=intrinsics,
-        cam_from_world=rig["cam_from_world"],
-        depth_range=rig["depth_range"],
-    )
-    for stage, stride in enumerate(net.strides):
-        ctx = net.stage_context(stage, batch, None)
-        size = (math.ceil(H / stride), math.ceil(W / stride))
-        images = np.zeros((B, V, 3, *size))
-        ref_depth = np.zeros((B, 1, *size))
-        valid = np.ones((B, V - 1, *size), dtype=bool)
-        for b in range(B):
-            # the wavelength is WAVELENGTH pixels or more in every view, at the look-at point
-            focal = min(K[b, :, 0, 0].min(), K[b, :, 1, 1].min()) / stride
-            distance = float(rig["distance"][b])
-            k = 2 * math.pi * focal / (WAVELENGTH * distance)
-            plane = _plane(np.linalg.inv(E[b, 0]), distance, tilts[b], k)
-            for v in range(V):
-                Kv = K[b, v].copy()
-                Kv[:2] /= stride
-                images[b, v], depth, points = _render(Kv, E[b, v], size, plane)
-                if v == 0:
-                    ref_depth[b, 0], ref_points = depth, points
-            for s in range(1, V):
-                Kv = K[b, s].copy()
-                Kv[:2] /= stride
-                cam = E[b, s, :3, :3] @ ref_points.T + E[b, s, :3, 3:]
-                uv = (Kv @ cam)[:2] / (Kv @ cam)[2]
-                inside = (
-                    (cam[2] > 0)
-                    & (uv[0] >= 1)
-                    & (uv[0] <= size[1] - 2)
-                    & (uv[1] >= 1)
-                    & (uv[1] <= size[0] - 2)
-                )
-                valid[b, s - 1] = inside.reshape(size)
-        warped = plane_sweep(
-            torch.from_numpy(images[:, 1:]), ctx.proj_src_from_ref, torch.from_numpy(ref_depth)
-        )[:, :, :, 0].numpy()
-        error = np.abs(warped - images[:, :1]).max(axis=2)  # (B, S, h, w)
-        errors[stride] = (
+
+    def render(b: int, stride: int, size: tuple[int, int]) -> tuple:
+        images = np.zeros((V, 3, *size))
+        valid = np.ones((V - 1, *size), dtype=bool)
+        # the wavelength is WAVELENGTH pixels or more in every view, at the look-at point
+        focal = min(K[b, :, 0, 0].min(), K[b, :, 1, 1].min()) / stride
+        distance = float(rig["distance"][b])
+        k = 2 * math.pi * focal / (WAVELENGTH * distance)
+        plane = _plane(np.linalg.inv(E[b, 0]), distance, tilts[b], k)
+        for v in range(V):
+            Kv = K[b, v].copy()
+            Kv[:2] /= stride
+            images[v], depth, points = _render(Kv, E[b, v], size, plane)
+            if v == 0:
+                ref_depth, ref_points = depth, points
+        for s in range(1, V):
+            Kv = K[b, s].copy()
+            Kv[:2] /= stride
+            cam = E[b, s, :3, :3] @ ref_points.T + E[b, s, :3, 3:]
+            uv = (Kv @ cam)[:2] / (Kv @ cam)[2]
+            inside = (
+                (cam[2] > 0)
+                & (uv[0] >= 1)
+                & (uv[0] <= size[1] - 2)
+                & (uv[1] >= 1)
+                & (uv[1] <= size[0] - 2)
+            )
+            valid[s - 1] = inside.reshape(size)
+        return images, ref_depth, valid
+
+    return {
+        stride: (
             float(np.percentile(error[valid], 99)),
             float(error[valid].mean()),
             float(valid.mean()),
         )
-    return errors
+        for stride, (error, valid) in stage_warp_errors(rig, intrinsics, (H, W), render).items()
+    }
