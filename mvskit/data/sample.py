@@ -15,11 +15,11 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from mvskit.kernel.records import MVSBatch, check_view_fields
+from mvskit.kernel.records import MVSBatch, ViewRecord, check_view_fields
 
 
 @dataclass
-class MVSSample:
+class MVSSample(ViewRecord):
     """A reference view, its sources, their cameras and (optionally) ground truth.
 
     Attributes:
@@ -34,30 +34,16 @@ class MVSSample:
         meta: ``scan``, ``view_ids`` (reference first), ``light`` (or ``None``), ``kind``.
     """
 
-    images: Tensor
-    intrinsics: Tensor
-    cam_from_world: Tensor
-    depth_range: Tensor
-    depth: Tensor | None = None
-    mask: Tensor | None = None
     depth_values: Tensor | None = None
     meta: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        chk = check_view_fields(self)
+        chk = check_view_fields(self, self.LEAD)
         if self.depth_values is not None:
             chk.check(self.depth_values, "MVSSample.depth_values", ("D",))
         # images built from HWC arrays are channels-last views; the networks' convolutions
         # and reductions are much slower on those
         self.images = self.images.contiguous()
-
-    @property
-    def num_views(self) -> int:
-        return int(self.images.shape[0])
-
-    @property
-    def image_size(self) -> tuple[int, int]:
-        return int(self.images.shape[-2]), int(self.images.shape[-1])
 
     def to_batch(self) -> MVSBatch:
         """This sample as a batch of one."""

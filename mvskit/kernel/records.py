@@ -15,7 +15,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
-from typing import Any
+from typing import Any, ClassVar
 
 import torch
 import torch.nn.functional as F
@@ -59,7 +59,32 @@ def _map_tensors(obj: Any, fn: Any) -> Any:
 
 
 @dataclass
-class MVSBatch:
+class ViewRecord:
+    """The per-view fields of :data:`VIEW_FIELD_SHAPES` that a sample
+    (:class:`mvskit.data.MVSSample`) and a batch (:class:`MVSBatch`) share, with ``LEAD``
+    the axes in front of each (``("B",)`` for a batch)."""
+
+    LEAD: ClassVar[tuple[str, ...]] = ()
+
+    images: Tensor
+    intrinsics: Tensor
+    cam_from_world: Tensor
+    depth_range: Tensor
+    depth: Tensor | None = None
+    mask: Tensor | None = None
+
+    @property
+    def num_views(self) -> int:
+        return int(self.images.shape[len(self.LEAD)])
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """``(H, W)`` of the images."""
+        return int(self.images.shape[-2]), int(self.images.shape[-1])
+
+
+@dataclass
+class MVSBatch(ViewRecord):
     """A batch of multi-view samples.
 
     Attributes:
@@ -72,16 +97,12 @@ class MVSBatch:
         meta: free-form per-batch information (scan names, view ids, ...).
     """
 
-    images: Tensor
-    intrinsics: Tensor
-    cam_from_world: Tensor
-    depth_range: Tensor
-    depth: Tensor | None = None
-    mask: Tensor | None = None
+    LEAD: ClassVar[tuple[str, ...]] = ("B",)
+
     meta: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        chk = check_view_fields(self, ("B",))
+        chk = check_view_fields(self, self.LEAD)
         if chk["V"] < 2:
             raise ValueError(
                 f"MVSBatch needs a reference and at least one source view, got V={chk['V']}"
@@ -90,15 +111,6 @@ class MVSBatch:
     @property
     def batch_size(self) -> int:
         return int(self.images.shape[0])
-
-    @property
-    def num_views(self) -> int:
-        return int(self.images.shape[1])
-
-    @property
-    def image_size(self) -> tuple[int, int]:
-        """``(H, W)`` of the images."""
-        return int(self.images.shape[-2]), int(self.images.shape[-1])
 
     def to(
         self, device: torch.device | str | None = None, dtype: torch.dtype | None = None
