@@ -167,6 +167,29 @@ def test_deconv_bn_relu_defaults_are_k4_s2_p1_and_both_modes_match_the_formula(
     torch.testing.assert_close(got, want, rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize("train", [False, True])
+def test_deconv_bn_relu_with_an_output_padding_matches_the_formula(train: bool) -> None:
+    from mvskit.nn import DeconvBnReLU2d
+
+    gen = torch.Generator().manual_seed(5)
+    block = DeconvBnReLU2d(2, 3, kernel_size=3, stride=2, padding=1, output_padding=1).double()
+    assert block.conv.output_padding == (1, 1)
+    bn = block.bn
+    assert bn.running_mean is not None and bn.running_var is not None
+    with torch.no_grad():
+        block.conv.weight.copy_(torch.randn(block.conv.weight.shape, generator=gen, dtype=F64))
+        bn.running_var.copy_(0.5 + torch.rand(3, generator=gen, dtype=F64))
+        bn.bias.copy_(torch.randn(3, generator=gen, dtype=F64))
+    block.train(train)
+    x = torch.randn(1, 2, 3, 4, generator=gen, dtype=F64)
+    y = F.conv_transpose2d(x, block.conv.weight, None, 2, 1, 1)
+    mean, var = bn.running_mean.clone(), bn.running_var.clone()
+    want = F.relu(F.batch_norm(y, mean, var, bn.weight, bn.bias, train, 0.0, bn.eps))
+    got = block(x)
+    assert got.shape == (1, 3, 6, 8)  # (h - 1) * 2 - 2 + 3 + 1
+    torch.testing.assert_close(got, want, rtol=1e-12, atol=1e-12)
+
+
 def test_a_one_output_unpadded_3x3_plane_conv_is_not_the_pointwise_path() -> None:
     torch.manual_seed(0)
     conv = PlaneConv3d(3, 1, (1, 3, 3), 1, 0).double()
