@@ -217,7 +217,7 @@ def _patches(
     radius: float,
     avoid: np.ndarray,
     taken: list[tuple[np.ndarray, float]],
-):
+) -> tuple[Patches, np.ndarray]:
     """Up to ``count`` balls centred on surface points the reference sees (not on the
     objects ``avoid``), ``radius`` image widths wide at their depth and apart from each
     other and from the balls ``taken`` (which grows); returns the patches and the depth of
@@ -347,16 +347,19 @@ def add_phenomena(
     rod_ids = np.array([i for i, o in enumerate(objects) if o.kind == ROD], dtype=np.int64)
     geometry = Scene(objects, scene.lightings)
     taken: list[tuple[np.ndarray, float]] = []
+
+    def place(
+        kind: str, count: int, radius: float
+    ) -> tuple[np.random.Generator, Patches, np.ndarray]:
+        """The stream of phenomenon ``kind`` and ``count`` patches of ``radius`` placed with
+        it, apart from those already ``taken``."""
+        rng = _stream(seed, scan, kind)
+        patches, depth = _patches(geometry, rig, rng, count, radius, rod_ids, taken)
+        return rng, patches, depth
+
     if "textureless" in names:
-        rng = _stream(seed, scan, "textureless")
-        patches, _ = _patches(
-            geometry,
-            rig,
-            rng,
-            settings.textureless_patches,
-            settings.textureless_radius,
-            rod_ids,
-            taken,
+        _, patches, _ = place(
+            "textureless", settings.textureless_patches, settings.textureless_radius
         )
         appearance["textureless"] = patches
         info["textureless_patches"] = [
@@ -364,15 +367,8 @@ def add_phenomena(
             for c, r in zip(patches.centers, patches.radii, strict=True)
         ]
     if "repetitive" in names:
-        rng = _stream(seed, scan, "repetitive")
-        patches, depth = _patches(
-            geometry,
-            rig,
-            rng,
-            settings.repetitive_patches,
-            settings.repetitive_radius,
-            rod_ids,
-            taken,
+        rng, patches, depth = place(
+            "repetitive", settings.repetitive_patches, settings.repetitive_radius
         )
         period = settings.repetitive_period * rig.size[1] * depth / float(rig.K[0, 0, 0])
         colours = (
