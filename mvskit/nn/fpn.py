@@ -11,8 +11,10 @@ Top-down at 8b channels: ``t = out1``-input ``c3``; then three times
 ``t = up2(t) + lateral_k(inner_k(c))`` for ``c = c2, c1, c0``, where ``up2`` is bilinear x2
 with ``align_corners=True`` and ``inner_k`` a 1x1 conv with bias. ``lateral_k`` is the
 identity in the plain pyramid (ICG-MVSNet puts its Intra-View Fusion there). Without
-autograd the sum is formed in place, and a lateral block with an
-``accumulate(top, inner, skip)`` method computes ``top + lateral(inner(skip))`` itself. Outputs
+autograd the sum is formed in place; a lateral block with an
+``accumulate(top, inner, skip)`` method computes ``top + lateral(inner(skip))`` itself, with
+and without autograd (Intra-View Fusion pools the narrow skip map instead of the wide
+lateral one and fuses the gating with the sum). Outputs
 (convs without bias, no BN): ``out1`` 1x1 8b->8b at stride 8, ``out2..4`` 3x3 to 4b, 2b, b
 at strides 4, 2, 1.
 """
@@ -88,10 +90,10 @@ class FPN4(nn.Module):
         ):
             top = F.interpolate(top, scale_factor=2.0, mode="bilinear", align_corners=True)
             accumulate = getattr(lateral, "accumulate", None)
-            if torch.is_grad_enabled():
-                top = top + lateral(inner(skip))
-            elif accumulate is not None:
+            if accumulate is not None:
                 top = accumulate(top, inner, skip)
+            elif torch.is_grad_enabled():
+                top = top + lateral(inner(skip))
             else:
                 top.add_(lateral(inner(skip)))
             outs.append(out(top))

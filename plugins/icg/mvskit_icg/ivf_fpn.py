@@ -7,12 +7,20 @@ turned by two 1x1 convs with bias and a sigmoid into per-row and per-column gate
 ``out = x * a_w * a_h`` with no residual. It is applied to the three lateral branches of
 the pyramid (strides 4, 2, 1), not to the coarsest level. ``timm``'s ``CoordAttn`` with
 ``rd_channels=m``, ``bias=True`` and ``act_layer=nn.Hardswish`` is exactly this block.
+
+In the pyramid the block's input is a 1x1 convolution with bias of the skip map
+(``x = inner(skip)``), and its output is added to the upsampled top-down map. The pyramid
+calls :meth:`IntraViewFusion.accumulate`, which computes ``top + block(inner(skip))`` with
+the row and column means of ``x`` taken as ``inner`` of the means of ``skip`` (an affine
+map commutes with averaging; equal up to float rounding), so the wide map is never
+pooled, and, under autograd, the gating and the sum as one function (:func:`gated_sum`)
+whose backward reduces with matrix products instead of broadcasting full-size products.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Literal
+from typing import Any, Literal
 
 import torch
 from pydantic import Field
@@ -21,6 +29,58 @@ from torch import Tensor, nn
 
 from mvskit.components import FPN
 from mvskit.kernel.config import ComponentConfig
+
+
+class _GatedSum(torch.autograd.Function):
+    """``top + x * a_w * a_h`` with one output allocation; the gradients of the gates are
+    batched matrix-vector products over the rows and columns of ``g * x``."""
+
+    @staticmethod
+    def forward(ctx: Any, top: Tensor, x: Tensor, a_h: Tensor, a_w: Tensor) -> Tensor:
+        out = torch.mul(x, a_w)
+        out.mul_(a_h).add_(top)
+        ctx.save_for_backward(x, a_h, a_w)
+        return out
+
+    @staticmethod
+    def backward(ctx: Any, grad: Tensor) -> tuple[Tensor | None, ...]:
+        x, a_h, a_w = ctx.saved_tensors
+        N, C, H, W = x.shape
+        need_top, need_x, need_h, need_w = ctx.needs_input_grad
+        grad = grad.contiguous()
+        g_h = g_w = g_x = None
+        if need_h or need_w:
+            t = (grad * x).view(N * C, H, W)
+            if need_h:
+                g_h = torch.bmm(t, a_w.reshape(N * C, W, 1)).view(N, C, H, 1)
+            if need_w:
+                g_w = torch.bmm(a_h.reshape(N * C, 1, H), t).view(N, C, 1, W)
+            del t
+        if need_x:
+            g_x = torch.mul(grad, a_w).mul_(a_h)
+        return (grad if need_top else None), g_x, g_h, g_w
+
+
+def gated_sum(top: Tensor, x: Tensor, a_h: Tensor, a_w: Tensor) -> Tensor:
+    """``top + x * a_w * a_h`` for maps :math:`(N, C, H, W)`, row gates :math:`(N, C, H, 1)`
+    and column gates :math:`(N, C, 1, W)`, differentiable in all four."""
+    shape = tuple(x.shape)
+    if (
+        tuple(top.shape) != shape
+        or a_h.shape != (*shape[:3], 1)
+        or a_w.shape
+        != (
+            *shape[:2],
+            1,
+            shape[3],
+        )
+    ):
+        raise ValueError(
+            f"gated_sum needs top and x of one shape (N, C, H, W) = {shape}, a_h (N, C, H, 1) "
+            f"and a_w (N, C, 1, W); got top {tuple(top.shape)}, a_h {tuple(a_h.shape)}, "
+            f"a_w {tuple(a_w.shape)}"
+        )
+    return _GatedSum.apply(top, x.contiguous(), a_h.contiguous(), a_w.contiguous())
 
 
 class IntraViewFusion(CoordAttn):
@@ -58,11 +118,13 @@ class IntraViewFusion(CoordAttn):
         return x.mul_(a_w).mul_(a_h)
 
     def accumulate(self, top: Tensor, inner: nn.Module, skip: Tensor) -> Tensor:
-        """``top + self(inner(skip))`` in place (inference), for the 1x1 ``inner`` conv of
-        the pyramid: the pooled means of ``inner(skip)`` are ``inner`` of the means of
-        ``skip`` (an affine map commutes with averaging), so the wide map is never
-        pooled."""
+        """``top + self(inner(skip))`` for the 1x1 ``inner`` conv of the pyramid: the pooled
+        means of ``inner(skip)`` are ``inner`` of the means of ``skip`` (an affine map
+        commutes with averaging), so the wide map is never pooled. Without autograd
+        ``top`` is updated in place; with autograd the sum is :func:`gated_sum`."""
         a_h, a_w = self.gates(inner(skip.mean(3, keepdim=True)), inner(skip.mean(2, keepdim=True)))
+        if torch.is_grad_enabled():
+            return gated_sum(top, inner(skip), a_h, a_w)
         x = inner(skip).mul_(a_w)
         return top.addcmul_(x, a_h)
 

@@ -1,0 +1,68 @@
+"""The training-speed paths: custom autograd functions and their gradients.
+
+Each fused path is compared, values and gradients, with the plain autograd composition it
+replaces, and checked with float64 ``gradcheck``.
+"""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from mvskit_icg.ivf_fpn import gated_sum, intra_view_fusion
+from torch import nn
+
+from tests.icg.test_ivf_is_coord_attn import OfficialIVF, _randomise
+
+
+def _gen(seed: int) -> torch.Generator:
+    return torch.Generator().manual_seed(seed)
+
+
+def test_gated_sum_gradcheck() -> None:
+    gen = _gen(0)
+    N, C, H, W = 2, 3, 4, 5
+    args = (
+        torch.randn(N, C, H, W, generator=gen, dtype=torch.float64),
+        torch.randn(N, C, H, W, generator=gen, dtype=torch.float64),
+        torch.rand(N, C, H, 1, generator=gen, dtype=torch.float64),
+        torch.rand(N, C, 1, W, generator=gen, dtype=torch.float64),
+    )
+    args = tuple(a.requires_grad_() for a in args)
+    assert torch.autograd.gradcheck(gated_sum, args)
+    top, x, a_h, a_w = args
+    torch.testing.assert_close(gated_sum(top, x, a_h, a_w), top + x * a_w * a_h)
+
+
+def test_gated_sum_names_mismatched_shapes() -> None:
+    x = torch.zeros(1, 2, 3, 4)
+    with pytest.raises(ValueError, match=r"a_w \(N, C, 1, W\).*a_w \(1, 2, 4, 1\)"):
+        gated_sum(x, x, torch.zeros(1, 2, 3, 1), torch.zeros(1, 2, 4, 1))
+
+
+def test_accumulate_with_autograd_matches_the_official_block() -> None:
+    """Values and every gradient (input, skip, inner conv, block parameters) of
+    ``top + IVF(inner(skip))`` in training mode, against the official composition."""
+    gen = _gen(3)
+    ours, official = intra_view_fusion(16, 8), OfficialIVF(16, 8)
+    _randomise(official, gen)
+    ours.load_state_dict(official.state_dict())
+    inner = nn.Conv2d(6, 16, 1, bias=True)
+    with torch.no_grad():
+        inner.weight.copy_(torch.randn(inner.weight.shape, generator=gen))
+        inner.bias.copy_(torch.randn(16, generator=gen))
+    skip = torch.randn(2, 6, 5, 9, generator=gen, requires_grad=True)
+    top = torch.randn(2, 16, 5, 9, generator=gen, requires_grad=True)
+    weight = torch.randn(2, 16, 5, 9, generator=gen)
+    ours.train(), official.train()
+
+    def grads(block: nn.Module, fused: bool) -> list[torch.Tensor]:
+        for t in (skip, top, *inner.parameters(), *block.parameters()):
+            t.grad = None
+        out = block.accumulate(top, inner, skip) if fused else top + block(inner(skip))
+        (out * weight).sum().backward()
+        tensors = (skip, top, *inner.parameters(), *block.parameters())
+        return [out.detach()] + [t.grad.clone() for t in tensors]  # type: ignore[union-attr]
+
+    want, got = grads(official, False), grads(ours, True)
+    for w, g in zip(want, got, strict=True):
+        torch.testing.assert_close(g, w, rtol=1e-4, atol=1e-5)
