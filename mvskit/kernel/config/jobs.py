@@ -29,24 +29,31 @@ class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-class AdamConfig(_Section):
+class _AdamSettings(_Section):
+    """What Adam and AdamW share; each sets its own ``type`` and defaults of ``lr`` and
+    ``weight_decay`` (the fields keep this order in both)."""
+
+    type: Literal["adam", "adamw"]
+    lr: float = Field(gt=0)
+    betas: tuple[float, float] = (0.9, 0.999)
+    eps: float = Field(default=1e-8, gt=0)
+    weight_decay: float = Field(ge=0)
+
+
+class AdamConfig(_AdamSettings):
     """``torch.optim.Adam`` (the official cascade recipes)."""
 
     type: Literal["adam"] = "adam"
     lr: float = Field(default=0.002, gt=0)
-    betas: tuple[float, float] = (0.9, 0.999)
-    eps: float = Field(default=1e-8, gt=0)
     weight_decay: float = Field(default=0.0, ge=0)
     amsgrad: bool = False
 
 
-class AdamWConfig(_Section):
+class AdamWConfig(_AdamSettings):
     """``torch.optim.AdamW`` (decoupled weight decay)."""
 
     type: Literal["adamw"] = "adamw"
     lr: float = Field(default=0.001, gt=0)
-    betas: tuple[float, float] = (0.9, 0.999)
-    eps: float = Field(default=1e-8, gt=0)
     weight_decay: float = Field(default=0.01, ge=0)
 
 
