@@ -12,16 +12,21 @@ For reference feature ``f`` :math:`(B, C, h, w)` and warped source ``w_i``
 
 The ``1/sqrt(C)`` cancels except against the ``1e-8``; it is kept to stay faithful to the
 reference implementations. Samples that fell outside a source are zeros and take part.
+
+Under autograd, step 1 is one autograd function (the forward is the inference loop over
+groups; the backward forms the warped volume's gradient with one broadcast product and
+the reference's gradient channel by channel), so no product volume of the warped size is
+kept or reduced over non-adjacent axes.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any, cast
 
 import torch
 from torch import Tensor
 
-from mvskit.nn.layers import grouped_mean
 from mvskit.utils.shapes import ShapeChecker
 
 
@@ -30,19 +35,52 @@ def group_correlation(ref: Tensor, warped: Tensor, groups: int) -> Tensor:
     chk = ShapeChecker()
     chk.check(ref, "ref", ("B", "C", "H", "W"))
     chk.check(warped, "warped", ("B", "S", "C", "D", "H", "W"))
-    B, C, H, W = ref.shape
+    C = ref.shape[1]
     if C % groups:
         raise ValueError(f"{C} channels cannot be split into {groups} equal groups")
     if torch.is_grad_enabled() and (ref.requires_grad or warped.requires_grad):
-        return grouped_mean(warped * ref.view(B, 1, C, 1, H, W), 2, groups)
-    # without autograd, one group at a time: the temporary is 1/G of the warped volume
+        return cast(Tensor, _GroupCorrelation.apply(ref, warped, groups))
+    return _correlate(ref, warped, groups)
+
+
+def _correlate(ref: Tensor, warped: Tensor, groups: int) -> Tensor:
+    """One group at a time: the temporary is 1/G of the warped volume."""
+    C = ref.shape[1]
     k = C // groups
-    out = warped.new_empty(B, warped.shape[1], groups, *warped.shape[3:])
+    out = warped.new_empty(warped.shape[0], warped.shape[1], groups, *warped.shape[3:])
     for g in range(groups):
         part = warped[:, :, g * k : (g + 1) * k] * ref[:, None, g * k : (g + 1) * k, None]
         torch.mean(part, dim=2, out=out[:, :, g])
         del part
     return out
+
+
+class _GroupCorrelation(torch.autograd.Function):
+    """Group correlation with a backward that never forms a full product volume for the
+    reference's gradient: per channel, the product of one warped channel with its group's
+    gradient, reduced over sources and hypotheses."""
+
+    @staticmethod
+    def forward(ctx: Any, ref: Tensor, warped: Tensor, groups: int) -> Tensor:
+        ctx.save_for_backward(ref, warped)
+        ctx.groups = groups
+        return _correlate(ref, warped, groups)
+
+    @staticmethod
+    def backward(ctx: Any, grad: Tensor) -> tuple[Tensor | None, ...]:
+        ref, warped = ctx.saved_tensors
+        G = ctx.groups
+        B, S, C, D, H, W = warped.shape
+        k = C // G
+        scaled = grad / k  # (B, S, G, D, h, w): the mean's 1/k
+        g_ref = g_warped = None
+        if ctx.needs_input_grad[1]:
+            g_warped = (scaled.unsqueeze(3) * ref.view(B, 1, G, k, 1, H, W)).view(B, S, C, D, H, W)
+        if ctx.needs_input_grad[0]:
+            g_ref = ref.new_empty(B, C, H, W)
+            for c in range(C):
+                torch.sum(warped[:, :, c] * scaled[:, :, c // k], dim=(1, 2), out=g_ref[:, c])
+        return g_ref, g_warped, None
 
 
 def softmax_view_weights(correlation: Tensor, temperature: float, channels: int) -> Tensor:

@@ -11,6 +11,8 @@ import torch
 from mvskit_icg.ivf_fpn import gated_sum, intra_view_fusion
 from torch import nn
 
+from mvskit.nn.correlation import group_correlation
+from mvskit.nn.layers import grouped_mean
 from tests.icg.test_ivf_is_coord_attn import OfficialIVF, _randomise
 
 
@@ -66,3 +68,25 @@ def test_accumulate_with_autograd_matches_the_official_block() -> None:
     want, got = grads(official, False), grads(ours, True)
     for w, g in zip(want, got, strict=True):
         torch.testing.assert_close(g, w, rtol=1e-4, atol=1e-5)
+
+
+def test_group_correlation_autograd_matches_the_plain_composition() -> None:
+    """Values equal the inference loop; gradients equal those of
+    ``grouped_mean(warped * ref)``; float64 gradcheck."""
+    gen = _gen(7)
+    B, S, C, D, H, W, G = 2, 3, 6, 4, 3, 5, 3
+    ref = torch.randn(B, C, H, W, generator=gen, dtype=torch.float64, requires_grad=True)
+    warped = torch.randn(B, S, C, D, H, W, generator=gen, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda r, w: group_correlation(r, w, G), (ref, warped))
+    out = group_correlation(ref, warped, G)
+    with torch.no_grad():
+        plain = group_correlation(ref, warped, G)
+    assert torch.equal(out.detach(), plain)
+    weight = torch.randn(out.shape, generator=gen, dtype=torch.float64)
+    grads = torch.autograd.grad((out * weight).sum(), (ref, warped))
+    composed = grouped_mean(warped * ref.view(B, 1, C, 1, H, W), 2, G)
+    want = torch.autograd.grad((composed * weight).sum(), (ref, warped), retain_graph=True)
+    for g, w in zip(grads, want, strict=True):
+        torch.testing.assert_close(g, w, rtol=1e-12, atol=1e-12)
+    only_warped = torch.autograd.grad((group_correlation(ref.detach(), warped, G)).sum(), warped)
+    torch.testing.assert_close(only_warped[0], torch.autograd.grad(composed.sum(), warped)[0])
