@@ -377,6 +377,28 @@ class MVSDataset(Dataset):
         return image_size
 
 
+class ScanFolderDataset(MVSDataset):
+    """A layout with one folder per scan under :meth:`scans_root` (default: the root), each
+    holding its pair file at ``pair_name`` (relative to the scan folder) and its views."""
+
+    pair_name: ClassVar[str] = "pair.txt"
+
+    def scans_root(self) -> Path:
+        return self.root
+
+    def discover_scans(self) -> list[str]:
+        """The folders of :meth:`scans_root` that hold a pair file, in natural order."""
+        root = self.scans_root()
+        found = [p.name for p in root.iterdir() if (p / self.pair_name).is_file()]
+        return sorted(found, key=natural_key)
+
+    def scan_dir(self, scan: str) -> Path:
+        return self.scans_root() / scan
+
+    def pair_file(self, scan: str) -> Path:
+        return self.scan_dir(scan) / self.pair_name
+
+
 def check_map_size(
     path: Path, size: tuple[int, ...], image: Path, image_size: tuple[int, int]
 ) -> None:

@@ -15,20 +15,20 @@ List files such as ``training_list.txt`` are looked up in ROOT.
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from mvskit.data.base import MVSDataset, ViewFiles, natural_key
+from mvskit.data.base import ScanFolderDataset, ViewFiles
 from mvskit.io.cam import read_cam
 from mvskit.io.pair import read_pair
 
 
-class BlendedMVSDataset(MVSDataset):
+class BlendedMVSDataset(ScanFolderDataset):
     """BlendedMVS low-res (see the module docstring). Extra option: ``normalize_scale``."""
 
     kind = "blendedmvs"
+    pair_name = "cams/pair.txt"
     default_depth_end = "file"
     default_few_sources = "skip"
 
@@ -40,18 +40,8 @@ class BlendedMVSDataset(MVSDataset):
     def layout_hint(self) -> str:
         return "expected ROOT/<scan>/cams/pair.txt and blended_images/"
 
-    def discover_scans(self) -> list[str]:
-        found = [p.name for p in self.root.iterdir() if (p / "cams" / "pair.txt").is_file()]
-        return sorted(found, key=natural_key)
-
-    def scan_dir(self, scan: str) -> Path:
-        return self.root / scan
-
-    def pair_file(self, scan: str) -> Path:
-        return self.root / scan / "cams" / "pair.txt"
-
     def view_files(self, scan: str, view: int, light: int | None) -> ViewFiles:
-        folder = self.root / scan
+        folder = self.scan_dir(scan)
         return ViewFiles(
             image=folder / "blended_images" / f"{view:08d}.jpg",
             cam=folder / "cams" / f"{view:08d}_cam.txt",

@@ -57,7 +57,22 @@ def _lights_of(folder: Path, view: int) -> list[int]:
     return found
 
 
-class DTUTrainDataset(MVSDataset):
+class _DTULayout(MVSDataset):
+    """What both DTU layouts share: one pair file for every scan, and scan folders under
+    ``Rectified/``."""
+
+    def pair_file(self, scan: str) -> Path:
+        return self.root / "Cameras" / "pair.txt"
+
+    def rectified_folders(self) -> list[str]:
+        """The names of the folders of ``Rectified/`` (none when it is missing)."""
+        folder = self.root / "Rectified"
+        if not folder.is_dir():
+            return []
+        return [p.name for p in folder.iterdir() if p.is_dir()]
+
+
+class DTUTrainDataset(_DTULayout):
     """DTU in the training layout (see the module docstring).
 
     Extra options: ``lights`` (``None``: every light found for the scan's first view, which
@@ -99,23 +114,13 @@ class DTUTrainDataset(MVSDataset):
         return "expected ROOT/Cameras/pair.txt, Cameras/train/ and Rectified/<scan>_train/"
 
     def discover_scans(self) -> list[str]:
-        folder = self.root / "Rectified"
-        if not folder.is_dir():
-            return []
-        found = [
-            p.name[: -len("_train")]
-            for p in folder.iterdir()
-            if p.is_dir() and p.name.endswith("_train")
-        ]
+        found = [n[: -len("_train")] for n in self.rectified_folders() if n.endswith("_train")]
         return sorted(found, key=natural_key)
 
     def scan_dir(self, scan: str) -> Path:
         if self.resolution == "raw":
             return self.root / "Rectified_raw" / scan
         return self.root / "Rectified" / f"{scan}_train"
-
-    def pair_file(self, scan: str) -> Path:
-        return self.root / "Cameras" / "pair.txt"
 
     def lights(self, scan: str) -> list[int | None]:
         if self.light_list is not None:
@@ -209,7 +214,7 @@ class DTUTrainDataset(MVSDataset):
         return super().prepare(image, K)
 
 
-class DTUTestDataset(MVSDataset):
+class DTUTestDataset(_DTULayout):
     """DTU in GeoMVSNet's test layout (see the module docstring). Extra option: ``light``
     (default 3)."""
 
@@ -226,17 +231,11 @@ class DTUTestDataset(MVSDataset):
         return "expected ROOT/Cameras/pair.txt, Cameras/<view>_cam.txt and Rectified/<scan>/"
 
     def discover_scans(self) -> list[str]:
-        folder = self.root / "Rectified"
-        if not folder.is_dir():
-            return []
-        found = [p.name for p in folder.iterdir() if p.is_dir() and not p.name.endswith("_train")]
+        found = [n for n in self.rectified_folders() if not n.endswith("_train")]
         return sorted(found, key=natural_key)
 
     def scan_dir(self, scan: str) -> Path:
         return self.root / "Rectified" / scan
-
-    def pair_file(self, scan: str) -> Path:
-        return self.root / "Cameras" / "pair.txt"
 
     def lights(self, scan: str) -> list[int | None]:
         return [self.light]

@@ -15,32 +15,20 @@ pass 1.06) and images keep their size (``resize="official:864x1152"`` is the DTU
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from mvskit.data.base import MVSDataset, ViewFiles, natural_key
+from mvskit.data.base import ScanFolderDataset, ViewFiles
 from mvskit.io.image import find_image
 
 
-class MVSNetDataset(MVSDataset):
+class MVSNetDataset(ScanFolderDataset):
     """Scans in the MVSNet test layout (see the module docstring)."""
 
     kind = "mvsnet"
 
-    def discover_scans(self) -> list[str]:
-        found = [p.name for p in self.root.iterdir() if (p / "pair.txt").is_file()]
-        return sorted(found, key=natural_key)
-
     def layout_hint(self) -> str:
         return "expected ROOT/<scan>/pair.txt, cams/ and images/"
 
-    def scan_dir(self, scan: str) -> Path:
-        return self.root / scan
-
-    def pair_file(self, scan: str) -> Path:
-        return self.root / scan / "pair.txt"
-
     def view_files(self, scan: str, view: int, light: int | None) -> ViewFiles:
-        folder = self.root / scan
+        folder = self.scan_dir(scan)
         stem = f"{view:08d}"
         post = folder / "images_post" / f"{stem}.jpg"
         image = post if post.is_file() else find_image(folder / "images", stem)

@@ -16,7 +16,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from mvskit.data.base import MVSDataset, ViewFiles, natural_key
+from mvskit.data.base import ScanFolderDataset, ViewFiles
 from mvskit.io.image import find_image
 
 SCENES = {
@@ -34,7 +34,7 @@ SCENES = {
 }
 
 
-class TanksDataset(MVSDataset):
+class TanksDataset(ScanFolderDataset):
     """Tanks and Temples (see the module docstring). Extra options: ``split``
     (``"intermediate"`` or ``"advanced"``), ``cams_dir`` (default ``"cams"``)."""
 
@@ -57,19 +57,17 @@ class TanksDataset(MVSDataset):
     def layout_hint(self) -> str:
         return f"expected ROOT/{self.split}/<scene>/pair.txt, cams/ and images/"
 
+    def scans_root(self) -> Path:
+        return self.split_dir
+
     def discover_scans(self) -> list[str]:
-        found = [p.name for p in self.split_dir.iterdir() if (p / "pair.txt").is_file()]
+        """The split's official scenes first (in the official order), then any others."""
+        found = super().discover_scans()
         known = [s for s in SCENES[self.split] if s in found]
-        return known + sorted((s for s in found if s not in known), key=natural_key)
-
-    def scan_dir(self, scan: str) -> Path:
-        return self.split_dir / scan
-
-    def pair_file(self, scan: str) -> Path:
-        return self.split_dir / scan / "pair.txt"
+        return known + [s for s in found if s not in known]
 
     def view_files(self, scan: str, view: int, light: int | None) -> ViewFiles:
-        folder = self.split_dir / scan
+        folder = self.scan_dir(scan)
         return ViewFiles(
             image=find_image(folder / "images", f"{view:08d}"),
             cam=folder / self.cams_dir / f"{view:08d}_cam.txt",
