@@ -20,7 +20,7 @@ import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, overload
 
 from mvskit.network.checkpoint import (
     CheckpointError,
@@ -32,40 +32,36 @@ from mvskit.network.checkpoint import (
 STEP_NAME = re.compile(r"^step_(\d+)\.ckpt$")
 
 
+class _RunFile:
+    """A file or folder of a run folder: ``RunPaths.root / name``."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    @overload
+    def __get__(self, paths: None, owner: type) -> _RunFile: ...
+
+    @overload
+    def __get__(self, paths: RunPaths, owner: type) -> Path: ...
+
+    def __get__(self, paths: RunPaths | None, owner: type) -> Path | _RunFile:
+        return self if paths is None else paths.root / self.name
+
+
 @dataclass(frozen=True)
 class RunPaths:
     """The files of a run folder."""
 
     root: Path
 
-    @property
-    def config(self) -> Path:
-        return self.root / "config.yaml"
-
-    @property
-    def checkpoints(self) -> Path:
-        return self.root / "checkpoints"
-
-    @property
-    def final(self) -> Path:
-        return self.root / "model.ckpt"
-
-    @property
-    def weights(self) -> Path:
-        """The final weights, config and card as safetensors."""
-        return self.root / "model.safetensors"
-
-    @property
-    def train_csv(self) -> Path:
-        return self.root / "train_log.csv"
-
-    @property
-    def val_csv(self) -> Path:
-        return self.root / "val_log.csv"
-
-    @property
-    def tensorboard(self) -> Path:
-        return self.root / "tensorboard"
+    config = _RunFile("config.yaml")
+    checkpoints = _RunFile("checkpoints")
+    final = _RunFile("model.ckpt")
+    #: the final weights, config and card as safetensors
+    weights = _RunFile("model.safetensors")
+    train_csv = _RunFile("train_log.csv")
+    val_csv = _RunFile("val_log.csv")
+    tensorboard = _RunFile("tensorboard")
 
     def step_checkpoint(self, step: int) -> Path:
         return self.checkpoints / f"step_{step:08d}.ckpt"
