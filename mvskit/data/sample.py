@@ -15,11 +15,11 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from mvskit.kernel.records import MVSBatch, ViewRecord, check_view_fields
+from mvskit.kernel.records import MVSBatch, ViewFields, check_view_fields
 
 
 @dataclass
-class MVSSample(ViewRecord):
+class MVSSample(ViewFields):
     """A reference view, its sources, their cameras and (optionally) ground truth.
 
     Attributes:

@@ -59,7 +59,7 @@ def _map_tensors(obj: Any, fn: Any) -> Any:
 
 
 @dataclass
-class ViewRecord:
+class ViewFields:
     """The per-view fields of :data:`VIEW_FIELD_SHAPES` that a sample
     (:class:`mvskit.data.MVSSample`) and a batch (:class:`MVSBatch`) share, with ``LEAD``
     the axes in front of each (``("B",)`` for a batch)."""
@@ -84,7 +84,7 @@ class ViewRecord:
 
 
 @dataclass
-class MVSBatch(ViewRecord):
+class MVSBatch(ViewFields):
     """A batch of multi-view samples.
 
     Attributes:
