@@ -22,15 +22,18 @@ interleaved in one process so that each sees the same machine load:
   logging and the progress bar included), from its CSV log; its ratio is to the
   reference step of the same thread count.
 
-Prints samples/s (median step), peak resident memory of the process, and each row's
-ratio to the reference step. On a shared machine only ratios measured in the same run
-mean something.
+Prints samples/s (median step) and each row's ratio to the reference step; ``--memory``
+adds each row's step peak: a fresh process per row builds only that row and reports its
+peak resident memory over two steps minus its resident memory before them (weights,
+batch and imports excluded), with the ratio to the reference step's. On a shared machine
+only ratios measured in the same run mean something.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import tempfile
@@ -55,9 +58,9 @@ def _batch(size: tuple[int, int], views: int, batch: int):
     return b
 
 
-def worker(spec: dict) -> list[dict]:
-    """Trainer and plain loop in one process, their steps interleaved (so both see the
-    same machine load), each timed separately."""
+def _steps(spec: dict, only: str | None = None) -> dict:
+    """The rows' step functions, all from the same initial weights (``only``: build just
+    that row, for a memory measurement in a process of its own)."""
     import torch
 
     torch.set_num_threads(spec["threads"])
@@ -67,27 +70,42 @@ def worker(spec: dict) -> list[dict]:
     from mvskit.training.trainer import Trainer
 
     cfg = load_config(spec["config"], [f"train.batch_size={spec['batch']}", *spec["overrides"]])
-    torch.manual_seed(0)
-    net = CascadeMVSNet(cfg)
-    loss = build_loss(cfg, net.num_stages)
     batch = _batch(tuple(spec["size"]), spec["views"], spec["batch"])
-    trainer = Trainer(net, loss, cfg.train, steps_per_epoch=10**6, total_steps=10**6)
-    opt, sched = trainer.optimizer, trainer.scheduler
+    steps = {}
+    if only in (None, "reference-step"):
+        reference = ReferenceTrainStep(spec["config"], lr=cfg.train.scaled_lr())
+        steps["reference-step"] = lambda: reference(batch)
+    if only in (None, "trainer", "plain-loop"):
+        torch.manual_seed(0)
+        net = CascadeMVSNet(cfg)
+        loss = build_loss(cfg, net.num_stages)
+        trainer = Trainer(net, loss, cfg.train, steps_per_epoch=10**6, total_steps=10**6)
+        opt, sched = trainer.optimizer, trainer.scheduler
 
-    def plain() -> None:
-        net.train()
-        opt.zero_grad()
-        out = net(batch)
-        loss(out, batch).total.backward()
-        opt.step()
-        sched.step()
+        def plain() -> None:
+            net.train()
+            opt.zero_grad()
+            out = net(batch)
+            loss(out, batch).total.backward()
+            opt.step()
+            sched.step()
 
-    reference = ReferenceTrainStep(spec["config"], lr=cfg.train.scaled_lr())
-    steps = {
-        "reference-step": lambda: reference(batch),
-        "trainer": lambda: trainer.train_step(batch),
-        "plain-loop": plain,
-    }
+        if only in (None, "trainer"):
+            steps["trainer"] = lambda: trainer.train_step(batch)
+        if only in (None, "plain-loop"):
+            steps["plain-loop"] = plain
+    return steps
+
+
+ROWS = ("reference-step", "trainer", "plain-loop")
+
+
+def worker(spec: dict) -> list[dict]:
+    """All rows in one process, their steps interleaved (so each sees the same machine
+    load), each timed separately."""
+    import torch
+
+    steps = _steps(spec)
     for _ in range(spec["warmup"]):
         for step in steps.values():
             step()
@@ -110,6 +128,25 @@ def worker(spec: dict) -> list[dict]:
             }
         )
     return out
+
+
+def _rss_bytes() -> int:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+def memory(spec: dict) -> dict:
+    """Peak resident memory of one row's training step, in a process of its own: the
+    process's peak over two steps minus its resident memory before the first (weights,
+    batch and imports excluded, optimiser state included)."""
+    import resource
+
+    steps = _steps(spec, only=spec["row"])
+    before = _rss_bytes()
+    for _ in range(2):
+        steps[spec["row"]]()
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    return {"label": spec["row"], "step_peak_bytes": peak - before}
 
 
 def end_to_end(spec: dict) -> dict:
@@ -208,43 +245,61 @@ def main() -> int:
     parser.add_argument("--config", default="icg_mvsnet")
     parser.add_argument("--set", dest="overrides", action="append", default=[])
     parser.add_argument("--end-to-end", action="store_true")
+    parser.add_argument(
+        "--memory", action="store_true", help="also each row's step peak RSS, one process each"
+    )
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
         spec = json.loads(args.worker)
-        result = [end_to_end(spec)] if spec["mode"] == "end-to-end" else worker(spec)
+        if spec["mode"] == "end-to-end":
+            result = [end_to_end(spec)]
+        elif spec["mode"] == "memory":
+            result = [memory(spec)]
+        else:
+            result = worker(spec)
         print(json.dumps(result))
         return 0
     h, w = (int(v) for v in args.size.split("x"))
     modes = ["steps"] + (["end-to-end"] if args.end_to_end else [])
     for threads in args.threads:
         rows = []
+        base = {
+            "threads": threads,
+            "size": [h, w],
+            "views": args.views,
+            "batch": args.batch,
+            "steps": args.steps,
+            "warmup": args.warmup,
+            "config": args.config,
+            "overrides": args.overrides,
+        }
         for mode in modes:
-            spec = {
-                "label": mode,
-                "mode": mode,
-                "threads": threads,
-                "size": [h, w],
-                "views": args.views,
-                "batch": args.batch,
-                "steps": args.steps,
-                "warmup": args.warmup,
-                "config": args.config,
-                "overrides": args.overrides,
-            }
-            rows.extend(run_isolated(spec))
+            rows.extend(run_isolated({**base, "label": mode, "mode": mode}))
+        peaks: dict[str, float] = {}
+        if args.memory:
+            for row in ROWS:
+                spec = {**base, "label": f"memory {row}", "mode": "memory", "row": row}
+                peaks[row] = run_isolated(spec)[0]["step_peak_bytes"]
         print(
             f"\n{args.config} training, {h}x{w}, V={args.views}, batch {args.batch}, "
             f"{threads} thread(s), median of {args.steps} steps after {args.warmup} warm-up"
         )
-        print(f"{'row':<15} {'threads':>7} {'step s':>8} {'samples/s':>10} {'/reference':>10}")
+        header = f"{'row':<15} {'threads':>7} {'step s':>8} {'samples/s':>10} {'/reference':>10}"
+        if peaks:
+            header += f" {'peak MiB':>9} {'/reference':>10}"
+        print(header)
         reference = rows[0]["samples_per_s"]
         for r in rows:
             rate = r["samples_per_s"]
-            print(
+            line = (
                 f"{r['label']:<15} {r['threads']:>7} {r['median_step_s']:>8.3f} {rate:>10.3f} "
                 f"{rate / reference:>10.2f}"
             )
+            if r["label"] in peaks:
+                peak = peaks[r["label"]]
+                line += f" {peak / 2**20:>9.0f} {peak / peaks['reference-step']:>10.2f}"
+            print(line)
     return 0
 
 
