@@ -1,6 +1,13 @@
 """ICG-MVSNet evaluated in the official implementation's op structure, for side-by-side
 benchmarks against mvskit's assembled network with the same weights.
 
+Deliberate reference structure: the official op order, re-implemented for side-by-side
+benchmarks. Parts of it (the feature pyramid in :func:`fpn_reference`, the regularizer
+in :func:`reg2d_3d`) repeat the structure of ``mvskit/nn/fpn.py`` and
+``mvskit/nn/reg2d.py`` on purpose: they must keep the official execution (out-of-place
+sums, timm's own attention forward, 3-D convolutions with separate BatchNorm) when
+mvskit's modules change theirs, so they are not to be merged with them.
+
 What differs from mvskit's execution (and follows the official code as the reference
 specification describes it): the feature pyramid runs once per view; every source is
 warped and correlated in its own loop iteration against the reference feature repeated D
