@@ -20,6 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 from torch.profiler import record_function
+from torch.utils.checkpoint import checkpoint
 
 from mvskit.geometry.camera import scale_intrinsics
 from mvskit.geometry.heads import HEADS, upsample_confidence
@@ -53,6 +54,10 @@ class AssemblyError(ValueError):
 
 Precision = Literal["fp32", "bf16", "fp16"]
 
+#: The parts of a training forward that :meth:`CascadeMVSNet.set_gradient_checkpointing`
+#: can recompute in the backward instead of keeping their activations.
+CHECKPOINT_PARTS = ("features", "regularizers")
+
 #: The compute types of :attr:`CascadeMVSNet.precision` (``None``: no autocast).
 PRECISIONS: dict[str, torch.dtype | None] = {
     "fp32": None,
@@ -77,6 +82,10 @@ class CascadeMVSNet(nn.Module):
             depth head always run in float32 (also under an enclosing autocast, as in
             AMP training); weights stay float32. See
             ``docs/inference.md`` for what it does to speed and depth.
+        gradient_checkpointing: the parts of a training forward (``features``: each call
+            of the feature extractor; ``regularizers``: each stage's regularizer) whose
+            activations are recomputed in the backward instead of kept
+            (:meth:`set_gradient_checkpointing`); empty by default.
 
     Every part of a forward runs inside a ``torch.profiler.record_function`` scope named
     ``features``, ``stage<s>.<part>`` with ``part`` one of ``sample``, ``warp``,
@@ -84,6 +93,7 @@ class CascadeMVSNet(nn.Module):
     """
 
     precision: Precision = "fp32"
+    gradient_checkpointing: frozenset[str] = frozenset()
 
     def __init__(self, config: Config | ModelConfig, *, registry: Registry | None = None):
         super().__init__()
@@ -230,9 +240,11 @@ class CascadeMVSNet(nn.Module):
         model = self.config.model
         if self.training:
             if model.train_feature_batches == "joint":
-                feats = self.feature(images.reshape(B * V, *images.shape[2:]))
+                feats = self._run(
+                    "features", self.feature, images.reshape(B * V, *images.shape[2:])
+                )
                 return [f.view(B, V, *f.shape[1:]) for f in feats]
-            per_view = [self.feature(images[:, v]) for v in range(V)]
+            per_view = [self._run("features", self.feature, images[:, v]) for v in range(V)]
             return [torch.stack([pv[s] for pv in per_view], dim=1) for s in range(self.num_stages)]
         flat = images.reshape(B * V, *images.shape[2:])
         step = max(1, model.eval_feature_batch_pixels // (flat.shape[-2] * flat.shape[-1]))
@@ -285,7 +297,7 @@ class CascadeMVSNet(nn.Module):
             agg = self.aggregators[stage](features[:, 0], warped, ctx)
         del warped
         with record_function(f"{name}.regularize"), self._autocast(device):
-            logits = self.regularizers[stage](agg.volume, ctx)
+            logits = self._run("regularizers", self.regularizers[stage], agg.volume, ctx)
         with record_function(f"{name}.head"), _full_precision(device):
             prob = torch.softmax(logits.float(), dim=1)
             depth, confidence = self.head(prob, hypotheses)
@@ -340,6 +352,37 @@ class CascadeMVSNet(nn.Module):
         self.precision = precision
         return self
 
+    def set_gradient_checkpointing(
+        self, parts: tuple[str, ...] | list[str] | frozenset[str] = CHECKPOINT_PARTS
+    ) -> CascadeMVSNet:
+        """Recomputes the activations of ``parts`` (of :data:`CHECKPOINT_PARTS`) in the
+        backward of a training forward instead of keeping them: less peak memory, one
+        more forward of those parts per step. Gradients and BatchNorm buffers are those
+        of a step without it (the recomputation does not update running statistics
+        again). ``()`` turns it off. Returns the network."""
+        unknown = sorted(set(parts) - set(CHECKPOINT_PARTS))
+        if unknown:
+            raise ValueError(
+                f"gradient checkpointing parts must be among {', '.join(CHECKPOINT_PARTS)}, "
+                f"got {', '.join(map(repr, unknown))}"
+            )
+        self.gradient_checkpointing = frozenset(parts)
+        return self
+
+    def _run(self, part: str, module: nn.Module, *args: Any) -> Any:
+        """``module(*args)``, checkpointed when ``part`` is in
+        :attr:`gradient_checkpointing` and autograd records a training forward."""
+        if part not in self.gradient_checkpointing or not (
+            self.training and torch.is_grad_enabled()
+        ):
+            return module(*args)
+        return checkpoint(
+            module,
+            *args,
+            use_reentrant=False,
+            context_fn=lambda: (contextlib.nullcontext(), _KeepBatchNormBuffers(module)),
+        )
+
     @contextlib.contextmanager
     def _autocast(self, device: torch.device) -> Iterator[None]:
         dtype = PRECISIONS[self.precision]
@@ -368,6 +411,30 @@ class CascadeMVSNet(nn.Module):
 
 
 _LOW = (torch.bfloat16, torch.float16)
+
+
+class _KeepBatchNormBuffers:
+    """While a checkpointed part is recomputed: restores the BatchNorm buffers of
+    ``module`` afterwards, so that the recomputation does not count as another update of
+    the running statistics."""
+
+    def __init__(self, module: nn.Module) -> None:
+        self.buffers = [
+            b
+            for m in module.modules()
+            if isinstance(m, nn.modules.batchnorm._BatchNorm)
+            for b in m.buffers()
+        ]
+        self.saved: list[Tensor] = []
+
+    def __enter__(self) -> None:
+        self.saved = [b.detach().clone() for b in self.buffers]
+
+    def __exit__(self, *exc: object) -> None:
+        with torch.no_grad():
+            for b, saved in zip(self.buffers, self.saved):
+                b.copy_(saved)
+        self.saved = []
 
 
 def _full_precision(device: torch.device) -> contextlib.AbstractContextManager[Any]:

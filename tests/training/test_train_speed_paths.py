@@ -90,3 +90,43 @@ def test_group_correlation_autograd_matches_the_plain_composition() -> None:
         torch.testing.assert_close(g, w, rtol=1e-12, atol=1e-12)
     only_warped = torch.autograd.grad((group_correlation(ref.detach(), warped, G)).sum(), warped)
     torch.testing.assert_close(only_warped[0], torch.autograd.grad(composed.sum(), warped)[0])
+
+
+def _tiny_step(parts: tuple[str, ...]) -> tuple[dict, dict, float]:
+    """One forward and backward of a small ICG network in training mode."""
+    from mvskit import CascadeMVSNet, load_config
+    from mvskit.profiling.forward import bench_batch
+    from mvskit.training.run import build_loss
+
+    config = load_config("icg_mvsnet", ["model.feature.base_channels=4"])
+    torch.manual_seed(0)
+    net = CascadeMVSNet(config).set_gradient_checkpointing(parts).train()
+    loss = build_loss(config, net.num_stages)
+    batch = bench_batch((64, 64), 3, 2, seed=1)
+    batch.depth = 600.0 + 50.0 * torch.rand(2, 64, 64, generator=_gen(2))
+    batch.mask = torch.ones(2, 64, 64, dtype=torch.bool)
+    total = loss(net(batch), batch).total
+    total.backward()
+    grads = {k: p.grad.clone() for k, p in net.named_parameters() if p.grad is not None}
+    buffers = {k: b.clone() for k, b in net.named_buffers()}
+    return grads, buffers, float(total.detach())
+
+
+def test_gradient_checkpointing_keeps_gradients_and_batchnorm_buffers() -> None:
+    grads, buffers, loss = _tiny_step(())
+    for parts in (("features",), ("regularizers",), ("features", "regularizers")):
+        g, b, value = _tiny_step(parts)
+        assert value == loss, parts
+        assert g.keys() == grads.keys(), parts
+        for k in grads:
+            torch.testing.assert_close(g[k], grads[k], rtol=0, atol=0, msg=f"{parts} {k}")
+        for k in buffers:  # running statistics updated once, as without checkpointing
+            assert torch.equal(b[k], buffers[k]), f"{parts} {k}"
+
+
+def test_gradient_checkpointing_names_unknown_parts() -> None:
+    from mvskit import CascadeMVSNet, load_config
+
+    net = CascadeMVSNet(load_config("icg_mvsnet", ["model.feature.base_channels=4"]))
+    with pytest.raises(ValueError, match="features, regularizers.*'warp'"):
+        net.set_gradient_checkpointing(("features", "warp"))
