@@ -14,7 +14,7 @@ Non-finite numbers are stored as ``null`` (JSON has no NaN) and read back as NaN
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -182,12 +182,7 @@ class VariantInfo:
         return "; ".join(self.overrides) or "(reference)"
 
     def to_dict(self) -> dict[str, Any]:
-        return {
-            "name": self.name,
-            "overrides": list(self.overrides),
-            "differences": list(self.differences),
-            "trained": self.trained,
-        }
+        return asdict(self)
 
     @classmethod
     def from_dict(cls, data: Any, where: str) -> VariantInfo:
