@@ -1,30 +1,49 @@
-"""DTU evaluation speed: mvskit's ``dtu_eval`` on about a million points, against a
-straightforward implementation (per-point greedy loop over KD-tree ball queries,
-single-threaded nearest neighbours) in the same run.
+"""DTU evaluation speed: ``mvskit eval dtu`` against the official DTUeval-python steps, in
+one run.
 
-    .venv/bin/python benchmarks/bench_dtu_eval.py --points 1000000
+    nice .venv/bin/python benchmarks/bench_dtu_eval.py --points 1000000 --threads 1
 
-The synthetic case matches the size of the specification's timing (959 169 predicted and
-1 000 000 ground-truth points on a 200 x 200 mm surface, an all-true observation mask).
-The script prints both times, their ratio and whether the results are identical; the
-ratio is to the implementation run in the same process, never to a typed-in figure.
+A synthetic case the size of the specification's timing is written to a temporary folder:
+a prediction of 1 M points (950 k on a 200 x 200 mm surface with 0.25 mm noise, 50 k
+outliers 3-45 mm off it), a ground truth of ``--points`` points on the same surface, an
+all-true ``ObsMask`` at ``--mask-res`` (0.2 mm: about 190 MB, as in the specification's
+run) and a plane ``.mat``. Both sides score the same files, end to end (reading the
+clouds and masks included), with the same thinning order:
+
+- ``benchmarks/dtu_eval_reference.py``: the official script's steps (open3d reading,
+  scikit-learn KD-tree ``radius_neighbors`` and a per-point Python loop for the
+  thinning, ``kneighbors`` for both distances, the visualisation clouds);
+- ``mvskit.evaluation.evaluate_dtu_file`` (what ``mvskit eval dtu`` runs), once without and
+  once with the visualisation clouds (``--vis``).
+
+The runs alternate (``--repeats``), the medians are compared, and the metrics and counts
+must be equal. The reference's breakdown is printed next to the figures the
+specification measured for the official script. Every ratio is to a run in the same
+process.
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import cKDTree
+from scipy.io import savemat
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from mvskit.evaluation.dtu import ObsMask, dtu_eval  # noqa: E402
+from benchmarks import dtu_eval_reference  # noqa: E402
+from mvskit.evaluation.files import evaluate_dtu_file  # noqa: E402
 from mvskit.evaluation.thinning import thinning_order  # noqa: E402
+from mvskit.io.ply import write_ply  # noqa: E402
+
+#: the official script's figures (SPEC "Speed anchors"): shown, never divided by
+SPEC_WALL = "16.2-16.8 s wall with 1 M GT, 24.2-24.7 s with 2.5 M GT (33 s on one core)"
 
 
 def surface(n: int, rng: np.random.Generator, jitter: float) -> np.ndarray:
@@ -33,79 +52,109 @@ def surface(n: int, rng: np.random.Generator, jitter: float) -> np.ndarray:
     return np.c_[xy, z]
 
 
-def straightforward(
-    pred: np.ndarray,
-    gt: np.ndarray,
-    mask: ObsMask,
-    plane: np.ndarray,
-    order: np.ndarray,
-    radius: float,
-    max_dist: float,
-    patch: float,
-) -> tuple:
-    """The protocol written plainly: ball queries, a Python loop, one-thread KD queries."""
-    shuffled = pred[order]
-    neighbours = cKDTree(shuffled).query_ball_point(shuffled, radius)
-    keep = np.ones(len(shuffled), dtype=bool)
-    for i, idx in enumerate(neighbours):
-        if keep[i]:
-            keep[idx] = False
-            keep[i] = True
-    down = shuffled[keep]
-    bb = mask.bb.astype(np.float32)
-    inbound = ((down >= bb[0] - patch) & (down < bb[1] + 2 * patch)).all(1)
-    data_in = down[inbound]
-    grid = np.around((data_in - bb[0]) / mask.res).astype(np.int64)
-    ok = ((grid >= 0) & (grid < np.array(mask.mask.shape))).all(1)
-    g = grid[ok]
-    data_obs = data_in[ok][mask.mask[g[:, 0], g[:, 1], g[:, 2]]]
-    d2s, _ = cKDTree(gt).query(data_obs, k=1)
-    side = ((plane[0] * gt[:, 0] + plane[1] * gt[:, 1]) + plane[2] * gt[:, 2]) + plane[3]
-    s2d, _ = cKDTree(data_in).query(gt[side > 0], k=1)
-    acc = d2s[d2s < max_dist].mean()
-    comp = s2d[s2d < max_dist].mean()
-    return acc, comp, (acc + comp) / 2, int(keep.sum())
+def write_case(folder: Path, gt_points: int, pred_points: int, mask_res: float) -> dict:
+    rng = np.random.default_rng(0)
+    gt = surface(gt_points, rng, 0.0)
+    n_out = pred_points // 20
+    pred = surface(pred_points - n_out, rng, 0.25)
+    outliers = surface(n_out, rng, 0.0)
+    outliers[:, 2] += rng.choice([-1.0, 1.0], n_out) * rng.uniform(3, 45, n_out)
+    pred = np.concatenate([pred, outliers])
+    lo, hi = gt.min(0) - 8, gt.max(0) + 8  # outliers leave the box, as they do on DTU
+    shape = tuple(int(v) for v in np.ceil((hi - lo) / mask_res) + 1)
+    write_ply(folder / "pred.ply", pred.astype(np.float32))
+    write_ply(folder / "gt.ply", gt.astype(np.float32))
+    savemat(
+        folder / "ObsMask1_10.mat",
+        {"ObsMask": np.ones(shape, dtype=bool), "BB": np.stack([lo, hi]), "Res": mask_res},
+    )
+    savemat(folder / "Plane1.mat", {"P": np.array([[0.0], [0.0], [1.0], [50.0]])})
+    return {"pred": len(pred), "gt": len(gt), "mask": shape}
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--points", type=int, default=1_000_000, help="ground-truth points")
-    parser.add_argument("--pred-points", type=int, default=959_169)
-    parser.add_argument("--workers", type=int, default=-1, help="KD-tree query threads")
-    parser.add_argument("--skip-baseline", action="store_true")
+    parser.add_argument("--pred-points", type=int, default=1_000_000)
+    parser.add_argument("--mask-res", type=float, default=0.2, help="ObsMask voxel (mm)")
+    parser.add_argument("--threads", type=int, default=1, help="KD-tree query threads, both sides")
+    parser.add_argument("--repeats", type=int, default=1, help="alternating runs of each side")
     args = parser.parse_args()
-    rng = np.random.default_rng(0)
-    gt = surface(args.points, rng, 0.0)
-    pred = surface(args.pred_points, rng, 0.25)
-    lo, hi = np.minimum(gt.min(0), pred.min(0)) - 5, np.maximum(gt.max(0), pred.max(0)) + 5
-    shape = tuple(int(v) for v in np.ceil(hi - lo) + 1)
-    mask = ObsMask(np.ones(shape, dtype=bool), np.stack([lo, hi]), 1.0)
-    plane = np.array([0.0, 0.0, 0.0, 1.0])
-    order = thinning_order(len(pred), 0)
-    print(f"prediction {len(pred)} points, ground truth {len(gt)} points (200 x 200 mm)")
-
-    t0 = time.perf_counter()
-    r = dtu_eval(pred, gt, obs_mask=mask, plane=plane, order=order, workers=args.workers)
-    mine_s = time.perf_counter() - t0
-    print(
-        f"mvskit dtu_eval: {mine_s:.2f} s  (accuracy {r.accuracy:.6f}, completeness "
-        f"{r.completeness:.6f}, overall {r.overall:.6f} mm, {r.counts['thinned']} thinned)"
-    )
-    if not args.skip_baseline:
-        t0 = time.perf_counter()
-        acc, comp, overall, kept = straightforward(pred, gt, mask, plane, order, 0.2, 20.0, 60.0)
-        base_s = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        case = write_case(folder, args.points, args.pred_points, args.mask_res)
+        mask_mb = np.prod(case["mask"]) / 1e6
         print(
-            f"straightforward implementation, same run: {base_s:.2f} s "
-            f"(ratio {base_s / mine_s:.1f}x)"
+            f"prediction {case['pred']} points, ground truth {case['gt']} points, ObsMask "
+            f"{case['mask']} ({mask_mb:.0f} MB) at {args.mask_res} mm"
         )
-        same = (
-            kept == r.counts["thinned"]
-            and abs(acc - r.accuracy) < 1e-12
-            and abs(comp - r.completeness) < 1e-12
-        )
-        print(f"results identical: {same} (|d overall| = {abs(overall - r.overall):.1e} mm)")
-    return 0
+        print(f"threads: {args.threads} (KD-tree queries on both sides)")
+        print(f"reference KD-tree engine: {dtu_eval_reference.KD_BACKEND}")
+        order = thinning_order(case["pred"], 0)
+        files = (folder / "pred.ply", folder / "gt.ply", folder / "ObsMask1_10.mat")
+        plane = folder / "Plane1.mat"
+        (folder / "vis_ref").mkdir()
+        times: dict[str, list[float]] = {"ref": [], "mvskit": [], "mvskit_vis": []}
+        breakdown = []
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            mine = evaluate_dtu_file(*files, plane, order=order, workers=args.threads)
+            times["mvskit"].append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            timing: dict[str, float] = {}
+            ref = dtu_eval_reference.evaluate(
+                *files, plane, order, folder / "vis_ref", threads=args.threads, timing=timing
+            )
+            times["ref"].append(time.perf_counter() - t0)
+            breakdown.append(timing)
+            t0 = time.perf_counter()
+            evaluate_dtu_file(
+                *files,
+                plane,
+                vis_dir=folder / "vis_mvskit",
+                name="001",
+                order=order,
+                workers=args.threads,
+            )
+            times["mvskit_vis"].append(time.perf_counter() - t0)
+    med = {k: statistics.median(v) for k, v in times.items()}
+    print()
+    print(f"{'implementation (end to end, files to metrics)':52s} {'wall s':>8s} {'ratio':>7s}")
+    print(
+        f"{'official DTUeval-python steps (dtu_eval_reference.py)':52s} "
+        f"{med['ref']:8.2f} {'1.00':>7s}"
+    )
+    for key, label in (
+        ("mvskit", "mvskit eval dtu (no visualisation)"),
+        ("mvskit_vis", "mvskit eval dtu --vis (the reference's outputs)"),
+    ):
+        print(f"{label:52s} {med[key]:8.2f} {med['ref'] / med[key]:6.1f}x")
+    print()
+    parts = {k: statistics.median(b[k] for b in breakdown) for k in breakdown[0]}
+    print("reference breakdown: " + ", ".join(f"{k} {v:.2f} s" for k, v in parts.items()))
+    print(f"official script (SPEC, 2-core machine): {SPEC_WALL}")
+    print(
+        f"speed-up against the official steps in this run ({args.threads} thread(s)): "
+        f"{med['ref'] / med['mvskit']:.1f}x (no visualisation), "
+        f"{med['ref'] / med['mvskit_vis']:.1f}x (with it)"
+    )
+    counts = mine["counts"]
+    same = (
+        mine["accuracy"] == ref["accuracy"]
+        and mine["completeness"] == ref["completeness"]
+        and counts["thinned"] == ref["thinned"]
+        and counts["in_mask"] == ref["in_mask"]
+        and counts["gt_above"] == ref["gt_above"]
+    )
+    print(
+        f"metrics: mvskit acc {mine['accuracy']:.9f} comp {mine['completeness']:.9f} "
+        f"overall {mine['overall']:.9f}; reference acc {ref['accuracy']:.9f} comp "
+        f"{ref['completeness']:.9f} overall {ref['overall']:.9f}; "
+        f"{'identical' if same else 'DIFFERENT'} ({counts['thinned']} thinned)"
+    )
+    if not same:
+        print(f"counts: mvskit {counts}, reference {ref}")
+    return 0 if same else 1
 
 
 if __name__ == "__main__":

@@ -1,19 +1,29 @@
-"""Fusion speed: mvskit's vectorised dynamic DTU fusion against a per-source NumPy loop.
+"""Fusion speed: mvskit's ``dynamic_dtu`` against the official dypcd structure, in one run.
 
-    .venv/bin/python benchmarks/bench_fusion.py --size 864x1152 --views 11 --refs 3 --threads 2
+    nice .venv/bin/python benchmarks/bench_fusion.py --size 864x1152 --views 11 --refs 2 --threads 1
 
 A synthetic DTU-like scene of the official test size (864x1152, every view with 10
-sources) is fused with ``mvskit.dynamic_dtu``, then the same reference views are fused by
-the straightforward per-source implementation (``mvskit.fusion.loop``: full-image NumPy
-float64 per source, ``cv2.remap``, the official scripts' structure) in the same run. The
-script prints the seconds per reference view of both and their ratio, checks that the
-masks and points are identical. Every ratio is to a run in the same process, never to a
-figure typed in from elsewhere.
+sources) is written in the MVSNet output layout to a temporary folder. Both sides then
+fuse the same reference views from those files into a PLY file, end to end:
+
+- ``benchmarks/fusion_reference.py``: ICG-MVSNet's ``test_dtu_dypcd.py`` structure
+  (per-source full-image NumPy with ``cv2.remap``, one mask per level, the mask PNGs, a
+  Python tuple per point for the PLY body, ``plyfile``);
+- ``mvskit.fusion.fuse_to_ply`` with ``mvskit.dynamic_dtu`` (OpenCV numerics of the
+  installed version), once as it runs by default (PLY only) and once writing the same
+  mask PNGs (``full_masks``, ``masks_dir``), which is the reference's output.
+
+The runs alternate (``--repeats``), the medians are compared, and the two PLY files must
+be identical point for point (positions to the bit, colours) and the final masks equal.
+The reference's own breakdown (consistency checks, PLY tuple loop) is printed next to
+the figures of ``../shared/reference/fusion_eval/SPEC.md`` for the official script, so
+the reference's faithfulness can be judged. Every ratio is to a run in the same process.
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
 import tempfile
 import time
@@ -25,108 +35,125 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from mvskit.fusion import DynamicDTUFuser  # noqa: E402
-from mvskit.fusion.loop import REMAP_MODE, loop_fuse_view  # noqa: E402
+from benchmarks import fusion_reference  # noqa: E402
+from mvskit.fusion import DynamicDTUFuser, MVSNetScene  # noqa: E402
+from mvskit.fusion.loop import REMAP_MODE  # noqa: E402
 from mvskit.fusion.run import fuse_to_ply  # noqa: E402
-from mvskit.fusion.synthetic import synthetic_scene  # noqa: E402
+from mvskit.fusion.synthetic import synthetic_scene, write_mvsnet_scene  # noqa: E402
+from mvskit.io.ply import read_ply  # noqa: E402
+
+#: the official script's figures (SPEC "Speed anchors", 1 thread): shown, never divided by
+SPEC_PER_VIEW = "3.4-3.7 s per reference view, ~40 % of it the PLY tuple loop"
+
+
+def _mvskit(
+    folder: Path, out: Path, refs: list[int], threads: int, masks: bool
+) -> tuple[float, float]:
+    cfg = DynamicDTUFuser.Config(remap=REMAP_MODE, threads=threads, full_masks=masks)
+    fuser = DynamicDTUFuser(cfg)
+    t0, c0 = time.perf_counter(), time.process_time()
+    scene = MVSNetScene(folder)
+    fuse_to_ply(
+        fuser,
+        scene,
+        out,
+        refs=refs,
+        progress=False,
+        masks_dir=out.parent / "mvskit_masks" if masks else None,
+    )
+    return time.perf_counter() - t0, time.process_time() - c0
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", default="864x1152", help="HxW of the depth maps")
     parser.add_argument("--views", type=int, default=11, help="views (sources = views - 1)")
-    parser.add_argument("--refs", type=int, default=3, help="reference views mvskit fuses")
-    parser.add_argument("--loop-refs", type=int, default=1, help="reference views of the loop")
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--device", default="cpu")
-    parser.add_argument("--precision", default="float64", choices=("float64", "float32"))
-    parser.add_argument("--chunk", type=int, default=None, help="chunk_pixels (default: auto)")
+    parser.add_argument("--refs", type=int, default=2, help="reference views both sides fuse")
+    parser.add_argument("--repeats", type=int, default=1, help="alternating runs of each side")
+    parser.add_argument("--threads", type=int, default=1, help="torch / OpenCV / BLAS threads")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    import cv2
+
+    cv2.setNumThreads(args.threads)
     H, W = (int(v) for v in args.size.split("x"))
     t0 = time.perf_counter()
     scene = synthetic_scene(args.views, H, W, seed=0)
-    views = scene.views
+    refs = list(range(min(args.refs, len(scene.views))))
     print(
-        f"scene: {args.views} views of {H}x{W}, {len(views[0].sources)} sources per view "
+        f"scene: {args.views} views of {H}x{W}, {len(scene.views[0].sources)} sources per "
+        f"view, {len(refs)} reference view(s) fused by each side "
         f"(built in {time.perf_counter() - t0:.1f} s)"
     )
-    cfg = DynamicDTUFuser.Config(
-        precision=args.precision, chunk_pixels=args.chunk, remap=REMAP_MODE
-    )  # the installed OpenCV's numerics, which the loop uses
-    fuser = DynamicDTUFuser(cfg, device=args.device)
-    refs = list(range(min(args.refs, len(views))))
-    fuser.fuse_reference(views, refs[0])  # warm-up (allocator, kernels)
-
-    t0, c0 = time.perf_counter(), time.process_time()
-    results = [fuser.fuse_reference(views, r) for r in refs]
-    if args.device.startswith("cuda"):
-        torch.cuda.synchronize()
-    fuse_s = (time.perf_counter() - t0) / len(refs)
-    fuse_cpu = (time.process_time() - c0) / len(refs)
+    print(f"threads: {args.threads} (torch {torch.get_num_threads()}, cv2 {cv2.getNumThreads()})")
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        report = fuse_to_ply(fuser, views, Path(tmp) / "cloud.ply", refs=refs, progress=False)
-        total_s = (time.perf_counter() - t0) / len(refs)
-    points = sum(len(r.points) for r in results)
-
-    loop_refs = refs[: max(0, args.loop_refs)]
-    loop_s = float("nan")
-    differ = 0
-    max_xyz = 0.0
-    if loop_refs:
-        t0 = time.perf_counter()
-        for r in loop_refs:
-            v = views[r]
-            sources = [
-                (views[s].depth.numpy(), views[s].K.numpy(), views[s].cam_from_world.numpy())
-                for s in v.sources
-            ]
-            loop = loop_fuse_view(
-                v.depth.numpy(),
-                v.K.numpy(),
-                v.cam_from_world.numpy(),
-                v.confidence.numpy(),
-                v.image.numpy(),
-                sources,
-                fuser.levels(len(sources)),
-                cfg.conf,
-                zero_z=fuser.zero_z,
-                keep_confident=cfg.keep_confident,
+        root = Path(tmp)
+        folder = write_mvsnet_scene(scene, root / "scan1")
+        times: dict[str, list[tuple[float, float]]] = {"ref": [], "mvskit": [], "mvskit_masks": []}
+        breakdown: list[dict[str, float]] = []
+        _mvskit(folder, root / "warm.ply", refs[:1], args.threads, False)  # imports, allocator
+        for _ in range(args.repeats):
+            times["mvskit"].append(_mvskit(folder, root / "mvskit.ply", refs, args.threads, False))
+            t0, c0 = time.perf_counter(), time.process_time()
+            timing: dict[str, float] = {}
+            fusion_reference.filter_depth(
+                folder, root / "ref.ply", refs=refs, mask_dir=root / "ref_masks", timing=timing
             )
-            mine = results[refs.index(r)]
-            differ += int((mine.final_mask.cpu().numpy() != loop.final_mask).sum())
-            if mine.final_mask.cpu().numpy().tolist() == loop.final_mask.tolist():
-                max_xyz = max(
-                    max_xyz, float(np.abs(mine.points.xyz.cpu().numpy() - loop.xyz).max())
-                )
-        loop_s = (time.perf_counter() - t0) / len(loop_refs)
+            times["ref"].append((time.perf_counter() - t0, time.process_time() - c0))
+            breakdown.append(timing)
+            times["mvskit_masks"].append(
+                _mvskit(folder, root / "mvskit_m.ply", refs, args.threads, True)
+            )
+        mine, theirs = read_ply(root / "mvskit.ply"), read_ply(root / "ref.ply")
+        mine_m = read_ply(root / "mvskit_m.ply")
+        same_xyz = mine.xyz.shape == theirs.xyz.shape and np.array_equal(mine.xyz, theirs.xyz)
+        same_rgb = mine.rgb is not None and theirs.rgb is not None
+        same_rgb = same_rgb and np.array_equal(mine.rgb, theirs.rgb)  # type: ignore[arg-type]
+        same_m = np.array_equal(mine_m.xyz, theirs.xyz)
+        mask_diff = 0
+        from mvskit.io import read_mask
 
-    print(f"threads: {torch.get_num_threads()}, device: {args.device}, precision: {args.precision}")
-    print(f"points per reference view: {points / len(refs):.0f}")
+        for r in refs:
+            a = read_mask(root / "ref_masks" / f"{r:08d}_final.png")
+            b = read_mask(root / "mvskit_masks" / f"{r:08d}_final.png")
+            mask_diff += int((a != b).sum())
+    n = len(refs)
+    med = {k: statistics.median(w for w, _ in v) / n for k, v in times.items()}
+    cpu = {k: statistics.median(c for _, c in v) / n for k, v in times.items()}
+    checks = statistics.median(b["checks"] for b in breakdown) / n
+    ply = statistics.median(b["ply"] for b in breakdown) / n
+    print(f"points per reference view: {len(theirs) / n:.0f}")
     print()
-    print(f"{'implementation':52s} {'s / ref view':>12s} {'ratio':>8s}")
-    print(f"{'mvskit dynamic_dtu, consistency + points':52s} {fuse_s:12.3f} {'1.00':>8s}")
-    print(
-        f"{'mvskit dynamic_dtu, end to end (masks, PLY file)':52s} {total_s:12.3f} "
-        f"{total_s / fuse_s:8.2f}"
+    print("per reference view, end to end (files to PLY), median of the alternating runs:")
+    head = f"{'implementation':50s} {'wall s':>7s} {'ratio':>6s} {'CPU s':>7s} {'ratio':>6s}"
+    print(head)
+    rows = (
+        ("ref", "official dypcd structure (fusion_reference.py)"),
+        ("mvskit", "mvskit dynamic_dtu, PLY only (default)"),
+        ("mvskit_masks", "mvskit dynamic_dtu, PLY + mask PNGs (full_masks)"),
     )
-    if loop_refs:
+    for key, label in rows:
         print(
-            f"{'per-source NumPy loop, same run (measured)':52s} {loop_s:12.3f} "
-            f"{loop_s / fuse_s:8.2f}"
+            f"{label:50s} {med[key]:7.3f} {med['ref'] / med[key]:5.1f}x "
+            f"{cpu[key]:7.3f} {cpu['ref'] / cpu[key]:5.1f}x"
         )
     print()
-    print(f"mvskit CPU time per ref view: {fuse_cpu:.3f} s (process time, all threads)")
-    if loop_refs:
-        print(f"speed-up against the per-source loop in this run: {loop_s / fuse_s:.1f}x")
-        same = "identical" if differ == 0 else f"{differ} final-mask pixels differ"
-        print(
-            f"results vs the loop on {len(loop_refs)} view(s): masks {same}, "
-            f"max |xyz difference| {max_xyz:.2e} mm"
-        )
-    print(f"PLY: {report.points} points written in total")
-    return 0
+    print(
+        f"reference breakdown per view: consistency checks {checks:.2f} s, PLY tuple loop and "
+        f"write {ply:.2f} s ({100 * ply / med['ref']:.0f} % of its wall time)"
+    )
+    print(f"official script (SPEC, 1 thread, same size): {SPEC_PER_VIEW}")
+    print(
+        f"speed-up against the official structure in this run ({args.threads} thread(s)): "
+        f"{med['ref'] / med['mvskit']:.1f}x wall, {cpu['ref'] / cpu['mvskit']:.1f}x CPU "
+        f"(PLY only); {med['ref'] / med['mvskit_masks']:.1f}x wall with masks"
+    )
+    verdict = "identical" if same_xyz and same_rgb and same_m else "DIFFERENT"
+    print(
+        f"points vs the reference: {verdict} ({len(mine)} and {len(theirs)} points); "
+        f"final masks: {mask_diff} pixels differ"
+    )
+    return 0 if verdict == "identical" and mask_diff == 0 else 1
 
 
 if __name__ == "__main__":
