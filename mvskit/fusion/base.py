@@ -40,7 +40,7 @@ class FuserSettings(ComponentConfig):
         None,
         ge=1024,
         description="(pixel, source) pairs processed at once, the working-memory bound "
-        "(default 65536 on a CPU, 4194304 on a GPU)",
+        "(default 131072 on a CPU, 4194304 on a GPU)",
     )
     voxel_size: float | None = Field(
         None, gt=0, description="if set, average the fused cloud in voxels of this size"
@@ -111,7 +111,9 @@ class ConsistencyFuser(Fuser):
             raise ValueError(
                 f"{where}: invalid source indices {bad} (the scene has {len(views)} views)"
             )
-        sources = [views[s] for s in view.sources]
+        # a scene may load source views without their colours (MVSNetScene.source_view)
+        as_source = getattr(views, "source_view", None)
+        sources = [as_source(s) if callable(as_source) else views[s] for s in view.sources]
         for s, src in zip(view.sources, sources):
             src.check(f"view {s}")
         sizes = {tuple(src.depth.shape) for src in sources}
@@ -130,7 +132,7 @@ class ConsistencyFuser(Fuser):
         conf = self.confidence(view, where).to(device=dev, dtype=torch.float32)
         threshold = torch.tensor(self.confidence_threshold(), dtype=torch.float32, device=dev)
         photo = conf > threshold
-        padded = PaddedImages(torch.stack([src.depth for src in sources]).to(dev))
+        padded = PaddedImages([src.depth.to(dev) for src in sources])
         result = check_consistency(
             depth,
             padded,
@@ -138,7 +140,7 @@ class ConsistencyFuser(Fuser):
             self.levels(len(sources)),
             remap=self.config.remap,
             zero_z=self.zero_z,
-            chunk_pixels=self.config.chunk_pixels or (1 << 22 if dev.type == "cuda" else 1 << 16),
+            chunk_pixels=self.config.chunk_pixels or (1 << 22 if dev.type == "cuda" else 1 << 17),
             pixels=None if self.config.full_masks else photo,
             workers=self.config.threads or torch.get_num_threads(),
         )
@@ -153,11 +155,14 @@ class ConsistencyFuser(Fuser):
 
 def _points(depth: Tensor, mask: Tensor, cams: PairCameras, image: Tensor, ref: int) -> PointCloud:
     """Back-projects ``depth`` (float64) at the masked pixels, row-major."""
-    ys, xs = torch.nonzero(mask, as_tuple=True)
+    W = mask.shape[1]
+    index = torch.nonzero(mask.reshape(-1)).squeeze(1)  # flat indices are cheaper to gather
     dtype = cams.ref_inv_K.dtype
-    d = depth[ys, xs].to(dtype)
-    x, y = xs.to(dtype), ys.to(dtype)
+    d = depth.reshape(-1).index_select(0, index).to(dtype)
+    x = (index % W).to(dtype)
+    y = torch.div(index, W, rounding_mode="floor").to(dtype)
     cam = cams.ref_inv_K @ torch.stack((x * d, y * d, d))
     world = cams.world_from_ref[:, :3] @ cam + cams.world_from_ref[:, 3:]
+    rgb = image.reshape(-1, 3).index_select(0, index)
     view = torch.full((len(d),), ref, dtype=torch.int64, device=d.device)
-    return PointCloud(world.T.float().contiguous(), image[ys, xs].contiguous(), view)
+    return PointCloud(world.T.float().contiguous(), rgb, view)

@@ -171,7 +171,7 @@ def check_consistency(
     *,
     remap: RemapMode = "opencv5",
     zero_z: float | None = 1e-5,
-    chunk_pixels: int = 1 << 16,
+    chunk_pixels: int = 1 << 17,
     pixels: Tensor | None = None,
     workers: int = 1,
 ) -> ConsistencyResult:
@@ -234,7 +234,8 @@ def check_consistency(
         passed[where] = level
         geo[where] = level < L
         count[where] = n_last
-        masked = torch.nan_to_num(d_reproj) * (first < L)
+        # a NaN d_reproj has a NaN err_d, so its source is consistent at no level
+        masked = torch.where(first < L, d_reproj, 0.0)
         acc = masked[0].clone()
         for k in range(1, S):  # float32, in source order, as the official sum()
             acc += masked[k]
@@ -276,7 +277,8 @@ def _errors(
     q = (cams.to_source.reshape(S * 3, 4) @ ref_h).view(S, 3, P)
     xs, ys = q[:, 0] / q[:, 2], q[:, 1] / q[:, 2]
     exact = dtype == torch.float64
-    sampled = remap_bilinear(padded, xs.float(), ys.float(), remap, exact_fma=exact).to(dtype)
+    sampled = remap_bilinear(padded, xs.float(), ys.float(), remap, exact_fma=exact)
+    # mixed float32 / float64 operands are promoted exactly; no separate casts
     src_h = torch.empty(S, 4, P, dtype=dtype, device=d.device)
     torch.mul(xs, sampled, out=src_h[:, 0])
     torch.mul(ys, sampled, out=src_h[:, 1])
@@ -287,9 +289,9 @@ def _errors(
     d_reproj = z.float()
     if zero_z is not None and float(z.abs().min()) == 0.0:
         z = torch.where(z == 0, torch.as_tensor(zero_z, dtype=dtype, device=z.device), z)
-    dx = (proj[:, 0] / z).float().to(dtype) - x
-    dy = (proj[:, 1] / z).float().to(dtype) - y
-    err_c = torch.sqrt(dx * dx + dy * dy)
+    dx = torch.sub((proj[:, 0] / z).float(), x)  # float32 pixel, float64 difference
+    dy = torch.sub((proj[:, 1] / z).float(), y)
+    err_c = dx.mul_(dx).add_(dy.mul_(dy)).sqrt_()
     err_d = (d_reproj - d32).abs_() / d32
     return err_c, err_d, d_reproj
 
@@ -297,8 +299,12 @@ def _errors(
 class _Bounds:
     """Sorted bounds ``b_0 <= ... <= b_{L-1}``; counts how many are ``<= err``."""
 
+    #: up to this many bounds are counted by comparisons (faster than bucketize)
+    COMPARE_MAX = 16
+
     def __init__(self, bounds: Sequence[float], dtype: torch.dtype, device: torch.device) -> None:
         self.values = torch.tensor(bounds, dtype=dtype, device=device)
+        self.scalars = [torch.tensor(b, dtype=dtype).item() for b in bounds]  # b in dtype
         self.L = len(bounds)
         self.scale: float | None = None
         self.offset = 0
@@ -311,17 +317,39 @@ class _Bounds:
                 self.scale, self.offset = 1.0 / step, first - 1
 
     def count_below(self, err: Tensor) -> Tensor:
-        """:math:`(S, P)` int64; NaN counts as above every bound."""
+        """:math:`(S, P)` uint8; NaN counts as above every bound."""
         if self.L == 1:
-            return (~(err < self.values[0])).long()
+            return (~(err < self.values[0])).to(torch.uint8)
         if self.scale is not None:
-            steps = torch.nan_to_num(err * self.scale, nan=math.inf).floor_()
-            return steps.sub_(self.offset).clamp_(0, self.L).long()
-        return torch.bucketize(err, self.values, right=True)
+            steps = torch.mul(err, self.scale).nan_to_num_(nan=math.inf).floor_()
+            return steps.sub_(self.offset).clamp_(0, self.L).to(torch.uint8)
+        if self.L <= self.COMPARE_MAX:
+            # the values are rounded to err's dtype already, so each test is the same
+            # comparison the official makes
+            e = torch.nan_to_num(err, nan=math.inf)
+            count = torch.zeros(err.shape, dtype=torch.uint8, device=err.device)
+            hit = torch.empty(err.shape, dtype=torch.bool, device=err.device)
+            for b in self.scalars:
+                torch.ge(e, b, out=hit)
+                count += hit.view(torch.uint8)
+            return count
+        return torch.bucketize(err, self.values, right=True).to(torch.uint8)
 
 
 class _LevelCounter:
-    """Per-source tightest levels and per-pixel votes, vectorised over sources."""
+    """Per-source tightest levels and per-pixel votes, vectorised over sources.
+
+    Votes are counted in one int64 per pixel ("SIMD within a register"): a source whose
+    tightest level is ``l`` adds ``1 << (5 l)``, so five-bit field ``l`` of the sum counts
+    the sources with tightest level ``l``. Shifted self-additions turn the fields into
+    running sums (field ``j``: the sources consistent at level ``j``); adding
+    ``16 - need_j`` to field ``j`` sets its top bit exactly when the level passes, and
+    the lowest such bit is the first passing level. Exact while there are at most 15
+    sources and 11 levels (no field overflows); beyond that a scatter-add histogram is
+    used.
+    """
+
+    _BITS = 5
 
     def __init__(
         self, levels: ConsistencyLevels, S: int, dtype: torch.dtype, device: torch.device
@@ -332,9 +360,14 @@ class _LevelCounter:
         # N_j >= need_j; a level needing more than S sources can never pass
         need = [n if n <= S else S + 1 for n in levels.min_views]
         self.need = torch.tensor(need, dtype=torch.int64, device=device).unsqueeze(1)
+        b = self._BITS
+        self.packed = S <= 15 and self.L <= 11 and all(n >= 1 for n in need)
+        # need_j > 16 only where it exceeds S (impossible): add 0, the top bit stays clear
+        self.bias = sum(max(0, 16 - n) << (b * j) for j, n in enumerate(need))
+        self.guards = sum(16 << (b * j) for j in range(self.L))
 
     def first_level(self, err_c: Tensor, err_d: Tensor) -> Tensor:
-        """:math:`(S, P)` int64: the tightest level each source passes (L: none).
+        """:math:`(S, P)` uint8: the tightest level each source passes (L: none).
 
         The thresholds are sorted, so level ``j`` holds iff ``j >= #(bounds <= error)``
         (NaN errors count as above every bound)."""
@@ -343,9 +376,28 @@ class _LevelCounter:
     def pass_level(self, first: Tensor) -> tuple[Tensor, Tensor]:
         """The first passing level per pixel (uint8, L: none) and the number of sources
         consistent at the last level."""
+        if not self.packed:
+            return self._pass_level_histogram(first)
+        b, L = self._BITS, self.L
+        one = torch.ones((), dtype=torch.int64, device=first.device)
+        fields = torch.bitwise_left_shift(one, first.to(torch.int64).mul_(b)).sum(0)
+        for k in (1, 2, 4, 8):  # running sums over the (at most 12) fields
+            fields += torch.bitwise_left_shift(fields, b * k)
+        votes_last = torch.bitwise_right_shift(fields, b * (L - 1)).bitwise_and_(31)
+        passing = fields.add_(self.bias).bitwise_and_(self.guards)
+        lowest = passing & -passing
+        # lowest = 2 ** (5 j + 4) for the first passing level j; frexp gives 5 j + 5
+        exponent = torch.frexp(lowest.double()).exponent
+        level = torch.where(
+            passing == 0, L, torch.div(exponent - (b + 0), b, rounding_mode="floor")
+        )
+        return level.to(torch.uint8), votes_last
+
+    def _pass_level_histogram(self, first: Tensor) -> tuple[Tensor, Tensor]:
         P = first.shape[1]
         hist = torch.zeros(self.L + 1, P, dtype=torch.int64, device=first.device)
-        hist.scatter_add_(0, first, torch.ones_like(first))
+        idx = first.to(torch.int64)
+        hist.scatter_add_(0, idx, torch.ones_like(idx))
         votes = hist[: self.L].cumsum(0)  # (L, P): sources consistent at level <= j
         ok = votes >= self.need
         # the first passing level = the number of levels before the first pass

@@ -29,9 +29,13 @@ class FusionStatistics:
     def add(
         self, depth: Tensor, confidence: Tensor, photo: Tensor, geo: Tensor, final: Tensor
     ) -> None:
-        valid = (depth > 0) & depth.isfinite()
-        values = confidence[valid].float().cpu().numpy()
-        if values.size > 4096:  # a sample is enough for percentiles
+        d, c = depth.reshape(-1), confidence.reshape(-1)
+        if d.numel() > 4 * 4096:  # a sample of the pixels is enough for percentiles
+            step = d.numel() // (4 * 4096)
+            d, c = d[::step], c[::step]
+        valid = (d > 0) & d.isfinite()
+        values = c[valid].float().cpu().numpy()
+        if values.size > 4096:
             values = values[:: values.size // 4096]
         self.confidences.append(values)
         for into, mask in ((self.photo, photo), (self.geo, geo), (self.final, final)):

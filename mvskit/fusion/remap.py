@@ -23,6 +23,7 @@ version that produced them:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Literal
 
 import torch
@@ -42,12 +43,32 @@ class PaddedImages:
         images: :math:`(S, H, W)`, converted to float32.
     """
 
-    def __init__(self, images: Tensor) -> None:
-        if images.dim() != 3:
-            raise ValueError(f"expected images of shape (S, H, W), got {tuple(images.shape)}")
-        S, H, W = images.shape
-        padded = images.new_zeros(S, H + 2 * _PAD, W + 2 * _PAD, dtype=torch.float32)
-        padded[:, _PAD:-_PAD, _PAD:-_PAD] = images
+    def __init__(self, images: Tensor | Sequence[Tensor]) -> None:
+        """``images`` may also be a sequence of :math:`(H, W)` maps of one size (written
+        into the frame directly, without stacking them first)."""
+        maps = list(images) if not isinstance(images, Tensor) else None
+        if maps is not None:
+            shapes = {tuple(m.shape) for m in maps}
+            if not maps or len(shapes) != 1 or len(next(iter(shapes))) != 2:
+                raise ValueError(f"expected (H, W) maps of one size, got shapes {sorted(shapes)}")
+            S, (H, W), like = len(maps), maps[0].shape, maps[0]
+        else:
+            assert isinstance(images, Tensor)
+            if images.dim() != 3:
+                raise ValueError(f"expected images of shape (S, H, W), got {tuple(images.shape)}")
+            (S, H, W), like = images.shape, images
+        # one pass over the buffer: zero the frame, copy the interior
+        padded = like.new_empty(S, H + 2 * _PAD, W + 2 * _PAD, dtype=torch.float32)
+        padded[:, :_PAD].zero_()
+        padded[:, -_PAD:].zero_()
+        padded[:, _PAD:-_PAD, :_PAD].zero_()
+        padded[:, _PAD:-_PAD, -_PAD:].zero_()
+        if maps is not None:
+            for k, m in enumerate(maps):
+                padded[k, _PAD:-_PAD, _PAD:-_PAD] = m
+        else:
+            assert isinstance(images, Tensor)
+            padded[:, _PAD:-_PAD, _PAD:-_PAD] = images
         self.flat = padded.reshape(S, -1)
         self.shape = (S, H, W)
         self.stride = W + 2 * _PAD

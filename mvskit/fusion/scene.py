@@ -9,8 +9,10 @@ Layout (what ``mvskit infer`` and the official test scripts write)::
     SCENE/pair.txt               reference views and their sources, in fusion order
 
 Views are held in a small least-recently-used cache, so memory stays bounded on scenes
-of any length. An image larger than its depth map by an integer factor ``k`` is sampled
-at every ``k``-th pixel (the strided convention of the depth map's intrinsics).
+of any length. A view needed only as a source (:meth:`MVSNetScene.source_view`) is loaded
+without decoding its image, which fusion never reads there. An image larger than its
+depth map by an integer factor ``k`` is sampled at every ``k``-th pixel (the strided
+convention of the depth map's intrinsics).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from __future__ import annotations
 import os
 from collections import OrderedDict
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import overload
 
@@ -72,6 +75,7 @@ class MVSNetScene(Sequence[FusionView]):
         self._pos = {v: i for i, v in enumerate(ids)}
         self._sources = sources
         self._cache: OrderedDict[int, FusionView] = OrderedDict()
+        self._geometry: OrderedDict[int, FusionView] = OrderedDict()  # views without colours
         self.cache_views = max(1, cache_views)
         self.check_files()
 
@@ -122,13 +126,41 @@ class MVSNetScene(Sequence[FusionView]):
         if index in self._cache:
             self._cache.move_to_end(index)
             return self._cache[index]
-        view = self._load(index)
+        geometry = self._geometry.pop(index, None)
+        if geometry is not None:
+            view = replace(geometry, image=self._image(index, tuple(geometry.depth.shape)))
+        else:
+            view = self._load(index)
         self._cache[index] = view
         if len(self._cache) > self.cache_views:
             self._cache.popitem(last=False)
         return view
 
-    def _load(self, index: int) -> FusionView:
+    def source_view(self, index: int) -> FusionView:
+        """The view at ``index`` for use as a source view: depth, confidence and cameras
+        as ``self[index]`` has them, but unless the view is loaded already its image is
+        not decoded (``image`` is an all-zero placeholder of the right shape)."""
+        if not -len(self) <= index < len(self):
+            raise IndexError(f"view index {index} out of range for {len(self)} views")
+        index %= len(self)
+        if index in self._cache:
+            self._cache.move_to_end(index)
+            return self._cache[index]
+        if index in self._geometry:
+            self._geometry.move_to_end(index)
+            return self._geometry[index]
+        view = self._load(index, image=False)
+        self._geometry[index] = view
+        if len(self._geometry) > self.cache_views:
+            self._geometry.popitem(last=False)
+        return view
+
+    def _image(self, index: int, shape: tuple[int, ...]) -> torch.Tensor:
+        image_path = find_image(self.folder / "images", f"{self.ids[index]:08d}")
+        image = _match_size(read_image(image_path), shape, image_path)
+        return torch.from_numpy(np.array(image, dtype=np.uint8, copy=True))
+
+    def _load(self, index: int, image: bool = True) -> FusionView:
         vid = self.ids[index]
         paths = self.paths(vid)
         depth = read_pfm(paths["depth"])
@@ -143,12 +175,15 @@ class MVSNetScene(Sequence[FusionView]):
                 f"{depth.shape[1]}x{depth.shape[0]}",
             )
         cam = read_cam(paths["cam"], check_depth=False)
-        image_path = find_image(self.folder / "images", f"{vid:08d}")
-        image = _match_size(read_image(image_path), depth.shape, image_path)
+        H, W = depth.shape
+        if image:
+            colours = self._image(index, (H, W))
+        else:
+            colours = torch.zeros((1, 1, 3), dtype=torch.uint8).expand(H, W, 3)
         return FusionView(
             depth=torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32)),
             confidence=torch.from_numpy(np.ascontiguousarray(conf, dtype=np.float32)),
-            image=torch.from_numpy(np.array(image, dtype=np.uint8, copy=True)),
+            image=colours,
             K=torch.from_numpy(np.asarray(cam.K, dtype=np.float32)),
             cam_from_world=torch.from_numpy(np.asarray(cam.cam_from_world, dtype=np.float32)),
             sources=[self._pos[s] for s in self._sources[vid]],
