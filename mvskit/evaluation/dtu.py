@@ -28,9 +28,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.spatial import cKDTree
 
-from mvskit.evaluation.spatial import morton_order
+from mvskit.evaluation.spatial import kd_tree, morton_order
 from mvskit.evaluation.thinning import thin_points, thinning_order
 from mvskit.io import DataError, MissingFileError
 from mvskit.io.ply import write_ply
@@ -132,8 +131,22 @@ def _nearest(
     if len(tree_points) == 0:
         return np.full(len(queries), np.inf)
     bound = np.nextafter(max_dist, np.inf)  # distances >= max_dist are dropped anyway
-    dist, _ = cKDTree(tree_points).query(queries, k=1, distance_upper_bound=bound, workers=workers)
+    dist, _ = kd_tree(tree_points).query(queries, k=1, distance_upper_bound=bound, workers=workers)
     return dist
+
+
+def _all_columns(flags: np.ndarray) -> np.ndarray:
+    """``flags.all(axis=1)`` for :math:`(N, 3)` bools (column ANDs are much faster)."""
+    return flags[:, 0] & flags[:, 1] & flags[:, 2]
+
+
+def _in_order(values: np.ndarray, position: np.ndarray, n: int) -> np.ndarray:
+    """``values`` sorted by their distinct ``position`` in ``range(n)`` (no sort needed)."""
+    present = np.zeros(n, dtype=bool)
+    present[position] = True
+    placed = np.empty(n, dtype=values.dtype)
+    placed[position] = values
+    return placed[present]
 
 
 def _mean_below(d: np.ndarray, max_dist: float) -> tuple[float, int]:
@@ -192,11 +205,11 @@ def dtu_eval(
     if obs_mask is not None:
         bb = obs_mask.bb.astype(np.float32)  # the official casts BB to float32
         lo, hi = bb[0] - np.float32(patch), bb[1] + np.float32(2 * patch)
-        inbound = ((down >= lo) & (down < hi)).all(axis=1)
+        inbound = _all_columns((down >= lo) & (down < hi))
         data_in = down[inbound]
         grid = np.around((data_in - bb[0]) / obs_mask.res).astype(np.int64)
         shape = np.array(obs_mask.mask.shape)
-        in_grid = ((grid >= 0) & (grid < shape)).all(axis=1)
+        in_grid = _all_columns((grid >= 0) & (grid < shape))
         g = grid[in_grid]
         in_obs = obs_mask.mask[g[:, 0], g[:, 1], g[:, 2]]
         data_in_obs = data_in[in_grid][in_obs]
@@ -218,8 +231,12 @@ def dtu_eval(
         above = gt_sorted
     d2s = _nearest(gt_sorted, data_in_obs, max_dist, workers)
     s2d = _nearest(data_in, above, max_dist, workers)
-    acc, n_acc = _mean_below(d2s, max_dist)
-    comp, n_comp = _mean_below(s2d, max_dist)
+    # the means are taken in the official order (thinned points in visiting order, ground
+    # truth in file order), so that they match its float sums to the last bit
+    rank = np.empty(len(pred), dtype=np.int64)
+    rank[order if downsample else np.arange(len(pred))] = np.arange(len(pred))
+    acc, n_acc = _mean_below(_in_order(d2s, rank[pred_index], len(pred)), max_dist)
+    comp, n_comp = _mean_below(_in_order(s2d, gt_index, len(gt)), max_dist)
     counts = {
         "pred": len(pred),
         "thinned": len(down),

@@ -5,8 +5,24 @@ result is mapped back, so the order never changes what is computed."""
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 _BITS = 21
+
+#: cKDTree build options for nearest-neighbour queries: sliding-midpoint splits without
+#: node shrinking. They build 2-3x faster than the default median splits with shrunk
+#: nodes, and queries far from the data (outliers millimetres off a scanned surface) run
+#: about 5x faster. Results do not depend on the options: a query gives the exact
+#: nearest distance, computed the same way.
+NEAREST_TREE = {"balanced_tree": False, "compact_nodes": False}
+#: for fixed-radius pair searches (thinning) shrunk nodes pay off
+PAIRS_TREE = {"balanced_tree": False, "compact_nodes": True}
+
+
+def kd_tree(points: np.ndarray, pairs: bool = False) -> cKDTree:
+    """A :class:`scipy.spatial.cKDTree` over ``points`` built with :data:`NEAREST_TREE`
+    (or :data:`PAIRS_TREE` for ``query_pairs``)."""
+    return cKDTree(points, **(PAIRS_TREE if pairs else NEAREST_TREE))
 
 
 def _spread(v: np.ndarray) -> np.ndarray:

@@ -13,9 +13,8 @@ the same set as the sequential greedy visit, for any order.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
-from mvskit.evaluation.spatial import morton_order
+from mvskit.evaluation.spatial import kd_tree, morton_order
 
 _UNDECIDED, _KEPT, _REMOVED = 0, 1, 2
 
@@ -93,5 +92,5 @@ def neighbour_pairs(
     """:math:`(M, 2)` index pairs of points within ``radius`` (inclusive), each pair once."""
     # a tree over points in Morton order is several times faster; the indices map back
     m = morton_order(points) if spatial is None else spatial
-    pairs = cKDTree(points[m]).query_pairs(radius, output_type="ndarray")
+    pairs = kd_tree(points[m], pairs=True).query_pairs(radius, output_type="ndarray")
     return m[pairs] if len(pairs) else pairs.reshape(0, 2).astype(np.int64)
