@@ -94,20 +94,20 @@ def main() -> int:
         files = (folder / "pred.ply", folder / "gt.ply", folder / "ObsMask1_10.mat")
         plane = folder / "Plane1.mat"
         (folder / "vis_ref").mkdir()
-        times: dict[str, list[float]] = {"ref": [], "mvskit": [], "mvskit_vis": []}
+        times: dict[str, list[tuple[float, float]]] = {"ref": [], "mvskit": [], "mvskit_vis": []}
         breakdown = []
         for _ in range(args.repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             mine = evaluate_dtu_file(*files, plane, order=order, workers=args.threads)
-            times["mvskit"].append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
+            times["mvskit"].append((time.perf_counter() - t0, time.process_time() - c0))
+            t0, c0 = time.perf_counter(), time.process_time()
             timing: dict[str, float] = {}
             ref = dtu_eval_reference.evaluate(
                 *files, plane, order, folder / "vis_ref", threads=args.threads, timing=timing
             )
-            times["ref"].append(time.perf_counter() - t0)
+            times["ref"].append((time.perf_counter() - t0, time.process_time() - c0))
             breakdown.append(timing)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             evaluate_dtu_file(
                 *files,
                 plane,
@@ -116,27 +116,30 @@ def main() -> int:
                 order=order,
                 workers=args.threads,
             )
-            times["mvskit_vis"].append(time.perf_counter() - t0)
-    med = {k: statistics.median(v) for k, v in times.items()}
+            times["mvskit_vis"].append((time.perf_counter() - t0, time.process_time() - c0))
+    med = {k: statistics.median(w for w, _ in v) for k, v in times.items()}
+    cpu = {k: statistics.median(c for _, c in v) for k, v in times.items()}
     print()
-    print(f"{'implementation (end to end, files to metrics)':52s} {'wall s':>8s} {'ratio':>7s}")
-    print(
-        f"{'official DTUeval-python steps (dtu_eval_reference.py)':52s} "
-        f"{med['ref']:8.2f} {'1.00':>7s}"
-    )
-    for key, label in (
+    print("end to end (files to metrics), median of the alternating runs:")
+    print(f"{'implementation':52s} {'wall s':>7s} {'ratio':>6s} {'CPU s':>7s} {'ratio':>6s}")
+    rows = (
+        ("ref", "official DTUeval-python steps (dtu_eval_reference.py)"),
         ("mvskit", "mvskit eval dtu (no visualisation)"),
         ("mvskit_vis", "mvskit eval dtu --vis (the reference's outputs)"),
-    ):
-        print(f"{label:52s} {med[key]:8.2f} {med['ref'] / med[key]:6.1f}x")
+    )
+    for key, label in rows:
+        print(
+            f"{label:52s} {med[key]:7.2f} {med['ref'] / med[key]:5.1f}x "
+            f"{cpu[key]:7.2f} {cpu['ref'] / cpu[key]:5.1f}x"
+        )
     print()
     parts = {k: statistics.median(b[k] for b in breakdown) for k in breakdown[0]}
     print("reference breakdown: " + ", ".join(f"{k} {v:.2f} s" for k, v in parts.items()))
     print(f"official script (SPEC, 2-core machine): {SPEC_WALL}")
     print(
         f"speed-up against the official steps in this run ({args.threads} thread(s)): "
-        f"{med['ref'] / med['mvskit']:.1f}x (no visualisation), "
-        f"{med['ref'] / med['mvskit_vis']:.1f}x (with it)"
+        f"{med['ref'] / med['mvskit']:.1f}x wall, {cpu['ref'] / cpu['mvskit']:.1f}x CPU (no "
+        f"visualisation); {med['ref'] / med['mvskit_vis']:.1f}x wall with it"
     )
     counts = mine["counts"]
     same = (

@@ -37,8 +37,9 @@ from mvskit.io.ply import write_ply
 
 @dataclass
 class ObsMask:
-    """A DTU observation mask: ``mask`` :math:`(X, Y, Z)` bool voxels of size ``res`` whose
-    voxel 0 is centred on ``bb[0]`` (``bb`` :math:`(2, 3)`: min and max corner)."""
+    """A DTU observation mask: ``mask`` :math:`(X, Y, Z)` voxels of size ``res`` (bool, or
+    any numeric type with nonzero meaning observed) whose voxel 0 is centred on ``bb[0]``
+    (``bb`` :math:`(2, 3)`: min and max corner)."""
 
     mask: np.ndarray
     bb: np.ndarray
@@ -48,7 +49,11 @@ class ObsMask:
     def load(cls, path: str | os.PathLike[str]) -> ObsMask:
         """Reads ``ObsMask<scan>_10.mat`` (variables ``ObsMask``, ``BB``, ``Res``)."""
         data = _loadmat(path, ("ObsMask", "BB", "Res"))
-        mask = np.asarray(data["ObsMask"]).astype(bool)
+        # MATLAB logicals load as uint8 0/1: kept as they are (a 0.2 mm mask is hundreds
+        # of MB), only the voxels looked up are turned into bools
+        mask = np.asarray(data["ObsMask"])
+        if mask.dtype.kind not in "biuf":
+            raise DataError(path, f"ObsMask: expected a logical or numeric array, got {mask.dtype}")
         bb = np.asarray(data["BB"], dtype=np.float64)
         res = np.asarray(data["Res"], dtype=np.float64).reshape(-1)
         if mask.ndim != 3 or bb.shape != (2, 3) or res.size != 1 or not res[0] > 0:
@@ -211,7 +216,7 @@ def dtu_eval(
         shape = np.array(obs_mask.mask.shape)
         in_grid = _all_columns((grid >= 0) & (grid < shape))
         g = grid[in_grid]
-        in_obs = obs_mask.mask[g[:, 0], g[:, 1], g[:, 2]]
+        in_obs = obs_mask.mask[g[:, 0], g[:, 1], g[:, 2]].astype(bool)
         data_in_obs = data_in[in_grid][in_obs]
         pred_index = keep[inbound][in_grid][in_obs]
     else:
