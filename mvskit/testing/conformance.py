@@ -11,7 +11,8 @@ Checks (each a function ``check_*(name, registry=None)`` raising ``AssertionErro
 kinds each applies to are in :data:`APPLIES_TO`, and calling one on another kind raises
 :class:`NotApplicable`):
 
-- :func:`check_contract` (every kind): assembles, runs in eval and train mode, and every
+- :func:`check_contract` (every kind): assembles, every instance keeps the config it was
+  built with and the spec assembly gave it, runs in eval and train mode, and every
   output has the documented shape; declared channels and strides match what the extractor
   produces.
 - :func:`check_batch_independence` (every kind): in eval mode each sample's outputs equal
@@ -265,9 +266,38 @@ def capture(net: CascadeMVSNet, slot: str, batch: MVSBatch) -> list[tuple[tuple,
     return seen
 
 
+def _check_holds_config_and_spec(name: str, kind: ComponentKind, net: CascadeMVSNet) -> None:
+    """Every instance of ``name`` keeps the config it was built with (of its class's
+    ``Config``, with ``type`` its name) and the spec assembly gave it: the stage's typed
+    spec at that stage's index, or the number of stages for an extractor."""
+    found = slot_of(kind)
+    assert found is not None
+    stages = len(net.strides)
+    if found.per_stage:
+        instances = [
+            (f"stage {i + 1}", _stage_component(net, found.name, i)) for i in range(stages)
+        ]
+    else:
+        instances = [("extractor", net.feature)]
+    for i, (where, comp) in enumerate(instances):
+        config = getattr(comp, "config", None)
+        assert isinstance(config, type(comp).Config) and config.type == name, (
+            f"{name} ({where}): .config is {config!r}, not the {type(comp).__name__}.Config "
+            "it was built with"
+        )
+        spec = getattr(comp, "spec", None)
+        if found.spec is None:
+            assert spec == stages, f"{name}: .spec is {spec!r}, not the {stages} stages"
+        else:
+            assert isinstance(spec, found.spec) and spec.index == i, (
+                f"{name} ({where}): .spec is {spec!r}, not the stage's {found.spec.__name__}"
+            )
+
+
 def check_contract(name: str, registry: Registry | None = None) -> None:
-    _require(check_contract, name, registry)
+    kind = _require(check_contract, name, registry)
     net = tiny_network(name, registry)
+    _check_holds_config_and_spec(name, kind, net)
     batch = mixed_batch()
     B, (H, W) = batch.batch_size, batch.image_size
     for train in (False, True):
