@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -194,3 +196,113 @@ def test_regularizer_logits_are_non_negative() -> None:
     for h in hooks:
         h.remove()
     assert len(captured) == 4 and all((c >= 0).all() for c in captured)
+
+
+def _previous(prob: Tensor, **extras: Tensor) -> StageOutput:
+    B, _, h, w = prob.shape
+    return StageOutput(
+        depth=torch.ones(B, h, w),
+        confidence=prob.max(1).values,
+        prob=prob,
+        hypotheses=torch.ones_like(prob),
+        extras=dict(extras),
+    )
+
+
+def _context(index: int, stride: int, size: tuple[int, int], previous: StageOutput | None):
+    return StageContext(
+        index=index,
+        stride=stride,
+        intrinsics=torch.eye(3).expand(1, 2, 3, 3),
+        cam_from_world=torch.eye(4).expand(1, 2, 4, 4),
+        depth_range=torch.tensor([[400.0, 900.0]]),
+        images=torch.rand(1, 2, 3, size[0] * stride, size[1] * stride),
+        size=size,
+        previous=previous,
+    )
+
+
+@pytest.mark.parametrize("size", [(4, 6), (8, 6)], ids=["height-equals-D", "height-equals-prev-D"])
+def test_regularizer_prior_pools_whenever_the_plane_counts_differ(size: tuple[int, int]) -> None:
+    """D' = 8 previous planes onto D = 4, on maps whose height equals D or D'."""
+    reg = mvskit.build_network("geomvsnet").eval().regularizers[2]
+    prob = torch.softmax(torch.randn(1, 8, size[0] // 2, size[1] // 2), dim=1)
+    ctx = _context(2, 2, size, _previous(prob))
+    cost = torch.randn(1, 4, 4, *size)
+    expected = torch.nn.functional.interpolate(prob, size=size, mode="bilinear")
+    pooled = reg.prior(cost, ctx)
+    assert pooled.shape == (1, 1, 4, *size)
+    torch.testing.assert_close(pooled.squeeze(1), expected.view(1, 4, 2, *size).amax(2))
+
+
+def test_regularizer_prior_takes_the_cost_dtype() -> None:
+    reg = mvskit.build_network("geomvsnet").eval().regularizers[1]
+    prob = torch.softmax(torch.randn(1, 8, 4, 4), dim=1)  # float32, as the cascade keeps it
+    ctx = _context(1, 4, (8, 8), _previous(prob))
+    assert reg.prior(torch.randn(1, 8, 8, 8, 8, dtype=torch.float64), ctx).dtype == torch.float64
+
+
+def test_default_fusion_tail_refusal_names_the_official_strides() -> None:
+    from mvskit_baselines.geomvsnet.aggregator import _tail
+
+    with pytest.raises(ValueError) as err:
+        _tail(8)
+    assert str(err.value) == (
+        "no default fusion_tail for stride 8 (the official network fuses at strides "
+        "[4, 2, 1]); set fusion_tail for this stage"
+    )
+
+
+def test_an_explicit_fusion_tail_is_used_and_its_width_checked() -> None:
+    with pytest.raises(mvskit.network.AssemblyError) as err:
+        mvskit.build_network("geomvsnet", ["model.aggregator.fusion_tail=[null, 1, null, null]"])
+    assert (
+        "model.aggregator (baselines.geo_aggregator, stage 2): fusion_tail 1 of the geometry "
+        "fusion produces 16 channels, but model.feature gives 32 channels at this stage "
+        "(stride 4); choose the tail with fusion_tail (tails give (32, 16, 8) channels), a "
+        "feature extractor whose widths match (e.g. base_channels 8), or fusion: false here"
+    ) in str(err.value)
+
+
+def test_explicit_fusion_settings_override_the_stage_defaults() -> None:
+    net = mvskit.build_network("geomvsnet", ["model.aggregator.fusion=[false, false, true, false]"])
+    assert [a.fuses for a in net.aggregators] == [False, False, True, False]
+    assert [a.shared_modules() for a in net.aggregators][::2] == [
+        {},
+        {"geo_fusion": GeometryFusion},
+    ]
+    assert net.aggregators[3].shared_modules() == {}
+
+
+@pytest.mark.parametrize("previous", [None, "without-depth-filtered"])
+def test_fusing_without_the_previous_filtered_depth_names_the_stage(previous) -> None:
+    agg = mvskit.build_network("geomvsnet").aggregators[1]
+    prev = None if previous is None else _previous(torch.full((1, 8, 4, 4), 0.125))
+    with pytest.raises(ValueError) as err:
+        agg.previous_depth(_context(1, 4, (8, 8), prev), (8, 8))
+    assert str(err.value) == (
+        "baselines.geo_aggregator (stage 2) fuses with the previous stage's "
+        "extras['depth_filtered'], which the previous stage output lacks"
+    )
+
+
+def test_previous_depth_is_upsampled_without_aligned_corners() -> None:
+    agg = mvskit.build_network("geomvsnet").aggregators[1]
+    prob = torch.full((1, 8, 1, 2), 0.125)
+    prev = _previous(prob, depth_filtered=torch.tensor([[[0.0, 1.0]]]))
+    up = agg.previous_depth(_context(1, 4, (1, 4), prev), (1, 4))
+    # pixel centres at 0.25, 0.75, 1.25, 1.75 source pixels (clamped at both ends)
+    torch.testing.assert_close(up.flatten(), torch.tensor([0.0, 0.25, 0.75, 1.0]))
+
+
+def test_fusion_on_non_square_maps_in_the_feature_dtype() -> None:
+    """The image and the float32 previous depth enter the fusion in the feature's dtype;
+    the previous depth is resized to the feature's height and width."""
+    net = mvskit.build_network("geomvsnet").eval().double()
+    agg = net.aggregators[1]
+    prev = _previous(torch.full((1, 8, 4, 6), 0.125), depth_filtered=600 + torch.rand(1, 4, 6))
+    ctx = replace(_context(1, 4, (8, 12), prev), shared=dict(net.shared))
+    ref = torch.randn(1, 32, 8, 12, dtype=torch.float64)
+    with torch.no_grad():
+        fused = agg.fuse(ref, ctx)
+    assert fused.shape == (1, 32, 8, 12) and fused.dtype == torch.float64
