@@ -71,7 +71,9 @@ def test_relative_counts_by_comparison_equal_bucketize_and_send_nan_above() -> N
 
 def test_pixel_counts_are_a_floor_for_half_pixel_levels() -> None:
     b = _Bounds(
-        ConsistencyLevels((0.5, 1.0, 1.5), (1, 1, 1), (1, 2, 3)).pixel, torch.float64, "cpu"
+        ConsistencyLevels((0.5, 1.0, 1.5), (1, 1, 1), (1, 2, 3)).pixel,
+        torch.float64,
+        torch.device("cpu"),
     )
     err = torch.tensor([[0.0, 0.49, 0.5, 1.2, 1.5, 7.0, math.nan, math.inf]], dtype=torch.float64)
     assert b.count_below(err).tolist() == [[0, 0, 1, 2, 3, 3, 3, 3]]
