@@ -17,12 +17,18 @@ interleaved in one process so that each sees the same machine load:
 - ``plain-loop``: mvskit's network, loss and optimiser in the bare loop of the official
   training scripts (zero_grad, forward, loss, backward, step, schedule step), to show what
   the trainer adds;
+- ``--checkpointing features,regularizers``: also ``trainer-ckpt``, the trainer with
+  gradient checkpointing of those parts
+  (:meth:`mvskit.network.CascadeMVSNet.set_gradient_checkpointing`);
 - ``--end-to-end``: also ``mvskit.training.train`` on a rendered synthetic dataset of the
   same size, in its own process: the wall time between logged steps (data loading,
   logging and the progress bar included), from its CSV log; its ratio is to the
   reference step of the same thread count.
 
-Prints samples/s (median step) and each row's ratio to the reference step; ``--memory``
+Prints samples/s (median step wall time) and each row's ratio to the reference step, and
+the median process CPU time per step with the reference's CPU time over the row's (on
+a loaded machine the CPU time follows the work done more closely than the wall time;
+with several threads it adds the threads up); ``--memory``
 adds each row's step peak: a fresh process per row builds only that row and reports its
 peak resident memory over two steps minus its resident memory before them (weights,
 batch and imports excluded), with the ratio to the reference step's. On a shared machine
@@ -94,10 +100,21 @@ def _steps(spec: dict, only: str | None = None) -> dict:
             steps["trainer"] = lambda: trainer.train_step(batch)
         if only in (None, "plain-loop"):
             steps["plain-loop"] = plain
+    if spec.get("checkpointing") and only in (None, "trainer-ckpt"):
+        torch.manual_seed(0)
+        ck_net = CascadeMVSNet(cfg).set_gradient_checkpointing(spec["checkpointing"])
+        ck_loss = build_loss(cfg, ck_net.num_stages)
+        ck = Trainer(ck_net, ck_loss, cfg.train, steps_per_epoch=10**6, total_steps=10**6)
+        steps["trainer-ckpt"] = lambda: ck.train_step(batch)
     return steps
 
 
-ROWS = ("reference-step", "trainer", "plain-loop")
+def rows_of(spec: dict) -> list[str]:
+    rows = ["reference-step", "trainer", "plain-loop"] + (
+        ["trainer-ckpt"] if spec.get("checkpointing") else []
+    )
+    chosen = spec.get("rows") or rows
+    return [r for r in rows if r in chosen or r == "reference-step"]
 
 
 def worker(spec: dict) -> list[dict]:
@@ -105,17 +122,19 @@ def worker(spec: dict) -> list[dict]:
     load), each timed separately."""
     import torch
 
-    steps = _steps(spec)
+    steps = {k: v for k, v in _steps(spec).items() if k in rows_of(spec)}
     for _ in range(spec["warmup"]):
         for step in steps.values():
             step()
     times: dict[str, list[float]] = {name: [] for name in steps}
+    cpu: dict[str, list[float]] = {name: [] for name in steps}
     for i in range(spec["steps"]):
         order = list(steps) if i % 2 == 0 else list(reversed(steps))
         for name in order:
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             steps[name]()
             times[name].append(time.perf_counter() - t)
+            cpu[name].append(time.process_time() - c)
     out = []
     for name, values in times.items():
         median = statistics.median(values)
@@ -124,6 +143,7 @@ def worker(spec: dict) -> list[dict]:
                 "label": name,
                 "threads": torch.get_num_threads(),
                 "median_step_s": median,
+                "median_cpu_s": statistics.median(cpu[name]),
                 "samples_per_s": spec["batch"] / median,
             }
         )
@@ -248,6 +268,18 @@ def main() -> int:
     parser.add_argument(
         "--memory", action="store_true", help="also each row's step peak RSS, one process each"
     )
+    parser.add_argument(
+        "--checkpointing",
+        default="",
+        help="also a trainer row with gradient checkpointing of these parts "
+        "(comma-separated: features, regularizers)",
+    )
+    parser.add_argument(
+        "--rows",
+        default="",
+        help="only these rows besides reference-step (comma-separated: trainer, plain-loop, "
+        "trainer-ckpt)",
+    )
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
@@ -273,33 +305,49 @@ def main() -> int:
             "warmup": args.warmup,
             "config": args.config,
             "overrides": args.overrides,
+            "checkpointing": args.checkpointing.split(",") if args.checkpointing else [],
+            "rows": args.rows.split(",") if args.rows else [],
         }
         for mode in modes:
             rows.extend(run_isolated({**base, "label": mode, "mode": mode}))
         peaks: dict[str, float] = {}
         if args.memory:
-            for row in ROWS:
+            for row in rows_of(base):
                 spec = {**base, "label": f"memory {row}", "mode": "memory", "row": row}
                 peaks[row] = run_isolated(spec)[0]["step_peak_bytes"]
         print(
             f"\n{args.config} training, {h}x{w}, V={args.views}, batch {args.batch}, "
             f"{threads} thread(s), median of {args.steps} steps after {args.warmup} warm-up"
         )
-        header = f"{'row':<15} {'threads':>7} {'step s':>8} {'samples/s':>10} {'/reference':>10}"
+        header = (
+            f"{'row':<15} {'threads':>7} {'step s':>8} {'samples/s':>10} {'/reference':>10} "
+            f"{'cpu s':>8} {'/reference':>10}"
+        )
         if peaks:
             header += f" {'peak MiB':>9} {'/reference':>10}"
         print(header)
         reference = rows[0]["samples_per_s"]
+        reference_cpu = rows[0]["median_cpu_s"]
         for r in rows:
             rate = r["samples_per_s"]
             line = (
                 f"{r['label']:<15} {r['threads']:>7} {r['median_step_s']:>8.3f} {rate:>10.3f} "
                 f"{rate / reference:>10.2f}"
             )
+            if "median_cpu_s" in r:
+                line += f" {r['median_cpu_s']:>8.3f} {reference_cpu / r['median_cpu_s']:>10.2f}"
+            else:
+                line += f" {'':>8} {'':>10}"
             if r["label"] in peaks:
                 peak = peaks[r["label"]]
                 line += f" {peak / 2**20:>9.0f} {peak / peaks['reference-step']:>10.2f}"
             print(line)
+        by_label = {r["label"]: r["samples_per_s"] for r in rows}
+        if "end-to-end" in by_label:
+            print(
+                f"end-to-end / trainer step samples/s: "
+                f"{by_label['end-to-end'] / by_label['trainer']:.2f}"
+            )
     return 0
 
 
