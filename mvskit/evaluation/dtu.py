@@ -135,8 +135,16 @@ def _nearest(
         return np.zeros(0)
     if len(tree_points) == 0:
         return np.full(len(queries), np.inf)
-    bound = np.nextafter(max_dist, np.inf)  # distances >= max_dist are dropped anyway
-    dist, _ = kd_tree(tree_points).query(queries, k=1, distance_upper_bound=bound, workers=workers)
+    tree = kd_tree(tree_points)
+    # two passes: a tight bound first lets the search prune at once for the many close
+    # points; the few farther ones (outliers) are searched again up to max_dist. Each
+    # found distance is the same exact nearest distance either way.
+    near = max_dist / 20
+    dist, _ = tree.query(queries, k=1, distance_upper_bound=near, workers=workers)
+    far = np.flatnonzero(np.isinf(dist))
+    if len(far):
+        bound = np.nextafter(max_dist, np.inf)  # distances >= max_dist are dropped anyway
+        dist[far], _ = tree.query(queries[far], k=1, distance_upper_bound=bound, workers=workers)
     return dist
 
 

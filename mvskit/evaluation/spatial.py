@@ -10,11 +10,11 @@ from scipy.spatial import cKDTree
 _BITS = 21
 
 #: cKDTree build options for nearest-neighbour queries: sliding-midpoint splits without
-#: node shrinking. They build 2-3x faster than the default median splits with shrunk
-#: nodes, and queries far from the data (outliers millimetres off a scanned surface) run
-#: about 5x faster. Results do not depend on the options: a query gives the exact
-#: nearest distance, computed the same way.
-NEAREST_TREE = {"balanced_tree": False, "compact_nodes": False}
+#: node shrinking, 64-point leaves. They build 2-3x faster than the default median splits
+#: with shrunk nodes, and queries far from the data (outliers millimetres off a scanned
+#: surface) run about 5x faster. Results do not depend on the options: a query gives the
+#: exact nearest distance, computed the same way.
+NEAREST_TREE = {"balanced_tree": False, "compact_nodes": False, "leafsize": 64}
 #: for fixed-radius pair searches (thinning) shrunk nodes pay off
 PAIRS_TREE = {"balanced_tree": False, "compact_nodes": True}
 
