@@ -133,13 +133,22 @@ def keep_earlier_verdicts(folder: Path, group: dict, earlier: dict[Path, dict], 
         tmp.replace(meta)
 
 
+#: the test code: the tests and the checks that mvskit ships for them (the conformance
+#: suite), which no group mutates
+TEST_CODE = ("tests", "mvskit/testing")
+
+
 def refresh_tests(folder: Path) -> None:
-    """The repository's current tests in a staged folder, and its test stats dropped, so
-    that mutmut maps the mutants to the new tests."""
-    for target in (folder / "tests", folder / "mutants" / "tests"):
-        if target.exists():
-            shutil.rmtree(target)
-        shutil.copytree(ROOT / "tests", target, ignore=IGNORE)
+    """The repository's current test code in a staged folder, and its test stats dropped,
+    so that mutmut maps the mutants to the new tests."""
+    for base in (folder, folder / "mutants"):
+        for code in TEST_CODE:
+            target = base / code
+            if not target.parent.is_dir():
+                continue  # a staged copy without that package
+            if target.exists():
+                shutil.rmtree(target)
+            shutil.copytree(ROOT / code, target, ignore=IGNORE)
     for target in (folder, folder / "mutants"):
         shutil.copy2(HERE / "mutation_profile.py", target / "mutation_profile.py")
     (folder / "mutants" / "mutmut-stats.json").unlink(missing_ok=True)

@@ -306,3 +306,36 @@ def test_fusion_on_non_square_maps_in_the_feature_dtype() -> None:
     with torch.no_grad():
         fused = agg.fuse(ref, ctx)
     assert fused.shape == (1, 32, 8, 12) and fused.dtype == torch.float64
+
+
+def test_unset_fusion_and_prior_follow_the_previous_stage() -> None:
+    net = mvskit.build_network(
+        "geomvsnet", ["model.aggregator.fusion=null", "model.regularizer.prior=null"]
+    )
+    assert [a.fuses for a in net.aggregators] == [False, True, True, True]
+    assert [r.uses_prior for r in net.regularizers] == [False, True, True, True]
+
+
+def test_an_explicit_prior_setting_is_used() -> None:
+    net = mvskit.build_network("geomvsnet", ["model.regularizer.prior=[false, false, true, false]"])
+    assert [r.uses_prior for r in net.regularizers] == [False, False, True, False]
+
+
+def test_stages_that_do_not_fuse_accept_any_feature_width() -> None:
+    """Fusion tails are checked against the feature widths only where a stage fuses."""
+    net = mvskit.build_network(
+        "geomvsnet", ["model.aggregator.fusion=false", "model.feature.base_channels=16"]
+    )
+    assert not any(a.fuses for a in net.aggregators)
+
+
+def test_fusion_casts_a_wider_image_and_depth_to_the_feature_dtype() -> None:
+    net = mvskit.build_network("geomvsnet").eval()
+    agg = net.aggregators[2]
+    depth = 600 + torch.rand(1, 8, 6, dtype=torch.float64)
+    prev = _previous(torch.full((1, 8, 8, 6), 0.125), depth_filtered=depth)
+    ctx = replace(_context(2, 2, (16, 12), prev), shared=dict(net.shared))
+    ctx = replace(ctx, images=ctx.images.double())
+    with torch.no_grad():
+        fused = agg.fuse(torch.randn(1, 16, 16, 12), ctx)
+    assert fused.shape == (1, 16, 16, 12) and fused.dtype == torch.float32
