@@ -25,14 +25,31 @@ process.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
-import tempfile
-import time
-from pathlib import Path
 
-import numpy as np
-from scipy.io import savemat
+
+def _pin_threads() -> None:
+    """BLAS / OpenMP pools (NumPy's matmul, scikit-learn) get ``--threads`` (default 1) as
+    well; they read the environment when they load, so this runs before NumPy is imported."""
+    value, argv = "1", sys.argv[1:]
+    for i, arg in enumerate(argv):
+        if arg.startswith("--threads="):
+            value = arg.split("=", 1)[1]
+        elif arg == "--threads" and i + 1 < len(argv):
+            value = argv[i + 1]
+    for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(name, value)
+
+
+_pin_threads()
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+from scipy.io import savemat  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -88,7 +105,10 @@ def main() -> int:
             f"prediction {case['pred']} points, ground truth {case['gt']} points, ObsMask "
             f"{case['mask']} ({mask_mb:.0f} MB) at {args.mask_res} mm"
         )
-        print(f"threads: {args.threads} (KD-tree queries on both sides)")
+        print(
+            f"threads: {args.threads} (KD-tree queries on both sides, OMP/BLAS "
+            f"{os.environ['OMP_NUM_THREADS']})"
+        )
         print(f"reference KD-tree engine: {dtu_eval_reference.KD_BACKEND}")
         order = thinning_order(case["pred"], 0)
         files = (folder / "pred.ply", folder / "gt.ply", folder / "ObsMask1_10.mat")

@@ -23,14 +23,31 @@ the reference's faithfulness can be judged. Every ratio is to a run in the same 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
-import tempfile
-import time
-from pathlib import Path
 
-import numpy as np
-import torch
+
+def _pin_threads() -> None:
+    """BLAS / OpenMP pools (NumPy's matmul, scikit-learn) get ``--threads`` (default 1) as
+    well; they read the environment when they load, so this runs before NumPy is imported."""
+    value, argv = "1", sys.argv[1:]
+    for i, arg in enumerate(argv):
+        if arg.startswith("--threads="):
+            value = arg.split("=", 1)[1]
+        elif arg == "--threads" and i + 1 < len(argv):
+            value = argv[i + 1]
+    for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(name, value)
+
+
+_pin_threads()
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -85,7 +102,10 @@ def main() -> int:
         f"view, {len(refs)} reference view(s) fused by each side "
         f"(built in {time.perf_counter() - t0:.1f} s)"
     )
-    print(f"threads: {args.threads} (torch {torch.get_num_threads()}, cv2 {cv2.getNumThreads()})")
+    print(
+        f"threads: {args.threads} (torch {torch.get_num_threads()}, cv2 {cv2.getNumThreads()}, "
+        f"OMP/BLAS {os.environ['OMP_NUM_THREADS']})"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         folder = write_mvsnet_scene(scene, root / "scan1")
