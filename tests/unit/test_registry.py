@@ -9,7 +9,7 @@ from typing import Literal
 
 import pytest
 
-from mvskit.components import GroupCorrelation
+from mvskit.components import CorrelationSettings, GroupCorrelation
 from mvskit.kernel.config import ComponentConfig
 from mvskit.kernel.registry import (
     DuplicateComponentError,
@@ -42,10 +42,8 @@ def _module(name: str, source: str) -> types.ModuleType:
 class Better(GroupCorrelation):
     """A third-party aggregator."""
 
-    class Config(ComponentConfig):
+    class Config(CorrelationSettings):
         type: Literal["thirdparty.better"] = "thirdparty.better"
-        groups: int = 8
-        temperature: float = 2.0
 
 
 @pytest.fixture

@@ -36,10 +36,9 @@ class HalfDepth(InverseDepthSampler):
 class NeedsHalf(GroupCorrelation):
     """Reads the previous stage's half depth (when there is a previous stage)."""
 
-    class Config(ComponentConfig):
+    class Config(CorrelationSettings):
         type: Literal["test.needs_half"] = "test.needs_half"
         groups: int = 4
-        temperature: float = 2.0
 
     def __init__(self, config, spec):
         super().__init__(config, spec)
