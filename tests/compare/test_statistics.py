@@ -31,8 +31,9 @@ from tests.compare.common import TINY
 
 FPN = "model.feature.type=mvskit.fpn"
 
-#: Two-sided 95 % Student-t quantiles t(0.975, df), typed from a printed table.
-T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571}
+#: Two-sided 95 % Student-t quantiles t(0.975, df), typed to ten digits from a table
+#: (three digits moved an interval end across the rounding of a printed cell).
+T975 = {1: 12.7062047362, 2: 4.3026527297, 3: 3.1824463053, 4: 2.7764451052, 5: 2.5705818366}
 
 #: The report's column titles and the metric keys they show.
 TITLES = {
