@@ -381,16 +381,16 @@ class _LevelCounter:
         b, L = self._BITS, self.L
         one = torch.ones((), dtype=torch.int64, device=first.device)
         fields = torch.bitwise_left_shift(one, first.to(torch.int64).mul_(b)).sum(0)
-        for k in (1, 2, 4, 8):  # running sums over the (at most 12) fields
-            fields += torch.bitwise_left_shift(fields, b * k)
+        for k in (1, 2, 4, 8):  # running sums over the (at most 12) fields, in 60 bits
+            shift = b * k
+            low = fields & ((1 << (60 - shift)) - 1)  # what stays below bit 60: no overflow
+            fields += torch.bitwise_left_shift(low, shift)
         votes_last = torch.bitwise_right_shift(fields, b * (L - 1)).bitwise_and_(31)
         passing = fields.add_(self.bias).bitwise_and_(self.guards)
         lowest = passing & -passing
         # lowest = 2 ** (5 j + 4) for the first passing level j; frexp gives 5 j + 5
         exponent = torch.frexp(lowest.double()).exponent
-        level = torch.where(
-            passing == 0, L, torch.div(exponent - (b + 0), b, rounding_mode="floor")
-        )
+        level = torch.where(passing == 0, L, torch.div(exponent - b, b, rounding_mode="floor"))
         return level.to(torch.uint8), votes_last
 
     def _pass_level_histogram(self, first: Tensor) -> tuple[Tensor, Tensor]:
