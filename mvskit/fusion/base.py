@@ -144,21 +144,27 @@ class ConsistencyFuser(Fuser):
             pixels=None if self.config.full_masks else photo,
             workers=self.config.threads or torch.get_num_threads(),
         )
-        fused = result.fused_depth(depth)
+        final = photo & result.geo_mask
+        # only the points need a fused depth: ConsistencyResult.fused_depth's rule, taken
+        # at the final pixels (row-major flat indices, cheaper to gather than 2-D ones)
+        index = torch.nonzero(final.reshape(-1)).squeeze(1)
+        at = lambda t: t.reshape(-1).index_select(0, index)  # noqa: E731
+        ref_depth = at(depth)
+        fused = (at(result.depth_sum) + ref_depth).double() / (at(result.num_consistent) + 1)
         keep = self.keep_reference_depth(view, conf)
         if keep is not None:
-            fused = torch.where(keep.to(dev), depth.double(), fused)
-        final = photo & result.geo_mask
-        points = _points(fused, final, cams, view.image.to(dev), ref)
+            fused = torch.where(at(keep.to(dev)), ref_depth.double(), fused)
+        points = _points(fused, index, final.shape[1], cams, view.image.to(dev), ref)
         return ViewFusion(ref, points, photo, result.geo_mask, final, result.pass_level)
 
 
-def _points(depth: Tensor, mask: Tensor, cams: PairCameras, image: Tensor, ref: int) -> PointCloud:
-    """Back-projects ``depth`` (float64) at the masked pixels, row-major."""
-    W = mask.shape[1]
-    index = torch.nonzero(mask.reshape(-1)).squeeze(1)  # flat indices are cheaper to gather
+def _points(
+    depth: Tensor, index: Tensor, W: int, cams: PairCameras, image: Tensor, ref: int
+) -> PointCloud:
+    """Back-projects the fused ``depth`` (float64) of the pixels at the flat row-major
+    ``index`` of an image ``W`` pixels wide."""
     dtype = cams.ref_inv_K.dtype
-    d = depth.reshape(-1).index_select(0, index).to(dtype)
+    d = depth.to(dtype)
     x = (index % W).to(dtype)
     y = torch.div(index, W, rounding_mode="floor").to(dtype)
     cam = cams.ref_inv_K @ torch.stack((x * d, y * d, d))
