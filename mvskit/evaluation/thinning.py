@@ -78,7 +78,8 @@ def thin_points(
     if order is None:
         order = thinning_order(n, seed)
     order = np.asarray(order, dtype=np.int64)
-    if order.shape != (n,) or not np.array_equal(np.sort(order), np.arange(n)):
+    in_range = order.shape == (n,) and (n == 0 or (order.min() >= 0 and order.max() < n))
+    if not in_range or not (np.bincount(order, minlength=n) == 1).all():  # O(n), no sort
         raise ValueError(f"order: expected a permutation of range({n})")
     if n == 0:
         return np.zeros(0, dtype=np.int64)
