@@ -13,8 +13,8 @@ with ``align_corners=True`` and ``inner_k`` a 1x1 conv with bias. ``lateral_k`` 
 identity in the plain pyramid (ICG-MVSNet puts its Intra-View Fusion there). Without
 autograd the sum is formed in place; a lateral block with an
 ``accumulate(top, inner, skip)`` method computes ``top + lateral(inner(skip))`` itself, with
-and without autograd (Intra-View Fusion pools the narrow skip map instead of the wide
-lateral one and fuses the gating with the sum). Outputs
+and without autograd (Intra-View Fusion: in place without autograd, pooling the narrow skip
+map; with autograd, the gating and the sum as one function). Outputs
 (convs without bias, no BN): ``out1`` 1x1 8b->8b at stride 8, ``out2..4`` 3x3 to 4b, 2b, b
 at strides 4, 2, 1.
 """

@@ -43,7 +43,8 @@ def test_gated_sum_names_mismatched_shapes() -> None:
 
 def test_accumulate_with_autograd_matches_the_official_block() -> None:
     """Values and every gradient (input, skip, inner conv, block parameters) of
-    ``top + IVF(inner(skip))`` in training mode, against the official composition."""
+    ``top + IVF(inner(skip))`` in training mode, against the official composition; the
+    values bit for bit those of timm's forward."""
     gen = _gen(3)
     ours, official = intra_view_fusion(16, 8), OfficialIVF(16, 8)
     _randomise(official, gen)
@@ -66,6 +67,8 @@ def test_accumulate_with_autograd_matches_the_official_block() -> None:
         return [out.detach()] + [t.grad.clone() for t in tensors]  # type: ignore[union-attr]
 
     want, got = grads(official, False), grads(ours, True)
+    # bit for bit timm's forward (the official block), which the block runs under autograd
+    assert torch.equal(got[0], (top + ours(inner(skip))).detach())
     for w, g in zip(want, got, strict=True):
         torch.testing.assert_close(g, w, rtol=1e-4, atol=1e-5)
 

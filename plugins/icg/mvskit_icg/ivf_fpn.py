@@ -10,11 +10,12 @@ the pyramid (strides 4, 2, 1), not to the coarsest level. ``timm``'s ``CoordAttn
 
 In the pyramid the block's input is a 1x1 convolution with bias of the skip map
 (``x = inner(skip)``), and its output is added to the upsampled top-down map. The pyramid
-calls :meth:`IntraViewFusion.accumulate`, which computes ``top + block(inner(skip))`` with
-the row and column means of ``x`` taken as ``inner`` of the means of ``skip`` (an affine
-map commutes with averaging; equal up to float rounding), so the wide map is never
-pooled, and, under autograd, the gating and the sum as one function (:func:`gated_sum`)
-whose backward reduces with matrix products instead of broadcasting full-size products.
+calls :meth:`IntraViewFusion.accumulate`, which computes ``top + block(inner(skip))``.
+Without autograd it works in place and takes the row and column means of ``x`` as
+``inner`` of the means of ``skip`` (an affine map commutes with averaging), so the wide
+map is never pooled. With autograd the forward is the official block's, bit for bit, and
+the gating and the sum are one function (:func:`gated_sum`) whose backward reduces with
+matrix products instead of broadcasting full-size products.
 """
 
 from __future__ import annotations
@@ -118,13 +119,17 @@ class IntraViewFusion(CoordAttn):
         return x.mul_(a_w).mul_(a_h)
 
     def accumulate(self, top: Tensor, inner: nn.Module, skip: Tensor) -> Tensor:
-        """``top + self(inner(skip))`` for the 1x1 ``inner`` conv of the pyramid: the pooled
-        means of ``inner(skip)`` are ``inner`` of the means of ``skip`` (an affine map
-        commutes with averaging), so the wide map is never pooled. Without autograd
-        ``top`` is updated in place; with autograd the sum is :func:`gated_sum`."""
-        a_h, a_w = self.gates(inner(skip.mean(3, keepdim=True)), inner(skip.mean(2, keepdim=True)))
+        """``top + self(inner(skip))`` for the 1x1 ``inner`` conv of the pyramid.
+
+        Without autograd, ``top`` is updated in place and the pooled means of
+        ``inner(skip)`` are ``inner`` of the means of ``skip`` (an affine map commutes with
+        averaging), so the wide map is never pooled. With autograd, the means are those of
+        ``inner(skip)`` (the official forward's values) and the sum is :func:`gated_sum`."""
         if torch.is_grad_enabled():
-            return gated_sum(top, inner(skip), a_h, a_w)
+            x = inner(skip)
+            a_h, a_w = self.gates(x.mean(3, keepdim=True), x.mean(2, keepdim=True))
+            return gated_sum(top, x, a_h, a_w)
+        a_h, a_w = self.gates(inner(skip.mean(3, keepdim=True)), inner(skip.mean(2, keepdim=True)))
         x = inner(skip).mul_(a_w)
         return top.addcmul_(x, a_h)
 
