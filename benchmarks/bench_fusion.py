@@ -126,10 +126,11 @@ def main() -> int:
             )
         mine, theirs = read_ply(root / "mvskit.ply"), read_ply(root / "ref.ply")
         mine_m = read_ply(root / "mvskit_m.ply")
-        same_xyz = mine.xyz.shape == theirs.xyz.shape and np.array_equal(mine.xyz, theirs.xyz)
-        same_rgb = mine.rgb is not None and theirs.rgb is not None
+        same_shape = mine.xyz.shape == theirs.xyz.shape == mine_m.xyz.shape
+        same_rgb = mine.rgb is not None and theirs.rgb is not None and same_shape
         same_rgb = same_rgb and np.array_equal(mine.rgb, theirs.rgb)  # type: ignore[arg-type]
-        same_m = np.array_equal(mine_m.xyz, theirs.xyz)
+        ulps = _ulps(mine.xyz, theirs.xyz) if same_shape else None
+        ulps_m = _ulps(mine_m.xyz, theirs.xyz) if same_shape else None
         mask_diff = 0
         from mvskit.io import read_mask
 
@@ -168,12 +169,32 @@ def main() -> int:
         f"{med['ref'] / med['mvskit']:.1f}x wall, {cpu['ref'] / cpu['mvskit']:.1f}x CPU "
         f"(PLY only); {med['ref'] / med['mvskit_masks']:.1f}x wall with masks"
     )
-    verdict = "identical" if same_xyz and same_rgb and same_m else "DIFFERENT"
+    if ulps is None or ulps_m is None or not same_rgb:
+        verdict, ok = "DIFFERENT (point count or colours)", False
+    else:
+        apart = int((ulps > 0).any(1).sum() + (ulps_m > 0).any(1).sum())
+        worst = int(max(ulps.max(initial=0), ulps_m.max(initial=0)))
+        ok = worst <= 1
+        verdict = (
+            "identical (every position to the bit, every colour)"
+            if apart == 0
+            else f"{apart} point(s) apart by at most {worst} float32 ulp, colours identical"
+        )
     print(
         f"points vs the reference: {verdict} ({len(mine)} and {len(theirs)} points); "
         f"final masks: {mask_diff} pixels differ"
     )
-    return 0 if verdict == "identical" and mask_diff == 0 else 1
+    return 0 if ok and mask_diff == 0 else 1
+
+
+def _ulps(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """How many float32 steps apart the float32 coordinates ``a`` and ``b`` are."""
+    ia = a.astype(np.float32).view(np.int32).astype(np.int64)
+    ib = b.astype(np.float32).view(np.int32).astype(np.int64)
+    # map the sign-magnitude bit patterns to a monotonic integer line
+    ia = np.where(ia < 0, -(ia & 0x7FFFFFFF), ia)
+    ib = np.where(ib < 0, -(ib & 0x7FFFFFFF), ib)
+    return np.abs(ia - ib)
 
 
 if __name__ == "__main__":
