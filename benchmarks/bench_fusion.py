@@ -172,13 +172,14 @@ def main() -> int:
     if ulps is None or ulps_m is None or not same_rgb:
         verdict, ok = "DIFFERENT (point count or colours)", False
     else:
-        apart = int((ulps > 0).any(1).sum() + (ulps_m > 0).any(1).sum())
+        apart = [int((u > 0).any(1).sum()) for u in (ulps, ulps_m)]
         worst = int(max(ulps.max(initial=0), ulps_m.max(initial=0)))
         ok = worst <= 1
         verdict = (
             "identical (every position to the bit, every colour)"
-            if apart == 0
-            else f"{apart} point(s) apart by at most {worst} float32 ulp, colours identical"
+            if not any(apart)
+            else f"{apart[0]} point(s) (with masks: {apart[1]}) apart by at most {worst} "
+            f"float32 ulp, the others identical to the bit, colours identical"
         )
     print(
         f"points vs the reference: {verdict} ({len(mine)} and {len(theirs)} points); "
