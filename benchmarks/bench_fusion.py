@@ -26,31 +26,19 @@ import argparse
 import os
 import statistics
 import sys
-
-
-def _pin_threads() -> None:
-    """BLAS / OpenMP pools (NumPy's matmul, scikit-learn) get ``--threads`` (default 1) as
-    well; they read the environment when they load, so this runs before NumPy is imported."""
-    value, argv = "1", sys.argv[1:]
-    for i, arg in enumerate(argv):
-        if arg.startswith("--threads="):
-            value = arg.split("=", 1)[1]
-        elif arg == "--threads" and i + 1 < len(argv):
-            value = argv[i + 1]
-    for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(name, value)
-
-
-_pin_threads()
-import tempfile  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
+from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from benchmarks.blas_threads import pin_from_argv  # noqa: E402
+
+pin_from_argv()  # before NumPy loads
+import tempfile  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
 
 from benchmarks import fusion_reference  # noqa: E402
 from mvskit.fusion import DynamicDTUFuser, MVSNetScene  # noqa: E402
