@@ -120,40 +120,32 @@ class MVSNetScene(Sequence[FusionView]):
     def __getitem__(self, index: int | slice) -> FusionView | list[FusionView]:
         if isinstance(index, slice):
             return [self[i] for i in range(*index.indices(len(self)))]
-        if not -len(self) <= index < len(self):
-            raise IndexError(f"view index {index} out of range for {len(self)} views")
-        index %= len(self)
+        index = self._wrap(index)
         if index in self._cache:
-            self._cache.move_to_end(index)
-            return self._cache[index]
+            return _recent(self._cache, index)
         geometry = self._geometry.pop(index, None)
         if geometry is not None:
             view = replace(geometry, image=self._image(index, tuple(geometry.depth.shape)))
         else:
             view = self._load(index)
-        self._cache[index] = view
-        if len(self._cache) > self.cache_views:
-            self._cache.popitem(last=False)
-        return view
+        return _keep(self._cache, index, view, self.cache_views)
 
     def source_view(self, index: int) -> FusionView:
         """The view at ``index`` for use as a source view: depth, confidence and cameras
         as ``self[index]`` has them, but unless the view is loaded already its image is
         not decoded (``image`` is an all-zero placeholder of the right shape)."""
+        index = self._wrap(index)
+        if index in self._cache:
+            return _recent(self._cache, index)
+        if index in self._geometry:
+            return _recent(self._geometry, index)
+        return _keep(self._geometry, index, self._load(index, image=False), self.cache_views)
+
+    def _wrap(self, index: int) -> int:
+        """``index`` in ``[0, len)``, negative indices counted from the end."""
         if not -len(self) <= index < len(self):
             raise IndexError(f"view index {index} out of range for {len(self)} views")
-        index %= len(self)
-        if index in self._cache:
-            self._cache.move_to_end(index)
-            return self._cache[index]
-        if index in self._geometry:
-            self._geometry.move_to_end(index)
-            return self._geometry[index]
-        view = self._load(index, image=False)
-        self._geometry[index] = view
-        if len(self._geometry) > self.cache_views:
-            self._geometry.popitem(last=False)
-        return view
+        return index % len(self)
 
     def _image(self, index: int, shape: tuple[int, ...]) -> torch.Tensor:
         image_path = find_image(self.folder / "images", f"{self.ids[index]:08d}")
@@ -193,6 +185,22 @@ class MVSNetScene(Sequence[FusionView]):
     def view_id(self, index: int) -> int:
         """The file id of the view at ``index``."""
         return self.ids[index]
+
+
+def _recent(cache: OrderedDict[int, FusionView], index: int) -> FusionView:
+    """The cached view at ``index``, marked as the most recently used."""
+    cache.move_to_end(index)
+    return cache[index]
+
+
+def _keep(
+    cache: OrderedDict[int, FusionView], index: int, view: FusionView, size: int
+) -> FusionView:
+    """``view`` cached at ``index``; the least recently used beyond ``size`` views goes."""
+    cache[index] = view
+    if len(cache) > size:
+        cache.popitem(last=False)
+    return view
 
 
 def _match_size(image: np.ndarray, shape: Sequence[int], path: Path) -> np.ndarray:
