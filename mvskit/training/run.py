@@ -175,6 +175,7 @@ class _Run:
         set_deterministic(tc.deterministic, self.device)
         seed_everything(tc.seed)
         network = CascadeMVSNet(self.config)
+        network.set_gradient_checkpointing(tuple(tc.gradient_checkpointing))
         loss = build_loss(self.config, network.num_stages)
         self.trainer = Trainer(
             network,

@@ -112,3 +112,28 @@ def test_resume_at_an_epoch_end_does_not_validate_twice(tmp_path: Path) -> None:
     events = EventAccumulator(str(paths.tensorboard))
     events.Reload()
     assert [e.step for e in events.Scalars("val/ade")] == [3, 6]
+
+
+def test_gradient_checkpointing_trains_the_same_steps(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from typing import get_args
+
+    import mvskit.network.cascade as cascade
+    from mvskit.kernel.config.jobs import TrainConfig
+
+    field = TrainConfig.model_fields["gradient_checkpointing"].annotation
+    assert get_args(get_args(field)[0]) == cascade.CHECKPOINT_PARTS
+    plain = _run(tmp_path / "plain")
+    calls: list[object] = []
+
+    def counted(module, *args, **kwargs):
+        calls.append(module)
+        return torch.utils.checkpoint.checkpoint(module, *args, **kwargs)
+
+    monkeypatch.setattr(cascade, "checkpoint", counted)
+    ckpt = _run(tmp_path / "ckpt", "train.gradient_checkpointing=[features,regularizers]")
+    assert calls, "train.gradient_checkpointing did not reach the network"
+    assert [r.loss for r in ckpt.history] == [r.loss for r in plain.history]
+    with pytest.raises(mvskit.ConfigError, match="gradient_checkpointing"):
+        mvskit.load_config("icg_mvsnet", ["train.gradient_checkpointing=[fpn]"])

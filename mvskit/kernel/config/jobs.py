@@ -156,6 +156,9 @@ class TrainConfig(_Section):
         num_workers: data-loading worker processes per training process.
         find_unused_parameters: let data parallelism tolerate parameters that get no
             gradient in a step (needed by networks with branches the loss ignores).
+        gradient_checkpointing: parts of the network (``features``, ``regularizers``)
+            whose activations the backward recomputes instead of keeping: less memory,
+            more time, the same gradients and BatchNorm statistics.
     """
 
     epochs: int = Field(default=15, ge=1)
@@ -179,6 +182,8 @@ class TrainConfig(_Section):
     val_batch_size: int = Field(default=1, ge=1)
     num_workers: int = Field(default=1, ge=0)
     find_unused_parameters: bool = False
+    #: the parts of ``mvskit.network.cascade.CHECKPOINT_PARTS`` (a test checks they agree)
+    gradient_checkpointing: list[Literal["features", "regularizers"]] = Field(default_factory=list)
 
     @model_validator(mode="before")
     @classmethod
