@@ -680,6 +680,17 @@ def official_state_dict(checkpoint: Any, source: str) -> dict[str, Any]:
     )
 
 
+def official_weights(checkpoint: Any, model: str, marker: str) -> tuple[dict[str, Any], set[str]]:
+    """The state dict of an official checkpoint of ``model`` (``"an ICG-MVSNet"``, with its
+    article) and its names without a data-parallel ``module.`` prefix; refused unless some
+    name starts with ``marker``, the prefix only that model's weights have."""
+    state = official_state_dict(checkpoint, f"the {model.split(' ', 1)[-1]} checkpoint")
+    names = {k.removeprefix("module.") for k in state}
+    if not any(k.startswith(marker) for k in names):
+        raise CheckpointError(f"not {model} checkpoint: it has no {marker}* weights")
+    return state, names
+
+
 @dataclass(frozen=True)
 class OfficialOrigin:
     """Where a converter's weights come from, for the model card: the project, its

@@ -10,12 +10,11 @@ from __future__ import annotations
 from typing import Any
 
 from mvskit.network import (
-    CheckpointError,
     ConvertedCheckpoint,
     KeyMap,
     OfficialOrigin,
     converted_checkpoint,
-    official_state_dict,
+    official_weights,
 )
 
 
@@ -72,7 +71,5 @@ ORIGIN = OfficialOrigin(
 
 def convert_official(checkpoint: Any) -> ConvertedCheckpoint:
     """Maps an official ICG-MVSNet checkpoint onto the ``icg_mvsnet`` preset."""
-    state = official_state_dict(checkpoint, "the ICG-MVSNet checkpoint")
-    if not any(k.removeprefix("module.").startswith("cross_view_net.") for k in state):
-        raise CheckpointError("not an ICG-MVSNet checkpoint: it has no cross_view_net.* weights")
+    state, _ = official_weights(checkpoint, "an ICG-MVSNet", "cross_view_net.")
     return converted_checkpoint(checkpoint, state, KEY_MAP, DEFAULT_PRESET, origin=ORIGIN)

@@ -22,12 +22,11 @@ import re
 from typing import Any
 
 from mvskit.network import (
-    CheckpointError,
     ConvertedCheckpoint,
     KeyMap,
     OfficialOrigin,
     converted_checkpoint,
-    official_state_dict,
+    official_weights,
 )
 from mvskit_baselines.official import stage_indices, weight_shape
 
@@ -117,10 +116,7 @@ ORIGIN = OfficialOrigin(
 
 def convert_official(checkpoint: Any) -> ConvertedCheckpoint:
     """Maps an official GeoMVSNet checkpoint onto the ``geomvsnet`` preset."""
-    state = official_state_dict(checkpoint, "the GeoMVSNet checkpoint")
-    names = {k.removeprefix("module.") for k in state}
-    if not any(k.startswith("GeoFeatureFusionNet.") for k in names):
-        raise CheckpointError("not a GeoMVSNet checkpoint: it has no GeoFeatureFusionNet.* weights")
+    state, names = official_weights(checkpoint, "a GeoMVSNet", "GeoFeatureFusionNet.")
     stages = stage_indices(names, "RegNet_stages", "GeoMVSNet")
     reg = [f"RegNet_stages.{s}" for s in stages]
     init = [weight_shape(state, f"{r}.conv_init.conv.weight", "GeoMVSNet") for r in reg]
