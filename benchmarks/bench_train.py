@@ -23,7 +23,8 @@ interleaved in one process so that each sees the same machine load:
 - ``--end-to-end``: also ``mvskit.training.train`` on a rendered synthetic dataset of the
   same size, in its own process: the wall time between logged steps (data loading,
   logging and the progress bar included), from its CSV log; its ratio is to the
-  reference step of the same thread count.
+  reference step of the same thread count, and it is also printed against the same run's
+  optimiser steps alone (the log's ``samples_per_s``), which saw the same load.
 
 Prints samples/s (median step wall time) and each row's ratio to the reference step, and
 the median process CPU time per step with the reference's CPU time over the row's (on
@@ -219,11 +220,16 @@ def end_to_end(spec: dict) -> dict:
         with (Path(tmp) / "run" / "train_log.csv").open() as f:
             rows = list(csv.DictReader(f))
     median = statistics.median(wall_step_seconds(rows, spec["batch"])[spec["warmup"] :])
+    # the same run's optimiser steps alone (the log's samples_per_s times train_step only)
+    step_only = statistics.median(
+        spec["batch"] / float(r["samples_per_s"]) for r in rows[spec["warmup"] :]
+    )
     return {
         "label": spec["label"],
         "threads": torch.get_num_threads(),
         "median_step_s": median,
         "samples_per_s": spec["batch"] / median,
+        "step_only_s": step_only,
     }
 
 
@@ -342,12 +348,20 @@ def main() -> int:
                 peak = peaks[r["label"]]
                 line += f" {peak / 2**20:>9.0f} {peak / peaks['reference-step']:>10.2f}"
             print(line)
-        by_label = {r["label"]: r["samples_per_s"] for r in rows}
+        by_label = {r["label"]: r for r in rows}
         if "end-to-end" in by_label:
+            e2e = by_label["end-to-end"]
             print(
-                f"end-to-end / trainer step samples/s: "
-                f"{by_label['end-to-end'] / by_label['trainer']:.2f}"
+                f"end-to-end / step-only samples/s within the end-to-end run: "
+                f"{e2e['step_only_s'] / e2e['median_step_s']:.2f} "
+                f"(step alone {e2e['step_only_s']:.3f} s, with data loading and logging "
+                f"{e2e['median_step_s']:.3f} s)"
             )
+            if "trainer" in by_label:
+                print(
+                    f"end-to-end / trainer row samples/s (another process): "
+                    f"{e2e['samples_per_s'] / by_label['trainer']['samples_per_s']:.2f}"
+                )
     return 0
 
 
