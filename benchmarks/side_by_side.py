@@ -14,7 +14,7 @@ from typing import Any
 import torch
 
 from mvskit.cli.common import add_forward_timing
-from mvskit.profiling.forward import BenchResult, format_results, run_isolated
+from mvskit.profiling.forward import BenchResult, cpu_description, format_results, run_isolated
 
 #: the repository root, where the ``benchmarks`` package of reference structures lives
 REPO = Path(__file__).resolve().parents[1]
@@ -53,7 +53,7 @@ def run_pair(
         for label, builder, precision in rows
     ]
     h, w = size
-    print(f"\n{config} forward, {h}x{w}, V={views}, {threads} thread(s)")
+    print(f"\n{config} forward, {h}x{w}, V={views}, {threads} thread(s); {cpu_description()}")
     print(format_results(results, baseline=0), flush=True)
     return results
 

@@ -11,7 +11,7 @@ from mvskit.io.output import atomic_write_text
 from mvskit.kernel.config import load_config
 from mvskit.network.checkpoint import load_checkpoint
 from mvskit.profiling.breakdown import Breakdown, format_breakdown
-from mvskit.profiling.forward import format_results, run_isolated
+from mvskit.profiling.forward import cpu_description, format_results, run_isolated
 
 HELP = "measure forward time, peak memory and parameters"
 
@@ -100,6 +100,7 @@ def bench(args: argparse.Namespace) -> int:
         f"inference_mode, {args.device}; {args.warmup} warm-up, median of {args.repeats}; "
         "one process each"
     )
+    print(f"machine: {cpu_description()}")
     print(format_results(results, baseline=0 if len(results) > 1 else None))
     for r in results:
         if r.breakdown is not None:

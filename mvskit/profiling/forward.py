@@ -177,6 +177,27 @@ def _worker(spec: dict[str, Any]) -> BenchResult:
     return result
 
 
+def cpu_description() -> str:
+    """The CPU model (Linux ``/proc/cpuinfo``, else :func:`platform.processor`) and the
+    vector instruction set torch's CPU kernels use on it, e.g. ``AMD EPYC, torch CPU
+    kernels AVX2``. bf16 is only fast where the CPU has bf16 instructions (AVX-512 BF16,
+    AMX); elsewhere it is emulated and slower than float32."""
+    import platform
+
+    import torch
+
+    model = platform.processor() or "unknown CPU"
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    model = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return f"{model}, torch CPU kernels {torch.backends.cpu.get_cpu_capability()}"
+
+
 def format_results(results: list[BenchResult], baseline: int | None = None) -> str:
     """A table; with ``baseline`` (an index), ratios of time and memory to that row."""
     head = ["network", "precision", "threads", "params", "median s", "cpu s", "import MiB"]

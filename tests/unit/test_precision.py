@@ -123,3 +123,11 @@ def test_bench_measures_each_precision_and_prints_the_profile(
     rows = [line.split() for line in out.splitlines() if line.startswith("mvster ")]
     assert [r[1] for r in rows] == ["fp32", "bf16"]
     assert out.count("time per forward by part") == 2 and "aten::grid_sampler_2d" in out
+
+
+def test_benchmarks_name_the_cpu_and_its_kernel_instruction_set() -> None:
+    from mvskit.profiling.forward import cpu_description
+
+    text = cpu_description()
+    assert text.endswith(f", torch CPU kernels {torch.backends.cpu.get_cpu_capability()}")
+    assert not text.startswith(",")
