@@ -22,9 +22,12 @@ from tests.oracles.raycast import stage_warp_errors
 
 H, W = 64, 96
 WAVELENGTH = 16.0  # stage pixels or more in every view, at the look-at distance
-# bilinear interpolation of this texture errs by ~0.003 on average; where a wide field of
-# view, a grazing source and the tilt compress it most, single pixels reach ~0.09, so the
-# bound is on the 99th percentile (a geometric bug moves most pixels, not a few)
+# Where a wide field of view, a grazing source and the tilt compress the texture to fewer
+# than WAVELENGTH / 2 pixels per period (in the reference or at the source pixel), the
+# error of bilinear interpolation is no longer small: those pixels are not compared.
+# Elsewhere it errs by ~0.003 on average and single pixels reach a few hundredths, so the
+# bound is on the 99th percentile (a geometric bug moves most pixels, not a few).
+MAX_WAVENUMBER = 2 * math.pi / (WAVELENGTH / 2)
 MAX_ERROR = 0.07
 MEAN_ERROR = 0.01
 
@@ -49,6 +52,18 @@ def _render(K: np.ndarray, E: np.ndarray, size: tuple[int, int], plane: dict) ->
         [0.5 + 0.2 * np.sin(k * a + ph) + 0.2 * np.cos(k * b + 2 * ph) for ph in (0.3, 1.7, 4.1)]
     )
     return tex.reshape(3, h, w), depth.reshape(h, w), X.T
+
+
+def _wavenumber(K: np.ndarray, E: np.ndarray, size: tuple[int, int], plane: dict) -> np.ndarray:
+    """Per pixel of the view ``K``, ``E``: the texture's largest wavenumber in radians per
+    pixel, ``k`` times the steepest gradient of the plane coordinates across pixels."""
+    _, _, X = _render(K, E, size, plane)
+    rel = X - plane["point"]
+    steepest = np.zeros(size)
+    for axis in (plane["u"], plane["v"]):
+        gy, gx = np.gradient((rel @ axis).reshape(size))
+        steepest = np.maximum(steepest, np.hypot(gx, gy))
+    return plane["k"] * steepest
 
 
 def _plane(world_from_ref: np.ndarray, distance: float, tilt: tuple[float, float], k: float):
@@ -97,10 +112,12 @@ def warp_errors(rig: dict, tilts: list) -> dict[int, tuple[float, float, float]]
         distance = float(rig["distance"][b])
         k = 2 * math.pi * focal / (WAVELENGTH * distance)
         plane = _plane(np.linalg.inv(E[b, 0]), distance, tilts[b], k)
+        smooth = []
         for v in range(V):
             Kv = K[b, v].copy()
             Kv[:2] /= stride
             images[v], depth, points = _render(Kv, E[b, v], size, plane)
+            smooth.append(_wavenumber(Kv, E[b, v], size, plane) <= MAX_WAVENUMBER)
             if v == 0:
                 ref_depth, ref_points = depth, points
         for s in range(1, V):
@@ -115,7 +132,10 @@ def warp_errors(rig: dict, tilts: list) -> dict[int, tuple[float, float, float]]
                 & (uv[1] >= 1)
                 & (uv[1] <= size[0] - 2)
             )
-            valid[s - 1] = inside.reshape(size)
+            col = np.clip(np.rint(np.nan_to_num(uv[0])), 0, size[1] - 1).astype(int)
+            row = np.clip(np.rint(np.nan_to_num(uv[1])), 0, size[0] - 1).astype(int)
+            seen_smooth = inside & smooth[s][row, col]
+            valid[s - 1] = seen_smooth.reshape(size) & smooth[0]
         return images, ref_depth, valid
 
     return {
