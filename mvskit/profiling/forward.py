@@ -12,6 +12,7 @@ from __future__ import annotations
 import importlib
 import json
 import os
+import platform
 import resource
 import statistics
 import sys
@@ -182,10 +183,6 @@ def cpu_description() -> str:
     vector instruction set torch's CPU kernels use on it, e.g. ``AMD EPYC, torch CPU
     kernels AVX2``. bf16 is only fast where the CPU has bf16 instructions (AVX-512 BF16,
     AMX); elsewhere it is emulated and slower than float32."""
-    import platform
-
-    import torch
-
     model = platform.processor() or "unknown CPU"
     try:
         with open("/proc/cpuinfo", encoding="utf-8") as f:
