@@ -1,37 +1,39 @@
 """Per-scene fusion settings of ICG-MVSNet on Tanks and Temples.
 
-From the official ``test_tnt_inter_dypcd.py`` and ``test_tnt_adv_dypcd.py`` tables, keyed
-by scene name: start level, confidence threshold (on the product of the four stage
-confidences; Lighthouse's saved confidence is stage 4 only), pixel base and relative
-base of the linear schedule.
+From the official ``test_tnt_inter_dypcd.py`` and ``test_tnt_adv_dypcd.py`` tables, kept in
+``tnt_scenes.toml`` beside this module and keyed by scene name: start level, confidence
+threshold (on the product of the four stage confidences; Lighthouse's saved confidence is
+stage 4 only), pixel base and relative base of the linear schedule.
 """
 
 from __future__ import annotations
 
+import tomllib
+from pathlib import Path
 from typing import Any
 
-#: scene -> (start_level, conf, dist_base, rel_diff_base, confidence source)
-INTERMEDIATE: dict[str, tuple[int, float, float, float, str]] = {
-    "Family": (2, 0.35, 1 / 8, 1 / 1500, "auto"),
-    "Francis": (4, 0.40, 1 / 4, 1 / 1500, "auto"),
-    "Horse": (2, 0.20, 1 / 2, 1 / 1000, "auto"),
-    "Lighthouse": (3, 0.75, 1 / 4, 1 / 1000, "last_stage"),
-    "M60": (2, 0.40, 1 / 4, 1 / 1600, "auto"),
-    "Panther": (2, 0.30, 1 / 4, 1 / 1500, "auto"),
-    "Playground": (3, 0.40, 1 / 4, 1 / 1600, "auto"),
-    "Train": (3, 0.40, 1 / 4, 1 / 1600, "auto"),
-}
+#: Settings of one scene: (start_level, conf, dist_base, rel_diff_base, confidence source).
+SceneSettings = tuple[int, float, float, float, str]
 
-ADVANCED: dict[str, tuple[int, float, float, float, str]] = {
-    "Auditorium": (1, 0.10, 1 / 2, 1 / 1000, "auto"),
-    "Ballroom": (2, 0.05, 1 / 4, 1 / 1300, "auto"),
-    "Courtroom": (1, 0.20, 1 / 4, 1 / 1500, "auto"),
-    "Museum": (1, 0.25, 1 / 4, 1 / 1500, "auto"),
-    "Palace": (1, 0.15, 1 / 4, 1 / 1500, "auto"),
-    "Temple": (1, 0.15, 1 / 4, 1 / 1500, "auto"),
-}
 
-SCENES: dict[str, tuple[int, float, float, float, str]] = {**INTERMEDIATE, **ADVANCED}
+def _read_table(group: str) -> dict[str, SceneSettings]:
+    table = tomllib.loads(Path(__file__).with_name("tnt_scenes.toml").read_text())[group]
+    return {
+        scene: (
+            int(row["start_level"]),
+            float(row["conf"]),
+            1 / row["dist_base_denominator"],
+            1 / row["rel_diff_base_denominator"],
+            str(row["confidence"]),
+        )
+        for scene, row in table.items()
+    }
+
+
+#: scene -> settings, for the intermediate and the advanced set (``tnt_scenes.toml``)
+INTERMEDIATE: dict[str, SceneSettings] = _read_table("intermediate")
+ADVANCED: dict[str, SceneSettings] = _read_table("advanced")
+SCENES: dict[str, SceneSettings] = {**INTERMEDIATE, **ADVANCED}
 
 
 def match_scene(name: str) -> str | None:

@@ -16,6 +16,18 @@ from torch import Tensor
 
 from mvskit.utils.shapes import check_shape
 
+__all__ = [
+    "back_project",
+    "crop_intrinsics",
+    "invert_rigid",
+    "pixel_grid",
+    "project",
+    "projection_matrix",
+    "relative_pose",
+    "relative_projection",
+    "scale_intrinsics",
+]
+
 
 def scale_intrinsics(
     K: Tensor, sx: float, sy: float | None = None, *, pixel_centres: bool = False

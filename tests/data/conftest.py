@@ -15,14 +15,8 @@ from mvskit.synth import SynthDataset, generate
 @pytest.fixture(scope="session")
 def synth(tmp_path_factory: pytest.TempPathFactory) -> SynthDataset:
     """2 scenes x 5 views of 64x80, seed 0 (the size of every demo)."""
-    return generate(
-        tmp_path_factory.mktemp("synth") / "out",
-        scenes=2,
-        views=5,
-        size=(64, 80),
-        seed=0,
-        progress=False,
-    )
+    root = tmp_path_factory.mktemp("synth") / "out"
+    return generate(root, scenes=2, views=5, size=(64, 80), seed=0, progress=False)
 
 
 @pytest.fixture

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -91,34 +92,13 @@ def test_missing_file(tmp_path: Path) -> None:
     assert isinstance(err.value, FileNotFoundError)
 
 
-BAD = {
+#: The edited copies of GOOD are in bad_cams.toml; these two are no edit of it.
+BAD: dict[str, tuple[str, str, int | None]] = {
     "truncated": (GOOD.split("intrinsic")[0], "truncated", None),
-    "malformed number": (GOOD.replace("295.690492", "29x.69"), "expected 4 numbers", 2),
-    "short row": (GOOD.replace(" -124.6071677", ""), "expected 4 numbers", 3),
-    "missing header": (GOOD.replace("intrinsic", "intrinsics"), "header 'intrinsic'", 7),
-    "non-finite": (GOOD.replace("822.9030704", "nan"), "non-finite", 8),
-    "infinite extrinsic": (GOOD.replace("295.690492", "inf"), "non-finite", 2),
-    "not a rotation": (GOOD.replace("0.9137699987", "1.9137699987"), "not a rotation", 2),
-    "reflection": (
-        GOOD.replace(
-            "0.4025406259 -0.1026870529 0.9096243255", "-0.4025406259 0.1026870529 -0.9096243255"
-        ),
-        "reflection",
-        2,
-    ),
-    "last row": (GOOD.replace("0 0 0 1\n", "0 0 1 1\n"), "last row", 2),
-    "singular intrinsics": (GOOD.replace("2879.345994", "0"), "singular intrinsics", 8),
-    "bad intrinsic form": (GOOD.replace("0 0 1\n\n425", "0 1 1\n\n425"), "not of the form", 8),
-    "zero depth": (GOOD.replace("425.0 2.5", "0 2.5"), "depth_min", 12),
-    "negative depth": (GOOD.replace("425.0 2.5", "-425.0 2.5"), "depth_min", 12),
-    "zero interval": (GOOD.replace("425.0 2.5", "425.0 0"), "interval", 12),
-    "inverted range": (GOOD.replace("425.0 2.5", "425.0 2.5 192 300"), "inverted", 12),
-    "empty range": (GOOD.replace("425.0 2.5", "425.0 2.5 192 425"), "empty depth range", 12),
-    "missing depth line": (GOOD.replace("425.0 2.5\n", ""), "depth line", None),
-    "text depth line": (GOOD.replace("425.0 2.5", "near far"), "depth line", 12),
-    "one depth value": (GOOD.replace("425.0 2.5", "425.0"), "2 to 4 numbers", 12),
     "empty file": ("\n\n", "empty camera file", None),
 }
+for _name, _case in tomllib.loads((Path(__file__).parent / "bad_cams.toml").read_text()).items():
+    BAD[_name] = (GOOD.replace(_case["replace"], _case["with"]), _case["message"], _case.get("line"))
 
 
 @pytest.mark.parametrize("case", sorted(BAD))

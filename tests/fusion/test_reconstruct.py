@@ -20,14 +20,8 @@ from mvskit.synth import SynthDataset, generate
 
 @pytest.fixture(scope="module")
 def synth(tmp_path_factory: pytest.TempPathFactory) -> SynthDataset:
-    return generate(
-        tmp_path_factory.mktemp("synth") / "data",
-        scenes=1,
-        views=5,
-        size=(48, 64),
-        seed=0,
-        progress=False,
-    )
+    root = tmp_path_factory.mktemp("synth") / "data"
+    return generate(root, scenes=1, views=5, size=(48, 64), seed=0, progress=False)
 
 
 def _exact_views(scan: Path) -> list[FusionView]:

@@ -2,6 +2,14 @@
 
 from __future__ import annotations
 
+__all__ = [
+    "DuplicateComponentError",
+    "InvalidComponentError",
+    "PluginLoadError",
+    "RegistryError",
+    "UnknownComponentError",
+]
+
 
 class RegistryError(Exception):
     """Base class of registry errors."""

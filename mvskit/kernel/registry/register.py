@@ -16,6 +16,8 @@ from mvskit.kernel.registry.errors import DuplicateComponentError, InvalidCompon
 if TYPE_CHECKING:
     from mvskit.kernel.registry.manager import Registry
 
+__all__ = ["ComponentEntry", "ConverterEntry", "DatasetEntry", "PluginInfo", "Register"]
+
 NAME_PATTERN = re.compile(r"^[a-z][a-z0-9_]*\.[a-z][a-z0-9_]*$")
 
 
