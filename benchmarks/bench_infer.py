@@ -66,23 +66,9 @@ def _run_measured(cmd: list[str], env: dict[str, str]) -> tuple[int, str, str, i
 def _infer(ckpt: Path, data: Path, out: Path, views: int, threads: int) -> dict:
     env = dict(os.environ, OMP_NUM_THREADS=str(threads))
     start = time.perf_counter()
-    code, stdout, stderr, peak_kib = _run_measured(
-        [
-            _script("mvskit"),
-            "infer",
-            str(ckpt),
-            "--data",
-            str(data),
-            "--out",
-            str(out),
-            "--num-views",
-            str(views),
-            "--num-workers",
-            "0",
-            "--no-progress",
-        ],
-        env,
-    )
+    argv = [_script("mvskit"), "infer", str(ckpt), "--data", str(data), "--out", str(out)]
+    argv += ["--num-views", str(views), "--num-workers", "0", "--no-progress"]
+    code, stdout, stderr, peak_kib = _run_measured(argv, env)
     wall = time.perf_counter() - start
     if code != 0:
         raise RuntimeError(f"mvskit infer failed:\n{stderr[-4000:]}")

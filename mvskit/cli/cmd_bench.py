@@ -6,23 +6,24 @@ import argparse
 import json
 from dataclasses import asdict
 
-from mvskit.cli.common import CLIError, add_forward_timing, add_overrides, command, output_file
+from mvskit.cli.common import (
+    CLIError,
+    add_forward_timing,
+    add_overrides,
+    add_switch,
+    command,
+    output_file,
+)
 from mvskit.io.output import atomic_write_text
 from mvskit.kernel.config import load_config
 from mvskit.network.checkpoint import load_checkpoint
 from mvskit.profiling.breakdown import Breakdown, format_breakdown
 from mvskit.profiling.forward import cpu_description, format_results, run_isolated
 
-HELP = "measure forward time, peak memory and parameters"
-
 
 def _arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "configs",
-        nargs="+",
-        metavar="CONFIG",
-        help="preset, config file or mvskit checkpoint; several are compared",
-    )
+    what = "preset, config file or mvskit checkpoint; several are compared"
+    p.add_argument("configs", nargs="+", metavar="CONFIG", help=what)
     add_forward_timing(
         p,
         threads=[1],
@@ -30,10 +31,10 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--batch", type=int, default=1)
     p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
-    p.add_argument(
+    add_switch(
+        p,
         "--profile",
-        action="store_true",
-        help="also print where one forward's time goes, per stage and part and per operator",
+        "also print where one forward's time goes, per stage and part and per operator",
     )
     p.add_argument("--warmup", type=int, default=1)
     p.add_argument(
@@ -111,4 +112,5 @@ def bench(args: argparse.Namespace) -> int:
     return 0
 
 
+HELP = "measure forward time, peak memory and parameters"
 register = command("bench", bench, HELP, arguments=_arguments)

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from mvskit.cli.common import CLIError, command
+from mvskit.cli.common import CLIError, add_switch, command
 from mvskit.io.output import check_writable
 from mvskit.kernel.registry.catalogue import catalogue_text, write_catalogue
 
@@ -15,7 +15,7 @@ HELP = "write (or check) the JSON catalogue of every registered component, prese
 
 def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("path", nargs="?", help="file to write (default: print)")
-    p.add_argument("--check", action="store_true", help="only check PATH is current")
+    add_switch(p, "--check", "only check PATH is current")
 
 
 def catalogue(args: argparse.Namespace) -> int:

@@ -7,13 +7,12 @@ import argparse
 from mvskit.cli.common import (
     add_overwrite,
     add_scan_import_arguments,
+    add_switch,
     command,
     output_folder,
     print_views,
     scan_import_options,
 )
-
-HELP = "convert a COLMAP sparse model (text or binary) to an MVSNet-format scan folder"
 
 
 def _arguments(p: argparse.ArgumentParser) -> None:
@@ -26,10 +25,8 @@ def _arguments(p: argparse.ArgumentParser) -> None:
         "out", metavar="OUT", type=output_folder("OUT"), help="output scan folder (must not exist)"
     )
     p.add_argument("--images", help="image folder (default: COLMAP_DIR/images)")
-    p.add_argument(
-        "--undistort",
-        action="store_true",
-        help="undistort distorted camera models with OpenCV instead of refusing",
+    add_switch(
+        p, "--undistort", "undistort distorted camera models with OpenCV instead of refusing"
     )
     add_scan_import_arguments(p)
     add_overwrite(p, "OUT, if an earlier `mvskit colmap2mvs` wrote it and it holds nothing else")
@@ -39,14 +36,8 @@ def colmap2mvs(args: argparse.Namespace) -> int:
     # lazy: a command imports its job's packages only when it runs (fast --help)
     from mvskit.colmap.convert import colmap_to_mvs
 
-    views = colmap_to_mvs(
-        args.colmap_dir,
-        args.out,
-        images=args.images,
-        undistort=args.undistort,
-        overwrite=args.overwrite,
-        **scan_import_options(args),
-    )
+    options = {flag: getattr(args, flag) for flag in ("images", "undistort", "overwrite")}
+    views = colmap_to_mvs(args.colmap_dir, args.out, **options, **scan_import_options(args))
     print_views(views)
     print(
         f"wrote {len(views)} views to {args.out} (depth ranges: percentiles "
@@ -55,4 +46,5 @@ def colmap2mvs(args: argparse.Namespace) -> int:
     return 0
 
 
+HELP = "convert a COLMAP sparse model (text or binary) to an MVSNet-format scan folder"
 register = command("colmap2mvs", colmap2mvs, HELP, arguments=_arguments)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from mvskit.cli.common import CLIError, command, output_folder
+from mvskit.cli.common import CLIError, add_switch, command, output_folder
 
 HELP = (
     "train, test, fuse, score and profile the variants "
@@ -50,7 +50,7 @@ def _arguments(p: argparse.ArgumentParser) -> None:
         help="rewrite DIR's report.md, results.csv and plots from DIR/results.json, "
         "training nothing",
     )
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_switch(p, "--quiet", "no progress bars")
 
 
 def compare(args: argparse.Namespace) -> int:

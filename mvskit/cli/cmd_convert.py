@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from mvskit.cli.common import CLIError, add_overrides, command, output_file, print_table
+from mvskit.cli.common import CLIError, add_overrides, add_switch, command, output_file, print_table
 from mvskit.kernel.registry import get_registry
 from mvskit.network.checkpoint import convert_checkpoint
 
@@ -23,7 +23,7 @@ def _arguments(p: argparse.ArgumentParser) -> None:
         help="what the official weights were trained on, for the model card (e.g. 'DTU "
         "training set, official release'); official containers do not record it",
     )
-    p.add_argument("--list", action="store_true", help="list known formats")
+    add_switch(p, "--list", "list known formats")
     add_overrides(p)
     p.add_argument("input", nargs="?", metavar="IN")
     p.add_argument("output", nargs="?", metavar="OUT", type=output_file("OUT"))

@@ -20,6 +20,17 @@ def _options(args: argparse.Namespace) -> dict[str, Any]:
     return options
 
 
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("dir", metavar="DIR", help="dataset root")
+    add_dataset_selection(p)
+    p.add_argument("--interval-scale", type=float, help="depth interval scale")
+    p.add_argument(
+        "--depth-end",
+        choices=("arange", "half", "full", "file"),
+        help="rule for the far end of the depth range",
+    )
+
+
 def _targets(root: Path, kind: str) -> list[tuple[Path, str]]:
     # lazy: a command imports its job's packages only when it runs (fast --help)
     from mvskit.data import detect_kind
@@ -79,17 +90,6 @@ def info(args: argparse.Namespace) -> int:
                 f"[{near:.6g}, {far:.6g}], ground truth {'yes' if s.depth is not None else 'no'}"
             )
     return 0
-
-
-def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("dir", metavar="DIR", help="dataset root")
-    add_dataset_selection(p)
-    p.add_argument("--interval-scale", type=float, help="depth interval scale")
-    p.add_argument(
-        "--depth-end",
-        choices=("arange", "half", "full", "file"),
-        help="rule for the far end of the depth range",
-    )
 
 
 CHECK = (

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from mvskit.cli.common import CLIError, command, group, output_file, print_table
+from mvskit.cli.common import CLIError, add_switch, command, group, output_file, print_table
 
 
 def add_json(p: argparse.ArgumentParser) -> None:
@@ -218,12 +218,11 @@ def _depth_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gt", required=True, help="ground-truth .pfm or folder")
     p.add_argument("--mask", help="validity masks (PNG > 10, or PFM > 0.5); default gt > 0")
     p.add_argument("--thresholds", default="1,2,4,8,16", help="X values (default 1,2,4,8,16)")
-    p.add_argument("--per-view", action="store_true", help="also print every view")
-    p.add_argument(
+    add_switch(p, "--per-view", "also print every view")
+    add_switch(
+        p,
         "--partial",
-        action="store_true",
-        help="score only the views that have a prediction (default: every ground-truth view "
-        "needs one)",
+        "score only the views that have a prediction (default: every ground-truth view needs one)",
     )
     p.add_argument(
         "--regions",
@@ -231,7 +230,7 @@ def _depth_arguments(p: argparse.ArgumentParser) -> None:
         help="scan folder with phenomenon masks (masks/<phenomenon>/<view:08d>.png); "
         "default: --gt's folder or the one above it, when it has such masks",
     )
-    p.add_argument("--no-regions", action="store_true", help="no per-phenomenon breakdown")
+    add_switch(p, "--no-regions", "no per-phenomenon breakdown")
     add_json(p)
 
 
@@ -256,7 +255,7 @@ def _tnt_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--traj", help="the reconstruction's camera trajectory (.log) for alignment")
     p.add_argument("--transform", help="4x4 reconstruction-to-ground-truth transform (txt/json)")
     p.add_argument("--threshold", type=float, help="tau (default: the scene's)")
-    p.add_argument("--no-refine", action="store_true", help="skip the ICP refinement")
+    add_switch(p, "--no-refine", "skip the ICP refinement")
     add_json(p)
 
 

@@ -5,7 +5,19 @@ from __future__ import annotations
 
 import argparse
 
-from mvskit.cli.common import CLIError, command, size_type
+from mvskit.cli.common import CLIError, add_switch, command, size_type
+
+HELP = (
+    "export a checkpoint's network to ONNX (images, cameras, depth range -> depth, "
+    "confidence; any height and width within the size multiple)"
+)
+DESCRIPTION = (
+    "Export the network of an mvskit checkpoint to an ONNX file for "
+    "onnxruntime and other runtimes (the signature, opset and what does not export: "
+    "docs/deploy.md). The file carries the checkpoint's model card (`mvskit info "
+    "OUT.onnx`) and is checked with onnxruntime against PyTorch before the command "
+    "returns. Run it with `mvskit infer --backend onnxruntime --model OUT.onnx`."
+)
 
 
 def export(args: argparse.Namespace) -> int:
@@ -57,10 +69,10 @@ def _arguments(p: argparse.ArgumentParser) -> None:
         help="views per sample, reference included, the model takes (fixed; default 5)",
     )
     p.add_argument("--opset", type=int, default=18, help="ONNX opset (at least 16; default 18)")
-    p.add_argument(
+    add_switch(
+        p,
         "--static",
-        action="store_true",
-        help="a graph of the example size only (needed where a component computes sizes "
+        "a graph of the example size only (needed where a component computes sizes "
         "with Python numbers: GeoMVSNet's frequency filter)",
     )
     p.add_argument(
@@ -71,15 +83,4 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-register = command(
-    "export",
-    export,
-    "export a checkpoint's network to ONNX (images, cameras, depth range -> depth, "
-    "confidence; any height and width within the size multiple)",
-    "Export the network of an mvskit checkpoint to an ONNX file for "
-    "onnxruntime and other runtimes (the signature, opset and what does not export: "
-    "docs/deploy.md). The file carries the checkpoint's model card (`mvskit info "
-    "OUT.onnx`) and is checked with onnxruntime against PyTorch before the command "
-    "returns. Run it with `mvskit infer --backend onnxruntime --model OUT.onnx`.",
-    arguments=_arguments,
-)
+register = command("export", export, HELP, DESCRIPTION, arguments=_arguments)

@@ -11,6 +11,7 @@ from mvskit.cli.common import (
     CLIError,
     add_overrides,
     add_overwrite,
+    add_switch,
     command,
     output_file,
     output_path,
@@ -49,15 +50,13 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pair", help="pair file (default SCENE/pair.txt)")
     p.add_argument("--device", help="cpu, cuda, cuda:N or auto (default cpu)", default="cpu")
     p.add_argument("--threads", type=int, help="CPU threads for torch (default: torch's)")
-    p.add_argument(
-        "--masks", action="store_true", help="also write SCENE/mask/*_{photo,geo,final}.png"
-    )
+    add_switch(p, "--masks", "also write SCENE/mask/*_{photo,geo,final}.png")
     p.add_argument(
         "--json",
         type=output_file("--json"),
         help="write a JSON report (per-view counts and mask fractions)",
     )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_switch(p, "--no-progress", "no progress bar")
 
 
 def _device(name: str | None):

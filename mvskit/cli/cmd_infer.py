@@ -16,6 +16,13 @@ from mvskit.cli.common import (
     scan_pairs,
 )
 
+HELP = "write depth and confidence maps of every view (MVSNet output layout, previews)"
+DESCRIPTION = (
+    "Run a checkpoint (trained, or converted with `mvskit convert`) over a "
+    "dataset folder. Writes OUT/<scan>/{depth_est,confidence}/%08d.pfm, "
+    "cams/%08d_cam.txt, images/%08d.jpg, pair.txt and previews/*.png."
+)
+
 
 def infer(args: argparse.Namespace) -> int:
     # lazy: a command imports its job's packages only when it runs (fast --help)
@@ -115,12 +122,4 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     add_inference_flags(p)
 
 
-register = command(
-    "infer",
-    infer,
-    "write depth and confidence maps of every view (MVSNet output layout, previews)",
-    "Run a checkpoint (trained, or converted with `mvskit convert`) over a "
-    "dataset folder. Writes OUT/<scan>/{depth_est,confidence}/%08d.pfm, "
-    "cams/%08d_cam.txt, images/%08d.jpg, pair.txt and previews/*.png.",
-    arguments=_arguments,
-)
+register = command("infer", infer, HELP, DESCRIPTION, arguments=_arguments)

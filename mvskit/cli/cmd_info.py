@@ -6,7 +6,17 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from mvskit.cli.common import command, print_json
+from mvskit.cli.common import add_switch, command, print_json
+
+HELP = (
+    "print the model card of a checkpoint: origin, training data and command, "
+    "validation metrics, versions, weights digest"
+)
+DESCRIPTION = (
+    "Print the model card stored in an mvskit checkpoint (safetensors or "
+    "torch format) and check the weights against the card's SHA-256 (a checkpoint error "
+    "when they differ), or the card an ONNX model exported by `mvskit export` carries."
+)
 
 
 def _text(value: Any) -> str:
@@ -118,20 +128,9 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "checkpoint", metavar="CHECKPOINT", help="mvskit checkpoint or exported .onnx model"
     )
-    p.add_argument("--json", action="store_true", help="print the card as JSON")
-    p.add_argument("--config", action="store_true", help="print the resolved config (YAML)")
-    p.add_argument(
-        "--no-verify", action="store_true", help="do not hash the weights to check the card"
-    )
+    add_switch(p, "--json", "print the card as JSON")
+    add_switch(p, "--config", "print the resolved config (YAML)")
+    add_switch(p, "--no-verify", "do not hash the weights to check the card")
 
 
-register = command(
-    "info",
-    info,
-    "print the model card of a checkpoint: origin, training data and command, "
-    "validation metrics, versions, weights digest",
-    "Print the model card stored in an mvskit checkpoint (safetensors or "
-    "torch format) and check the weights against the card's SHA-256 (a checkpoint error "
-    "when they differ), or the card an ONNX model exported by `mvskit export` carries.",
-    arguments=_arguments,
-)
+register = command("info", info, HELP, DESCRIPTION, arguments=_arguments)

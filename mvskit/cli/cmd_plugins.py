@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from mvskit.cli.common import add_command, print_json, print_table
+from mvskit.cli.common import add_command, add_switch, print_json, print_table
 from mvskit.kernel.interfaces.component import ComponentKind
 from mvskit.kernel.registry import get_registry
 
@@ -90,7 +90,7 @@ def components(args: argparse.Namespace) -> int:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = add_command(sub, "plugins", plugins, "list installed plugins with versions and status")
-    p.add_argument("--json", action="store_true", help="machine-readable output")
+    add_switch(p, "--json", "machine-readable output")
     c = add_command(
         sub,
         "components",
@@ -98,9 +98,5 @@ def register(sub: argparse._SubParsersAction) -> None:
         "list registered components with their distribution and config schema",
     )
     c.add_argument("--kind", choices=[k.value for k in ComponentKind], help="only this kind")
-    c.add_argument(
-        "--json", action="store_true", help="machine-readable output (settings with defaults)"
-    )
-    c.add_argument(
-        "--schema", action="store_true", help="JSON output including each full config JSON schema"
-    )
+    add_switch(c, "--json", "machine-readable output (settings with defaults)")
+    add_switch(c, "--schema", "JSON output including each full config JSON schema")

@@ -14,6 +14,7 @@ from mvskit.cli.common import (
     add_checkpoint_run_arguments,
     add_inference_flags,
     add_overrides,
+    add_switch,
     command,
     dataset_options,
     prepare_run_output,
@@ -22,6 +23,15 @@ from mvskit.cli.common import (
     scan_pairs,
     warn_empty,
 )
+
+HELP = "inference, fusion and evaluation of a dataset in one command"
+DESCRIPTION = (
+    "Run a checkpoint over a dataset (as `mvskit infer`), fuse every scan "
+    "(as `mvskit fuse`, into OUT/plys/<scan>.ply) and, where ground truth exists, score "
+    "the depth maps (ade, tde) and the clouds (accuracy, completeness, overall, DTU "
+    "protocol). Writes OUT/reconstruct.json."
+)
+
 
 DEFAULT_FUSER = "mvskit.dynamic_dtu"
 
@@ -190,11 +200,7 @@ def _arguments(p: argparse.ArgumentParser) -> None:
         help="folder of photos: run `mvskit sfm` on it into OUT/colmap and use that as "
         "--data (docs/sfm.md)",
     )
-    p.add_argument(
-        "--redo-sfm",
-        action="store_true",
-        help="with --images: run sfm again even where OUT/colmap exists",
-    )
+    add_switch(p, "--redo-sfm", "with --images: run sfm again even where OUT/colmap exists")
     add_sfm_arguments(p, seed_flag="--sfm-seed")
     p.add_argument(
         "--confidence",
@@ -214,18 +220,9 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--gt-root", help="DTU evaluation root (Points/stl, ObsMask) instead")
     p.add_argument("--seed", type=int, default=0, help="thinning order of the evaluation")
-    p.add_argument("--vis", action="store_true", help="write distance-coloured clouds")
-    p.add_argument("--no-eval", action="store_true", help="skip the cloud evaluation")
+    add_switch(p, "--vis", "write distance-coloured clouds")
+    add_switch(p, "--no-eval", "skip the cloud evaluation")
     add_inference_flags(p)
 
 
-register = command(
-    "reconstruct",
-    reconstruct,
-    "inference, fusion and evaluation of a dataset in one command",
-    "Run a checkpoint over a dataset (as `mvskit infer`), fuse every scan "
-    "(as `mvskit fuse`, into OUT/plys/<scan>.ply) and, where ground truth exists, score "
-    "the depth maps (ade, tde) and the clouds (accuracy, completeness, overall, DTU "
-    "protocol). Writes OUT/reconstruct.json.",
-    arguments=_arguments,
-)
+register = command("reconstruct", reconstruct, HELP, DESCRIPTION, arguments=_arguments)

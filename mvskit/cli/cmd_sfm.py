@@ -9,6 +9,7 @@ from typing import Any
 from mvskit.cli.common import (
     CLIError,
     add_scan_import_arguments,
+    add_switch,
     command,
     print_views,
     scan_import_options,
@@ -16,6 +17,15 @@ from mvskit.cli.common import (
 
 # the choices of mvskit.colmap.pairs and mvskit.colmap.sfm, spelled out so that --help does
 # not import them (tests/sfm/test_sfm_cli.py checks that they agree)
+HELP = "structure-from-motion from photos (pycolmap) to an MVSNet-format scan"
+DESCRIPTION = (
+    "Extract SIFT features, match image pairs, map incrementally, undistort "
+    "to pinhole cameras and import the model as an MVSNet scan OUT/<scan>/ (view "
+    "selection and depth ranges from the sparse points), ready for `mvskit infer "
+    "--data OUT`. Needs pycolmap (pip install 'mvskit[sfm]'). See docs/sfm.md."
+)
+
+
 MATCHING_MODES = ("auto", "exhaustive", "sequential")
 AUTO_EXHAUSTIVE_MAX = 100
 CAMERA_MODES = ("auto", "single", "per_image")
@@ -167,12 +177,8 @@ def add_sfm_arguments(p: argparse.ArgumentParser, seed_flag: str = "--seed") -> 
     g.add_argument(
         seed_flag, dest="sfm_seed", type=int, default=0, help="random seed of SfM (default 0)"
     )
-    g.add_argument(
-        "--allow-partial",
-        action="store_true",
-        help="go on with the registered images when some do not register",
-    )
-    g.add_argument("--verbose", action="store_true", help="show COLMAP's log")
+    add_switch(g, "--allow-partial", "go on with the registered images when some do not register")
+    add_switch(g, "--verbose", "show COLMAP's log")
     add_scan_import_arguments(p.add_argument_group("MVSNet import (as mvskit colmap2mvs)"))
 
 
@@ -184,18 +190,9 @@ def _arguments(p: argparse.ArgumentParser) -> None:
         help="name of the scan folder in OUT (default: the name of IMAGES, or of its parent "
         "when IMAGES is called images)",
     )
-    p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_switch(p, "--overwrite", "replace OUT if it exists")
+    add_switch(p, "--no-progress", "no progress bars")
     add_sfm_arguments(p)
 
 
-register = command(
-    "sfm",
-    sfm,
-    "structure-from-motion from photos (pycolmap) to an MVSNet-format scan",
-    "Extract SIFT features, match image pairs, map incrementally, undistort "
-    "to pinhole cameras and import the model as an MVSNet scan OUT/<scan>/ (view "
-    "selection and depth ranges from the sparse points), ready for `mvskit infer "
-    "--data OUT`. Needs pycolmap (pip install 'mvskit[sfm]'). See docs/sfm.md.",
-    arguments=_arguments,
-)
+register = command("sfm", sfm, HELP, DESCRIPTION, arguments=_arguments)

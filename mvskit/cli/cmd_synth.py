@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from mvskit.cli.common import CLIError, add_overwrite, command, output_folder, size_type
+from mvskit.cli.common import CLIError, add_overwrite, add_switch, command, output_folder, size_type
 
 parse_size = size_type(8)
 
@@ -49,7 +49,7 @@ def _arguments(p: argparse.ArgumentParser) -> None:
         "mvskit.synth.phenomena.PhenomenaSettings; see docs/synthetic.md)",
     )
     add_overwrite(p, "OUT, if an earlier `mvskit synth` wrote it and it holds nothing else")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_switch(p, "--quiet", "no progress bar")
 
 
 def _settings(text: str | None) -> dict[str, str]:
@@ -73,17 +73,12 @@ def synth(args: argparse.Namespace) -> int:
     settings = PhenomenaSettings.from_mapping(_settings(args.phenomena_settings))
     if args.phenomena_settings and not phenomena:
         raise CLIError("--phenomena-settings needs --phenomena")
+    flags = ("scenes", "views", "size", "seed", "lights", "image_format", "overwrite")
     result = generate(
         args.out,
-        scenes=args.scenes,
-        views=args.views,
-        size=args.size,
-        seed=args.seed,
-        lights=args.lights,
-        image_format=args.image_format,
+        **{flag: getattr(args, flag) for flag in flags},
         phenomena=phenomena,
         phenomena_settings=settings,
-        overwrite=args.overwrite,
         progress=not args.quiet,
     )
     H, W = args.size

@@ -8,7 +8,14 @@ from __future__ import annotations
 
 import argparse
 
-from mvskit.cli.common import CLIError, add_overrides, command, output_folder, require_folder
+from mvskit.cli.common import (
+    CLIError,
+    add_overrides,
+    add_switch,
+    command,
+    output_folder,
+    require_folder,
+)
 
 HELP = "train a network (checkpoints, logs and the resolved config go to --out)"
 DESCRIPTION = (
@@ -29,14 +36,12 @@ def _arguments(p: argparse.ArgumentParser) -> None:
         "--val-data", metavar="DIR", help="validation dataset folder (default: data.val)"
     )
     p.add_argument("--kind", help="dataset layout instead of data.kind (e.g. mvsnet, dtu_train)")
-    p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint")
-    p.add_argument(
-        "--deterministic",
-        action="store_true",
-        help="deterministic kernels (same as --set train.deterministic=true)",
+    add_switch(p, "--resume", "continue from the newest checkpoint")
+    add_switch(
+        p, "--deterministic", "deterministic kernels (same as --set train.deterministic=true)"
     )
     p.add_argument("--device", help="cpu, cuda or cuda:N (default: cuda when available)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_switch(p, "--no-progress", "no progress bar")
     add_overrides(p)
 
 

@@ -99,12 +99,15 @@ def warn_empty(name: str, report: Any) -> None:
         print(f"warning: {name}: {report.empty}", file=sys.stderr)
 
 
+def add_switch(
+    parser: argparse.ArgumentParser | argparse._ArgumentGroup, flag: str, help: str
+) -> None:
+    """An on/off flag, off unless given."""
+    parser.add_argument(flag, action="store_true", help=help)
+
+
 def add_overwrite(parser: argparse.ArgumentParser, what: str = "earlier results") -> None:
-    parser.add_argument(
-        "--overwrite",
-        action="store_true",
-        help=f"replace {what} (mvskit deletes only what it wrote)",
-    )
+    add_switch(parser, "--overwrite", f"replace {what} (mvskit deletes only what it wrote)")
 
 
 #: The compute types a network runs in: the keys of :data:`mvskit.network.PRECISIONS`,
@@ -152,8 +155,8 @@ def add_inference_flags(parser: argparse.ArgumentParser) -> None:
         help="compute type of the extractor, aggregators and regularizers; hypotheses, "
         "geometry and the depth head stay float32 (default fp32)",
     )
-    parser.add_argument("--no-previews", action="store_true", help="skip the PNG previews")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_switch(parser, "--no-previews", "skip the PNG previews")
+    add_switch(parser, "--no-progress", "no progress bars")
 
 
 def require_folder(path: str, flag: str) -> Path:
@@ -341,11 +344,7 @@ def add_checkpoint_run_arguments(
         "--out", required=True, metavar="OUT", type=output_folder("--out"), help="output folder"
     )
     add_overwrite(p, "the results of an earlier run in OUT")
-    p.add_argument(
-        "--resume",
-        action="store_true",
-        help="keep the scans an earlier run into OUT finished and do the rest",
-    )
+    add_switch(p, "--resume", "keep the scans an earlier run into OUT finished and do the rest")
 
 
 def dataset_options(args: argparse.Namespace) -> dict[str, Any]:

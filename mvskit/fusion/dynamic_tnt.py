@@ -30,9 +30,7 @@ class DynamicTnTFuser(DynamicFuser):
     class Config(DynamicSettings):
         type: Literal["mvskit.dynamic_tnt"] = "mvskit.dynamic_tnt"
         scene: str | None = Field(
-            None,
-            description="official per-scene preset, e.g. Horse; auto: from each scene "
-            "folder's name",
+            None, description="official per-scene preset, e.g. Horse; auto: from each scan's name"
         )
         confidence: Literal["auto", "given", "stage_product", "last_stage"] = Field(
             "auto",

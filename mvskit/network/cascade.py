@@ -303,14 +303,7 @@ class CascadeMVSNet(nn.Module):
             depth, confidence = self.head(prob, hypotheses)
         logits = logits.float()
         shared = agg.shared.detach() if agg.shared is not None else None
-        out = StageOutput(
-            depth=depth,
-            confidence=confidence,
-            prob=prob,
-            hypotheses=hypotheses,
-            cost=shared,
-            logits=logits,
-        )
+        out = StageOutput(depth, confidence, prob, hypotheses, cost=shared, logits=logits)
         components = (self.samplers[stage], self.aggregators[stage], self.regularizers[stage])
         for comp in cast("tuple[Component, ...]", components):
             if comp.provides:

@@ -737,6 +737,23 @@ def converted_checkpoint(
     )
 
 
+def official_converter(
+    model: str, marker: str, key_map: KeyMap, preset: str, origin: OfficialOrigin
+) -> Callable[[Any], ConvertedCheckpoint]:
+    """The converter of an official ``model`` (``"an ICG-MVSNet"``, with its article) whose
+    settings all come from ``preset``: the state dict, refused unless a name starts with
+    ``marker`` (:func:`official_weights`), mapped through ``key_map`` onto ``preset``
+    (:func:`converted_checkpoint`). A converter that reads settings off the weights calls
+    those two itself."""
+
+    def convert(checkpoint: Any) -> ConvertedCheckpoint:
+        state, _ = official_weights(checkpoint, model, marker)
+        return converted_checkpoint(checkpoint, state, key_map, preset, origin=origin)
+
+    convert.__doc__ = f"Maps an official {model.split(' ', 1)[-1]} checkpoint onto ``{preset}``."
+    return convert
+
+
 def convert_checkpoint(
     fmt: str,
     src: str | Path,

@@ -27,25 +27,8 @@ def scene(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
 
 
 def _infer(data: Path, ckpt: Path, out: Path, *extra: str) -> None:
-    assert (
-        main(
-            [
-                "infer",
-                str(ckpt),
-                "--data",
-                str(data),
-                "--out",
-                str(out),
-                "--num-views",
-                "3",
-                "--no-progress",
-                "--num-workers",
-                "0",
-                *extra,
-            ]
-        )
-        == 0
-    )
+    argv = ["infer", str(ckpt), "--data", str(data), "--out", str(out), "--num-views", "3"]
+    assert main([*argv, "--no-progress", "--num-workers", "0", *extra]) == 0
 
 
 def test_outputs_read_back_at_the_input_size(scene, tmp_path: Path, capsys) -> None:

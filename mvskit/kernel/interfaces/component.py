@@ -56,18 +56,23 @@ class ContextKey(str):
         return super().__new__(cls, value)
 
     @classmethod
+    def field(cls, name: str) -> ContextKey:
+        """``previous.<name>``: a field of the previous stage's output."""
+        return cls(f"previous.{name}")
+
+    @classmethod
     def extra(cls, key: str) -> ContextKey:
         """``previous.extras.<key>``: a tensor a component of the previous stage provides."""
         return cls(f"previous.extras.{key}")
 
 
-PREVIOUS_DEPTH = ContextKey("previous.depth")
-PREVIOUS_CONFIDENCE = ContextKey("previous.confidence")
-PREVIOUS_PROB = ContextKey("previous.prob")
-PREVIOUS_HYPOTHESES = ContextKey("previous.hypotheses")
-PREVIOUS_LOGITS = ContextKey("previous.logits")
+PREVIOUS_DEPTH = ContextKey.field("depth")
+PREVIOUS_CONFIDENCE = ContextKey.field("confidence")
+PREVIOUS_PROB = ContextKey.field("prob")
+PREVIOUS_HYPOTHESES = ContextKey.field("hypotheses")
+PREVIOUS_LOGITS = ContextKey.field("logits")
 #: Provided where the previous stage's aggregator shares a cost volume (``cost_spec``).
-PREVIOUS_COST = ContextKey("previous.cost")
+PREVIOUS_COST = ContextKey.field("cost")
 
 #: What every stage after the first provides, whatever its components.
 ALWAYS_PROVIDED: frozenset[ContextKey] = frozenset(

@@ -7,15 +7,7 @@ official names to mvskit names (a test checks it against the official key manife
 
 from __future__ import annotations
 
-from typing import Any
-
-from mvskit.network import (
-    ConvertedCheckpoint,
-    KeyMap,
-    OfficialOrigin,
-    converted_checkpoint,
-    official_weights,
-)
+from mvskit.network import KeyMap, OfficialOrigin, official_converter
 
 
 def _minus_one(template: str):
@@ -69,7 +61,7 @@ ORIGIN = OfficialOrigin(
 )
 
 
-def convert_official(checkpoint: Any) -> ConvertedCheckpoint:
-    """Maps an official ICG-MVSNet checkpoint onto the ``icg_mvsnet`` preset."""
-    state, _ = official_weights(checkpoint, "an ICG-MVSNet", "cross_view_net.")
-    return converted_checkpoint(checkpoint, state, KEY_MAP, DEFAULT_PRESET, origin=ORIGIN)
+#: ``mvskit convert --from icg-official``: every setting comes from the preset.
+convert_official = official_converter(
+    "an ICG-MVSNet", "cross_view_net.", KEY_MAP, DEFAULT_PRESET, ORIGIN
+)
