@@ -20,20 +20,25 @@ import numpy as np
 from mvskit.io.errors import DataError, MissingFileError
 from mvskit.utils.atomic import atomic_path
 
-#: model id -> (name, number of parameters), as COLMAP numbers them
+# id, name and number of parameters of each camera model, as COLMAP numbers them
+_CAMERA_MODEL_TABLE = """
+0  SIMPLE_PINHOLE              3
+1  PINHOLE                     4
+2  SIMPLE_RADIAL               4
+3  RADIAL                      5
+4  OPENCV                      8
+5  OPENCV_FISHEYE              8
+6  FULL_OPENCV                 12
+7  FOV                         5
+8  SIMPLE_RADIAL_FISHEYE       4
+9  RADIAL_FISHEYE              5
+10 THIN_PRISM_FISHEYE          12
+11 RAD_TAN_THIN_PRISM_FISHEYE  16
+"""
+#: model id -> (name, number of parameters)
 CAMERA_MODELS: dict[int, tuple[str, int]] = {
-    0: ("SIMPLE_PINHOLE", 3),
-    1: ("PINHOLE", 4),
-    2: ("SIMPLE_RADIAL", 4),
-    3: ("RADIAL", 5),
-    4: ("OPENCV", 8),
-    5: ("OPENCV_FISHEYE", 8),
-    6: ("FULL_OPENCV", 12),
-    7: ("FOV", 5),
-    8: ("SIMPLE_RADIAL_FISHEYE", 4),
-    9: ("RADIAL_FISHEYE", 5),
-    10: ("THIN_PRISM_FISHEYE", 12),
-    11: ("RAD_TAN_THIN_PRISM_FISHEYE", 16),
+    int(mid): (name, int(n))
+    for mid, name, n in (row.split() for row in _CAMERA_MODEL_TABLE.strip().splitlines())
 }
 MODEL_IDS = {name: (mid, n) for mid, (name, n) in CAMERA_MODELS.items()}
 

@@ -67,11 +67,17 @@ class ViewFields:
     LEAD: ClassVar[tuple[str, ...]] = ()
 
     images: Tensor
+    """:math:`(V, 3, H, W)` the views' images, the reference first."""
     intrinsics: Tensor
+    """:math:`(V, 3, 3)` each view's ``K`` at the image size."""
     cam_from_world: Tensor
+    """:math:`(V, 4, 4)` each view's world-to-camera transform."""
     depth_range: Tensor
+    """:math:`(2,)` the reference view's near and far depth."""
     depth: Tensor | None = None
+    """:math:`(H, W)` the reference view's ground-truth depth, where there is one."""
     mask: Tensor | None = None
+    """:math:`(H, W)` where that depth is valid."""
 
     @property
     def num_views(self) -> int:
@@ -225,19 +231,19 @@ class StageOutput:
         confidence: :math:`(B, h, w)` probability of the chosen hypothesis (max over D).
         prob: :math:`(B, D, h, w)` softmax probabilities over hypotheses.
         hypotheses: :math:`(B, D, h, w)` depth hypotheses the stage evaluated.
+        extras: component-specific tensors, e.g. a filtered depth.
         cost: :math:`(B, G, D, h, w)` the matching-cost volume the aggregator shares with the
             next stage (detached), or ``None`` when it shares nothing.
         logits: :math:`(B, D, h, w)` regularizer output before the softmax.
-        extras: component-specific tensors, e.g. a filtered depth.
     """
 
     depth: Tensor
     confidence: Tensor
     prob: Tensor
     hypotheses: Tensor
+    extras: dict[str, Tensor] = field(default_factory=dict)
     cost: Tensor | None = None
     logits: Tensor | None = None
-    extras: dict[str, Tensor] = field(default_factory=dict)
 
     @property
     def size(self) -> tuple[int, int]:

@@ -112,19 +112,16 @@ def _raw_K(K: np.ndarray) -> np.ndarray:
 
 
 def _render_view(
-    scene: Scene,
-    K: np.ndarray,
-    E: np.ndarray,
-    size: tuple[int, int],
-    supersample: int,
-    gain: np.ndarray | None = None,
-    keep_hits: bool = False,
+    scene: Scene, rig: Rig, v: int, supersample: int, gain: np.ndarray | None, keep_hits: bool
 ) -> _View:
-    H, W = size
+    """View ``v`` of ``rig``: its images, its depth at the image size and at twice that
+    (the raw depth), and the ray hits where masks are to be made of them."""
+    K, E = rig.K[v], rig.cam_from_world[v]
+    H, W = rig.size
     hits = cast(scene, _raw_K(K), E, pixel_grid(2 * H, 2 * W))
     raw = hits.depth.reshape(2 * H, 2 * W).astype(np.float32)
     points = hits.points.reshape(2 * H, 2 * W, 3)[::2, ::2]
-    images = render_images(scene, K, E, size, supersample, gain=gain)
+    images = render_images(scene, K, E, (H, W), supersample, gain=gain)
     return _View(
         images,
         np.ascontiguousarray(raw[::2, ::2]),
@@ -294,15 +291,7 @@ def generate(
             for v in range(views):
                 gain = phen.gains[v] if phen is not None and "exposure" in phen.names else None
                 frames.append(
-                    _render_view(
-                        scene,
-                        rig.K[v],
-                        rig.cam_from_world[v],
-                        (H, W),
-                        supersample,
-                        gain=gain,
-                        keep_hits=phen is not None,
-                    )
+                    _render_view(scene, rig, v, supersample, gain, keep_hits=phen is not None)
                 )
                 bar.update(1)
             if phen is not None:

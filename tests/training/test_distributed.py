@@ -14,12 +14,8 @@ BN = ("running_mean", "running_var", "num_batches_tracked")
 
 
 def _args(data: Path, out: Path, *extra: str) -> list[str]:
-    sets = [
-        "data.val.scans=[scan3]",
-        "train.max_steps=3",
-        "train.log_every=1",
-        "train.num_workers=0",
-    ]
+    sets = ["data.val.scans=[scan3]", "train.max_steps=3", "train.log_every=1"]
+    sets.append("train.num_workers=0")
     return train_args(data, out, sets, "--device", "cpu", *extra)
 
 

@@ -96,10 +96,9 @@ class Config(BaseModel):
     def _resolve_components(cls, data: Any, info: ValidationInfo) -> Any:
         if not isinstance(data, dict):
             return data
-        data = dict(data)
-        for key, kind in TOP_LEVEL.items():
-            if data.get(key) is not None:
-                data[key] = ComponentChoice.parse(
-                    data[key], kind, where=key, registry=context_registry(info)
-                )
-        return data
+        parsed = {
+            key: ComponentChoice.parse(data[key], kind, where=key, registry=context_registry(info))
+            for key, kind in TOP_LEVEL.items()
+            if data.get(key) is not None
+        }
+        return {**data, **parsed}
