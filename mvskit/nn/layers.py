@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Sequence
-from typing import Any, cast
+from typing import Any, ClassVar, cast
 
 import torch
 import torch.nn.functional as F
@@ -60,7 +60,32 @@ def cat_channels(parts: Sequence[Tensor]) -> Tensor:
     return out
 
 
-class ConvBnReLU2d(nn.Module):
+class _ConvBnReLU(nn.Module):
+    """A bias-free convolution ``conv`` -> BatchNorm ``bn`` -> ReLU. In training the
+    BatchNorm normalises the convolution's output with batch statistics; in eval mode it is
+    folded into the convolution's weight and bias (:func:`fold_batchnorm`), one pass over
+    the output less. Subclasses say how to convolve with a given weight and bias."""
+
+    #: the output-channel axis of ``conv.weight`` (1 for transposed convolutions)
+    OUT_DIM: ClassVar[int] = 0
+
+    def __init__(self, conv: nn.Module, out_channels: int) -> None:
+        super().__init__()
+        self.conv = conv
+        self.bn = nn.BatchNorm2d(out_channels)
+
+    def convolve(self, x: Tensor, weight: Tensor, bias: Tensor | None, *extra: Any) -> Tensor:
+        raise NotImplementedError
+
+    def forward(self, x: Tensor, *extra: Any) -> Tensor:
+        weight = cast(Tensor, self.conv.weight)
+        if self.bn.training:
+            return F.relu(self.bn(self.convolve(x, weight, None, *extra)), inplace=True)
+        weight, bias = fold_batchnorm(weight, None, self.bn, out_dim=self.OUT_DIM)
+        return F.relu(self.convolve(x, weight, bias, *extra), inplace=True)
+
+
+class ConvBnReLU2d(_ConvBnReLU):
     """Conv2d (no bias) -> BatchNorm2d -> ReLU; parameters ``conv.*`` and ``bn.*``."""
 
     def __init__(
@@ -71,47 +96,59 @@ class ConvBnReLU2d(nn.Module):
         stride: int = 1,
         padding: int | None = None,
     ) -> None:
-        super().__init__()
         padding = kernel_size // 2 if padding is None else padding
-        self.conv = nn.Conv2d(in_channels, out_channels, kernel_size, stride, padding, bias=False)
-        self.bn = nn.BatchNorm2d(out_channels)
+        conv = nn.Conv2d(in_channels, out_channels, kernel_size, stride, padding, bias=False)
+        super().__init__(conv, out_channels)
 
-    def forward(self, x: Tensor) -> Tensor:
-        if self.bn.training:
-            return F.relu(self.bn(self.conv(x)), inplace=True)
-        c = self.conv
-        weight, bias = fold_batchnorm(c.weight, None, self.bn)
-        return F.relu(F.conv2d(x, weight, bias, c.stride, c.padding), inplace=True)
+    def convolve(self, x: Tensor, weight: Tensor, bias: Tensor | None, *extra: Any) -> Tensor:
+        c = cast(nn.Conv2d, self.conv)
+        return F.conv2d(x, weight, bias, c.stride, c.padding)
 
 
-class DeconvBnReLU2d(nn.Module):
-    """ConvTranspose2d (no bias) -> BatchNorm2d -> ReLU; ``conv.*`` and ``bn.*``."""
+class _DeconvBnReLU(_ConvBnReLU):
+    """A transposed convolution -> BatchNorm -> ReLU, built by :meth:`transposed` from the
+    four sizes; each one not given is the class's :attr:`DEFAULTS` value."""
+
+    OUT_DIM = 1
+    #: kernel_size, stride, padding and output_padding when not given
+    DEFAULTS: ClassVar[tuple[int, int, int, int]]
 
     def __init__(
         self,
         in_channels: int,
         out_channels: int,
-        kernel_size: int = 4,
-        stride: int = 2,
-        padding: int = 1,
-        output_padding: int = 0,
+        kernel_size: int | None = None,
+        stride: int | None = None,
+        padding: int | None = None,
+        output_padding: int | None = None,
     ) -> None:
-        super().__init__()
-        self.conv = nn.ConvTranspose2d(
-            in_channels, out_channels, kernel_size, stride, padding, output_padding, bias=False
-        )
-        self.bn = nn.BatchNorm2d(out_channels)
+        given = (kernel_size, stride, padding, output_padding)
+        sizes = tuple(d if v is None else v for v, d in zip(given, self.DEFAULTS))
+        super().__init__(self.transposed(in_channels, out_channels, *sizes), out_channels)
 
-    def forward(self, x: Tensor) -> Tensor:
-        if self.bn.training:
-            return F.relu(self.bn(self.conv(x)), inplace=True)
-        c = self.conv
-        weight, bias = fold_batchnorm(c.weight, None, self.bn, out_dim=1)
+    @staticmethod
+    def transposed(
+        cin: int, cout: int, kernel: int, stride: int, pad: int, out_pad: int
+    ) -> nn.Module:
+        raise NotImplementedError
+
+
+class DeconvBnReLU2d(_DeconvBnReLU):
+    """ConvTranspose2d (no bias) -> BatchNorm2d -> ReLU; ``conv.*`` and ``bn.*``. Defaults:
+    kernel 4, stride 2, padding 1, output padding 0."""
+
+    DEFAULTS = (4, 2, 1, 0)
+
+    @staticmethod
+    def transposed(
+        cin: int, cout: int, kernel: int, stride: int, pad: int, out_pad: int
+    ) -> nn.Module:
+        return nn.ConvTranspose2d(cin, cout, kernel, stride, pad, out_pad, bias=False)
+
+    def convolve(self, x: Tensor, weight: Tensor, bias: Tensor | None, *extra: Any) -> Tensor:
+        c = cast(nn.ConvTranspose2d, self.conv)
         padding = cast("tuple[int, int]", c.padding)  # never a string for transposed convs
-        return F.relu(
-            F.conv_transpose2d(x, weight, bias, c.stride, padding, c.output_padding),
-            inplace=True,
-        )
+        return F.conv_transpose2d(x, weight, bias, c.stride, padding, c.output_padding)
 
 
 def _triple(v: int | tuple[int, int, int]) -> tuple[int, int, int]:
@@ -206,8 +243,9 @@ def fold_batchnorm(
     return weight * scale.view(shape), folded_bias
 
 
-class PlaneConvBnReLU3d(nn.Module):
-    """:class:`PlaneConv3d` (no bias) -> BatchNorm -> ReLU; ``conv.*`` and ``bn.*``."""
+class PlaneConvBnReLU3d(_ConvBnReLU):
+    """:class:`PlaneConv3d` (no bias) -> BatchNorm -> ReLU; ``conv.*`` and ``bn.*``.
+    ``forward(x, depth)`` takes the plane-major :math:`(B D, C, h, w)`."""
 
     def __init__(
         self,
@@ -217,50 +255,37 @@ class PlaneConvBnReLU3d(nn.Module):
         stride: int | tuple[int, int, int] = 1,
         padding: int | tuple[int, int, int] = 1,
     ) -> None:
-        super().__init__()
-        self.conv = PlaneConv3d(in_channels, out_channels, kernel_size, stride, padding)
-        self.bn = nn.BatchNorm2d(out_channels)
+        conv = PlaneConv3d(in_channels, out_channels, kernel_size, stride, padding)
+        super().__init__(conv, out_channels)
 
-    def forward(self, x: Tensor, depth: int) -> Tensor:
-        if self.bn.training:
-            return F.relu(self.bn(self.conv(x, depth)), inplace=True)
-        weight, bias = fold_batchnorm(self.conv.weight, None, self.bn)
-        return F.relu(self.conv(x, depth, weight, bias), inplace=True)
+    def convolve(self, x: Tensor, weight: Tensor, bias: Tensor | None, *extra: Any) -> Tensor:
+        (depth,) = extra
+        return cast(PlaneConv3d, self.conv)(x, depth, weight, bias)
 
 
-class PlaneDeconvBnReLU3d(nn.Module):
+class PlaneDeconvBnReLU3d(_DeconvBnReLU):
     """``ConvTranspose3d`` with a depth-1 kernel (no bias) -> BatchNorm -> ReLU on the
-    plane-major layout; ``conv.*`` (weight :math:`(C_{in}, C_{out}, 1, k, k)`) and ``bn.*``."""
+    plane-major layout; ``conv.*`` (weight :math:`(C_{in}, C_{out}, 1, k, k)`) and ``bn.*``.
+    Defaults: kernel 3, stride 2, padding 1, output padding 1."""
 
-    def __init__(
-        self,
-        in_channels: int,
-        out_channels: int,
-        kernel_size: int = 3,
-        stride: int = 2,
-        padding: int = 1,
-        output_padding: int = 1,
-    ) -> None:
-        super().__init__()
-        self.conv = nn.ConvTranspose3d(
-            in_channels,
-            out_channels,
-            (1, kernel_size, kernel_size),
+    DEFAULTS = (3, 2, 1, 1)
+
+    @staticmethod
+    def transposed(
+        cin: int, cout: int, kernel: int, stride: int, pad: int, out_pad: int
+    ) -> nn.Module:
+        k, st, p, op = (
+            (1, kernel, kernel),
             (1, stride, stride),
-            (0, padding, padding),
-            (0, output_padding, output_padding),
-            bias=False,
+            (0, pad, pad),
+            (0, out_pad, out_pad),
         )
-        self.bn = nn.BatchNorm2d(out_channels)
+        return nn.ConvTranspose3d(cin, cout, k, st, p, op, bias=False)
 
-    def forward(self, x: Tensor) -> Tensor:
-        c = self.conv
+    def convolve(self, x: Tensor, weight: Tensor, bias: Tensor | None, *extra: Any) -> Tensor:
+        c = cast(nn.ConvTranspose3d, self.conv)
         args: tuple[Any, ...] = (c.stride[1:], c.padding[1:], c.output_padding[1:])
-        if self.bn.training:
-            y = F.conv_transpose2d(x, c.weight[:, :, 0], None, *args)
-            return F.relu(self.bn(y), inplace=True)
-        weight, bias = fold_batchnorm(c.weight, None, self.bn, out_dim=1)
-        return F.relu(F.conv_transpose2d(x, weight[:, :, 0], bias, *args), inplace=True)
+        return F.conv_transpose2d(x, weight[:, :, 0], bias, *args)
 
 
 def grouped_mean(x: Tensor, dim: int, groups: int) -> Tensor:
