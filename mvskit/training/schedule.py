@@ -33,12 +33,38 @@ class FactorSchedule(LRScheduler):
         return [float(base) * f for base in self.base_lrs]
 
 
-class WarmupMultiStepLR(FactorSchedule):
-    """Warm-up then step decay.
+class WarmupSchedule(FactorSchedule):
+    """A schedule that warms up over its first ``warmup_iters`` iterations: :meth:`warm` is
+    ``warmup_factor (1 - k / warmup_iters) + k / warmup_iters`` at iteration ``k``
+    (``warmup_method="linear"``) or ``warmup_factor`` (``"constant"``), and 1 afterwards."""
 
-    ``factor(k) = warm(k) * gamma ** (number of milestones <= k)`` with, for
-    ``k < warmup_iters``, ``warm(k) = warmup_factor (1 - k / warmup_iters) + k /
-    warmup_iters`` (linear) or ``warmup_factor`` (constant), and 1 afterwards.
+    def __init__(
+        self,
+        optimizer: Optimizer,
+        warmup_iters: int,
+        warmup_factor: float,
+        warmup_method: str = "linear",
+        last_epoch: int = -1,
+    ) -> None:
+        if warmup_method not in ("linear", "constant"):
+            raise ValueError(f"warmup_method must be 'linear' or 'constant', got {warmup_method!r}")
+        self.warmup_iters = warmup_iters
+        self.warmup_factor = warmup_factor
+        self.warmup_method = warmup_method
+        super().__init__(optimizer, last_epoch)
+
+    def warm(self, iteration: int) -> float:
+        if iteration >= self.warmup_iters:
+            return 1.0
+        if self.warmup_method == "constant":
+            return self.warmup_factor
+        alpha = iteration / self.warmup_iters
+        return self.warmup_factor * (1 - alpha) + alpha
+
+
+class WarmupMultiStepLR(WarmupSchedule):
+    """Warm-up (:class:`WarmupSchedule`) then step decay:
+    ``factor(k) = warm(k) * gamma ** (number of milestones <= k)``.
 
     Args:
         milestones: iterations at which the lr is multiplied by ``gamma`` (increasing).
@@ -56,29 +82,17 @@ class WarmupMultiStepLR(FactorSchedule):
     ) -> None:
         if list(milestones) != sorted(milestones):
             raise ValueError(f"milestones must be increasing, got {milestones}")
-        if warmup_method not in ("linear", "constant"):
-            raise ValueError(f"warmup_method must be 'linear' or 'constant', got {warmup_method!r}")
         self.milestones = [int(m) for m in milestones]
         self.gamma = gamma
-        self.warmup_factor = warmup_factor
-        self.warmup_iters = warmup_iters
-        self.warmup_method = warmup_method
-        super().__init__(optimizer, last_epoch)
+        super().__init__(optimizer, warmup_iters, warmup_factor, warmup_method, last_epoch)
 
     def factor(self, iteration: int) -> float:
-        warm = 1.0
-        if iteration < self.warmup_iters:
-            if self.warmup_method == "constant":
-                warm = self.warmup_factor
-            else:
-                alpha = iteration / self.warmup_iters
-                warm = self.warmup_factor * (1 - alpha) + alpha
-        return warm * self.gamma ** bisect.bisect_right(self.milestones, iteration)
+        return self.warm(iteration) * self.gamma ** bisect.bisect_right(self.milestones, iteration)
 
 
-class WarmupCosineLR(FactorSchedule):
-    """Linear warm-up from ``warmup_factor``, then cosine decay from 1 to ``min_factor``
-    at iteration ``total_iters - 1``."""
+class WarmupCosineLR(WarmupSchedule):
+    """Linear warm-up from ``warmup_factor`` (:class:`WarmupSchedule`), then cosine decay
+    from 1 to ``min_factor`` at iteration ``total_iters - 1``."""
 
     def __init__(
         self,
@@ -90,15 +104,12 @@ class WarmupCosineLR(FactorSchedule):
         last_epoch: int = -1,
     ) -> None:
         self.total_iters = total_iters
-        self.warmup_iters = warmup_iters
-        self.warmup_factor = warmup_factor
         self.min_factor = min_factor
-        super().__init__(optimizer, last_epoch)
+        super().__init__(optimizer, warmup_iters, warmup_factor, "linear", last_epoch)
 
     def factor(self, iteration: int) -> float:
         if iteration < self.warmup_iters:
-            alpha = iteration / self.warmup_iters
-            return self.warmup_factor * (1 - alpha) + alpha
+            return self.warm(iteration)
         span = max(self.total_iters - 1 - self.warmup_iters, 1)
         t = min(max(iteration - self.warmup_iters, 0) / span, 1.0)
         return self.min_factor + (1 - self.min_factor) * 0.5 * (1 + math.cos(math.pi * t))
