@@ -140,37 +140,30 @@ def _inverse_4x4(M: Tensor) -> Tensor:
     s = [m[0][a] * m[1][b] - m[1][a] * m[0][b] for a, b in _PAIRS]
     c = [m[2][a] * m[3][b] - m[3][a] * m[2][b] for a, b in _PAIRS]
     det = s[0] * c[5] - s[1] * c[4] + s[2] * c[3] + s[3] * c[2] - s[4] * c[1] + s[5] * c[0]
-    rows = [
-        [
-            m[1][1] * c[5] - m[1][2] * c[4] + m[1][3] * c[3],
-            -m[0][1] * c[5] + m[0][2] * c[4] - m[0][3] * c[3],
-            m[3][1] * s[5] - m[3][2] * s[4] + m[3][3] * s[3],
-            -m[2][1] * s[5] + m[2][2] * s[4] - m[2][3] * s[3],
-        ],
-        [
-            -m[1][0] * c[5] + m[1][2] * c[2] - m[1][3] * c[1],
-            m[0][0] * c[5] - m[0][2] * c[2] + m[0][3] * c[1],
-            -m[3][0] * s[5] + m[3][2] * s[2] - m[3][3] * s[1],
-            m[2][0] * s[5] - m[2][2] * s[2] + m[2][3] * s[1],
-        ],
-        [
-            m[1][0] * c[4] - m[1][1] * c[2] + m[1][3] * c[0],
-            -m[0][0] * c[4] + m[0][1] * c[2] - m[0][3] * c[0],
-            m[3][0] * s[4] - m[3][1] * s[2] + m[3][3] * s[0],
-            -m[2][0] * s[4] + m[2][1] * s[2] - m[2][3] * s[0],
-        ],
-        [
-            -m[1][0] * c[3] + m[1][1] * c[1] - m[1][2] * c[0],
-            m[0][0] * c[3] - m[0][1] * c[1] + m[0][2] * c[0],
-            -m[3][0] * s[3] + m[3][1] * s[1] - m[3][2] * s[0],
-            m[2][0] * s[3] - m[2][1] * s[1] + m[2][2] * s[0],
-        ],
-    ]
+    # entry (i, j) of the inverse: (-1)^(i + j) times the cofactor expansion of the 3x3
+    # minor without column i, along row ROW[j] of M, with the 2x2 minors of the other pair
+    # of rows (c for rows 0 and 1, s for rows 2 and 3)
+    rows = []
+    for i in range(4):
+        row = []
+        for j, (r, minors) in enumerate(((1, c), (0, c), (3, s), (2, s))):
+            t = [m[r][k] * minors[_COMPLEMENT[i][k]] for k in range(4) if k != i]
+            cofactor = t[0] - t[1] + t[2]
+            row.append(-cofactor if (i + j) % 2 else cofactor)
+        rows.append(row)
     return torch.stack([torch.stack(r, -1) for r in rows], -2) / det[..., None, None]
 
 
 #: Column pairs of the 2x2 minors, in the order the 4x4 cofactor formula uses them.
 _PAIRS = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))
+#: ``_COMPLEMENT[i][k]``: the index in ``_PAIRS`` of the two columns other than i and k
+_COMPLEMENT = [
+    [
+        _PAIRS.index(tuple(x for x in range(4) if x not in (i, k))) if k != i else -1
+        for k in range(4)
+    ]
+    for i in range(4)
+]
 
 
 class ExportRewrites(torch.overrides.TorchFunctionMode):
