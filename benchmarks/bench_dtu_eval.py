@@ -43,12 +43,20 @@ import numpy as np  # noqa: E402
 from scipy.io import savemat  # noqa: E402
 
 from benchmarks import dtu_eval_reference  # noqa: E402
+from benchmarks.ratio_table import medians, print_ratio_table  # noqa: E402
 from mvskit.evaluation.files import evaluate_dtu_file  # noqa: E402
 from mvskit.evaluation.thinning import thinning_order  # noqa: E402
 from mvskit.io.ply import write_ply  # noqa: E402
 
 #: the official script's figures (SPEC "Speed anchors"): shown, never divided by
 SPEC_WALL = "16.2-16.8 s wall with 1 M GT, 24.2-24.7 s with 2.5 M GT (33 s on one core)"
+
+#: the rows of the end-to-end table: run key, label
+IMPLEMENTATIONS = (
+    ("ref", "official DTUeval-python steps (dtu_eval_reference.py)"),
+    ("mvskit", "mvskit eval dtu (no visualisation)"),
+    ("mvskit_vis", "mvskit eval dtu --vis (the reference's outputs)"),
+)
 
 
 def surface(n: int, rng: np.random.Generator, jitter: float) -> np.ndarray:
@@ -125,22 +133,9 @@ def main() -> int:
                 workers=args.threads,
             )
             times["mvskit_vis"].append((time.perf_counter() - t0, time.process_time() - c0))
-    med = {k: statistics.median(w for w, _ in v) for k, v in times.items()}
-    cpu = {k: statistics.median(c for _, c in v) for k, v in times.items()}
-    print()
-    print("end to end (files to metrics), median of the alternating runs:")
-    print(f"{'implementation':52s} {'wall s':>7s} {'ratio':>6s} {'CPU s':>7s} {'ratio':>6s}")
-    rows = (
-        ("ref", "official DTUeval-python steps (dtu_eval_reference.py)"),
-        ("mvskit", "mvskit eval dtu (no visualisation)"),
-        ("mvskit_vis", "mvskit eval dtu --vis (the reference's outputs)"),
-    )
-    for key, label in rows:
-        print(
-            f"{label:52s} {med[key]:7.2f} {med['ref'] / med[key]:5.1f}x "
-            f"{cpu[key]:7.2f} {cpu['ref'] / cpu[key]:5.1f}x"
-        )
-    print()
+    med, cpu = medians(times)
+    title = "end to end (files to metrics), median of the alternating runs:"
+    print_ratio_table(med, cpu, IMPLEMENTATIONS, title=title, width=52, digits=2)
     parts = {k: statistics.median(b[k] for b in breakdown) for k in breakdown[0]}
     print("reference breakdown: " + ", ".join(f"{k} {v:.2f} s" for k, v in parts.items()))
     print(f"official script (SPEC, 2-core machine): {SPEC_WALL}")

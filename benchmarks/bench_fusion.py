@@ -41,6 +41,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from benchmarks import fusion_reference  # noqa: E402
+from benchmarks.ratio_table import medians, print_ratio_table  # noqa: E402
 from mvskit.fusion import DynamicDTUFuser, MVSNetScene  # noqa: E402
 from mvskit.fusion.loop import REMAP_MODE  # noqa: E402
 from mvskit.fusion.run import fuse_to_ply  # noqa: E402
@@ -67,6 +68,14 @@ def _mvskit(
         masks_dir=out.parent / "mvskit_masks" if masks else None,
     )
     return time.perf_counter() - t0, time.process_time() - c0
+
+
+#: the rows of the end-to-end table: run key, label
+IMPLEMENTATIONS = (
+    ("ref", "official dypcd structure (fusion_reference.py)"),
+    ("mvskit", "mvskit dynamic_dtu, PLY only (default)"),
+    ("mvskit_masks", "mvskit dynamic_dtu, PLY + mask PNGs (full_masks)"),
+)
 
 
 def main() -> int:
@@ -127,26 +136,12 @@ def main() -> int:
             b = read_mask(root / "mvskit_masks" / f"{r:08d}_final.png")
             mask_diff += int((a != b).sum())
     n = len(refs)
-    med = {k: statistics.median(w for w, _ in v) / n for k, v in times.items()}
-    cpu = {k: statistics.median(c for _, c in v) / n for k, v in times.items()}
+    med, cpu = medians(times, per=n)
     checks = statistics.median(b["checks"] for b in breakdown) / n
     ply = statistics.median(b["ply"] for b in breakdown) / n
     print(f"points per reference view: {len(theirs) / n:.0f}")
-    print()
-    print("per reference view, end to end (files to PLY), median of the alternating runs:")
-    head = f"{'implementation':50s} {'wall s':>7s} {'ratio':>6s} {'CPU s':>7s} {'ratio':>6s}"
-    print(head)
-    rows = (
-        ("ref", "official dypcd structure (fusion_reference.py)"),
-        ("mvskit", "mvskit dynamic_dtu, PLY only (default)"),
-        ("mvskit_masks", "mvskit dynamic_dtu, PLY + mask PNGs (full_masks)"),
-    )
-    for key, label in rows:
-        print(
-            f"{label:50s} {med[key]:7.3f} {med['ref'] / med[key]:5.1f}x "
-            f"{cpu[key]:7.3f} {cpu['ref'] / cpu[key]:5.1f}x"
-        )
-    print()
+    title = "per reference view, end to end (files to PLY), median of the alternating runs:"
+    print_ratio_table(med, cpu, IMPLEMENTATIONS, title=title, width=50, digits=3)
     print(
         f"reference breakdown per view: consistency checks {checks:.2f} s, PLY tuple loop and "
         f"write {ply:.2f} s ({100 * ply / med['ref']:.0f} % of its wall time)"
