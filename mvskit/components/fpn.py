@@ -14,14 +14,20 @@ from mvskit.kernel.settings import ComponentConfig
 from mvskit.nn.fpn import FPN4
 
 
+class FPNSettings(ComponentConfig):
+    """The width of a four-level FPN (8b, 4b, 2b, b channels); the config of every feature
+    extractor built on :class:`~mvskit.nn.FPN4` extends it."""
+
+    base_channels: int = Field(8, ge=1, description="width b of the finest level")
+
+
 class FPN(FeatureExtractor):
     """Four-level FPN: 8b, 4b, 2b, b channels at strides 8, 4, 2, 1 (see mvskit.nn.fpn)."""
 
     produces_stages = 4
 
-    class Config(ComponentConfig):
+    class Config(FPNSettings):
         type: Literal["mvskit.fpn"] = "mvskit.fpn"
-        base_channels: int = Field(8, ge=1, description="width b of the finest level")
 
     def __init__(self, config: Config, num_stages: int) -> None:
         super().__init__(config, num_stages)

@@ -31,13 +31,13 @@ class InverseDepthSampler(DepthSampler):
 
     def __init__(self, config: Config, spec: StageSpec) -> None:
         super().__init__(config, spec)
+        self.num = config.num_hypotheses
+        self.ratio = config.interval_ratio
         if spec.previous is not None and spec.previous.num_hypotheses < 3:
             raise ValueError(
                 "refining in inverse depth reads planes 1 and 2 of the previous "
                 f"stage, which has {spec.previous.num_hypotheses} hypotheses"
             )
-        self.num = config.num_hypotheses
-        self.ratio = config.interval_ratio
 
     @property
     def num_hypotheses(self) -> int:

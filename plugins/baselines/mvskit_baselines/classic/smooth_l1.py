@@ -28,9 +28,7 @@ class SmoothL1DepthLoss(StageLoss):
         type: Literal["baselines.smooth_l1"] = "baselines.smooth_l1"
         beta: float = Field(1.0, gt=0, description="where the loss turns from L2 to L1")
 
-    def __init__(self, config: Config, num_stages: int) -> None:
-        super().__init__(config, num_stages)
-        self.beta = config.beta
+    config: Config
 
     def stage_term(
         self, s: int, stage: StageOutput, target: StageTarget, batch: MVSBatch
@@ -42,7 +40,7 @@ class SmoothL1DepthLoss(StageLoss):
             )
         valid = target.mask
         if bool(valid.any()):
-            loss = F.smooth_l1_loss(stage.depth[valid], target.depth[valid], beta=self.beta)
+            loss = F.smooth_l1_loss(stage.depth[valid], target.depth[valid], beta=self.config.beta)
         else:
             loss = stage.depth.sum() * 0
         return loss, {f"smooth_l1/stage{s}": loss.detach()}

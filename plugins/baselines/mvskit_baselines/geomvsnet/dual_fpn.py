@@ -12,10 +12,9 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field
 from torch import Tensor
 
-from mvskit.kernel.config import ComponentConfig
+from mvskit.components import FPNSettings
 from mvskit.kernel.interfaces import FeatureExtractor
 from mvskit.kernel.records import FeatureInfo
 from mvskit.nn import FPN4
@@ -24,11 +23,10 @@ from mvskit.nn import FPN4
 class DualFPN(FeatureExtractor):
     """A coarse FPN for stride 8 and a fine FPN for strides 4, 2, 1 (8b, 4b, 2b, b channels)."""
 
-    produces_stages = 4
-
-    class Config(ComponentConfig):
+    class Config(FPNSettings):
         type: Literal["baselines.geo_dual_fpn"] = "baselines.geo_dual_fpn"
-        base_channels: int = Field(8, ge=1, description="width b of the finest level")
+
+    produces_stages = 4
 
     def __init__(self, config: Config, num_stages: int) -> None:
         super().__init__(config, num_stages)
