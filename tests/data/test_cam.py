@@ -97,8 +97,9 @@ BAD: dict[str, tuple[str, str, int | None]] = {
     "truncated": (GOOD.split("intrinsic")[0], "truncated", None),
     "empty file": ("\n\n", "empty camera file", None),
 }
-for _name, _case in tomllib.loads((Path(__file__).parent / "bad_cams.toml").read_text()).items():
-    BAD[_name] = (GOOD.replace(_case["replace"], _case["with"]), _case["message"], _case.get("line"))
+for _name, _edit in tomllib.loads((Path(__file__).parent / "bad_cams.toml").read_text()).items():
+    _text = GOOD.replace(_edit["replace"], _edit["with"])
+    BAD[_name] = (_text, _edit["message"], _edit.get("line"))
 
 
 @pytest.mark.parametrize("case", sorted(BAD))
