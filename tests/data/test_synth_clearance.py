@@ -17,6 +17,6 @@ def test_every_view_sees_surfaces_beyond_the_clearance(size, seed) -> None:
     for k in range(4):  # the scene that once put a floor through a source camera is k=3
         scene = random_scene(np.random.default_rng([seed, k]), rig, min_wavelength=4.0)
         for v in range(rig.num_views):
-            view = _render_view(scene, rig.K[v], rig.cam_from_world[v], size, 1)
+            view = _render_view(scene, rig, v, 1, None, keep_hits=False)
             hit = view.depth[view.depth > 0]
             assert hit.size and hit.min() > CAMERA_CLEARANCE * 0.5, (seed, size, k, v)
