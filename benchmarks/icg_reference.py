@@ -22,6 +22,7 @@ import math
 
 import torch
 import torch.nn.functional as F
+from mvskit_icg.ivf_fpn import IntraViewFusion
 from timm.layers.coord_attn import CoordAttn
 from torch import Tensor, nn
 
@@ -109,7 +110,9 @@ def fpn_reference(fpn: nn.Module, image: Tensor) -> list[Tensor]:
         (c2, c1, c0),
     ):
         lat = inner(skip)
-        lat = CoordAttn.forward(lateral, lat) if isinstance(lateral, CoordAttn) else lateral(lat)
+        # the official block is timm's: its forward, run on the block's own weights
+        ivf = isinstance(lateral, IntraViewFusion)
+        lat = CoordAttn.forward(lateral, lat) if ivf else lateral(lat)
         top = F.interpolate(top, scale_factor=2.0, mode="bilinear", align_corners=True) + lat
         outs.append(out(top))
     return outs

@@ -69,3 +69,42 @@ def test_parameter_shapes_match_official_layout() -> None:
     assert shapes["conv1.weight"] == (8, 64, 1, 1) and shapes["conv1.bias"] == (8,)
     assert shapes["conv_h.weight"] == (64, 8, 1, 1) and shapes["conv_w.bias"] == (64,)
     assert shapes["bn1.running_mean"] == (8,)
+
+
+@pytest.mark.parametrize("train", [False, True])
+@pytest.mark.parametrize("grad", [False, True])
+def test_bit_for_bit_timms_coord_attn(train: bool, grad: bool) -> None:
+    """The block is timm's ``CoordAttn`` (what the official network builds) without the
+    import: same state-dict names in the same order, the same outputs to the bit, with and
+    without autograd, and the same BatchNorm updates in train mode."""
+    from timm.layers.coord_attn import CoordAttn
+
+    gen = torch.Generator().manual_seed(7 + 2 * train + grad)
+    timm_block = CoordAttn(32, rd_channels=8, bias=True, act_layer=nn.Hardswish)
+    ours = intra_view_fusion(32, 8)
+    assert list(ours.state_dict()) == list(timm_block.state_dict())
+    _randomise(timm_block, gen)
+    ours.load_state_dict(timm_block.state_dict())
+    ours.train(train)
+    timm_block.train(train)
+    x = torch.randn(2, 32, 9, 14, generator=gen)
+    with torch.set_grad_enabled(grad):
+        expected = timm_block(x.clone())
+        got = ours(x.clone())  # without autograd the block works in place
+    assert torch.equal(got, expected)
+    assert torch.equal(ours.bn1.running_mean, timm_block.bn1.running_mean)
+    assert torch.equal(ours.bn1.running_var, timm_block.bn1.running_var)
+
+
+def test_the_plugin_does_not_import_timm() -> None:
+    """timm loads torchvision (about 120 MiB resident): building an ICG network must not."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from mvskit import CascadeMVSNet, load_config; "
+        "CascadeMVSNet(load_config('icg_mvsnet')); "
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('timm', 'torchvision')))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout

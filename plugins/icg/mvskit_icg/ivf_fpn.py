@@ -6,7 +6,10 @@ with bias to ``m`` channels, batch-normalised and passed through h-swish, split 
 turned by two 1x1 convs with bias and a sigmoid into per-row and per-column gates;
 ``out = x * a_w * a_h`` with no residual. It is applied to the three lateral branches of
 the pyramid (strides 4, 2, 1), not to the coarsest level. ``timm``'s ``CoordAttn`` with
-``rd_channels=m``, ``bias=True`` and ``act_layer=nn.Hardswish`` is exactly this block.
+``rd_channels=m``, ``bias=True`` and ``act_layer=nn.Hardswish`` is exactly this block (the
+official network uses it); :class:`IntraViewFusion` has its parameters and forward, bit for
+bit, without importing timm (which would load torchvision into every process, about
+120 MiB resident).
 
 In the pyramid the block's input is a 1x1 convolution with bias of the skip map
 (``x = inner(skip)``), and its output is added to the upsampled top-down map. The pyramid
@@ -25,7 +28,6 @@ from typing import Any, Literal
 
 import torch
 from pydantic import Field
-from timm.layers.coord_attn import CoordAttn
 from torch import Tensor, nn
 
 from mvskit.components import FPN
@@ -84,24 +86,26 @@ def gated_sum(top: Tensor, x: Tensor, a_h: Tensor, a_w: Tensor) -> Tensor:
     return _GatedSum.apply(top, x.contiguous(), a_h.contiguous(), a_w.contiguous())
 
 
-class IntraViewFusion(CoordAttn):
-    """timm's ``CoordAttn`` configured as Intra-View Fusion.
+class IntraViewFusion(nn.Module):
+    """Coordinate attention as Intra-View Fusion: timm's ``CoordAttn(channels,
+    rd_channels=reduced, bias=True, act_layer=nn.Hardswish)``, same submodules and forward.
 
     Without autograd (inference) the gates are applied to the input in place, which keeps
-    one full-size map alive instead of three at the finest pyramid level; with autograd it
-    is timm's forward unchanged.
+    one full-size map alive instead of three at the finest pyramid level; with autograd the
+    forward is ``x * a_w * a_h``, timm's op for op.
     """
 
+    #: timm's flag, for code that runs ``CoordAttn.forward`` on this block
+    has_skip = False
+
     def __init__(self, channels: int, reduced: int) -> None:
-        super().__init__(
-            channels,
-            rd_channels=reduced,
-            bias=True,
-            act_layer=nn.Hardswish,
-            norm_layer=nn.BatchNorm2d,
-            gate_layer="sigmoid",
-            has_skip=False,
-        )
+        super().__init__()
+        self.conv1 = nn.Conv2d(channels, reduced, kernel_size=1, bias=True)
+        self.bn1 = nn.BatchNorm2d(reduced)
+        self.act = nn.Hardswish()
+        self.conv_h = nn.Conv2d(reduced, channels, kernel_size=1, bias=True)
+        self.conv_w = nn.Conv2d(reduced, channels, kernel_size=1, bias=True)
+        self.gate = nn.Sigmoid()
 
     def gates(self, row_means: Tensor, col_means: Tensor) -> tuple[Tensor, Tensor]:
         """``(a_h, a_w)`` from the row means :math:`(N, C, H, 1)` and column means
@@ -113,9 +117,9 @@ class IntraViewFusion(CoordAttn):
         return self.gate(self.conv_h(y_h)), self.gate(self.conv_w(y_w.transpose(-1, -2)))
 
     def forward(self, x: Tensor) -> Tensor:
-        if torch.is_grad_enabled():
-            return super().forward(x)
         a_h, a_w = self.gates(x.mean(3, keepdim=True), x.mean(2, keepdim=True))
+        if torch.is_grad_enabled():
+            return x * a_w * a_h
         return x.mul_(a_w).mul_(a_h)
 
     def accumulate(self, top: Tensor, inner: nn.Module, skip: Tensor) -> Tensor:
