@@ -7,10 +7,19 @@ from typing import Literal
 from pydantic import Field
 from torch import Tensor
 
-from mvskit.kernel.interfaces.cost_aggregator import AggregatedCost, CostAggregator
+from mvskit.kernel.interfaces.cost_aggregator import (
+    AggregatedCost,
+    CostAggregator,
+    WarpedSources,
+)
 from mvskit.kernel.records import AggregatorSpec, CostSpec, StageContext
 from mvskit.kernel.settings import ComponentConfig
-from mvskit.nn.correlation import group_correlation, softmax_view_weights, weighted_view_mean
+from mvskit.nn.correlation import (
+    group_correlation,
+    softmax_view_weights,
+    streamed_view_mean,
+    weighted_view_mean,
+)
 
 
 class CorrelationSettings(ComponentConfig):
@@ -45,12 +54,19 @@ class GroupCorrelation(CostAggregator):
     def cost_spec(self) -> CostSpec:
         return CostSpec(self.groups, self.spec.num_hypotheses)
 
-    def correlate(self, ref: Tensor, warped: Tensor) -> Tensor:
-        """The view-aggregated correlation :math:`(B, G, D, h, w)`."""
+    streams_sources = True
+
+    def correlate(self, ref: Tensor, warped: Tensor | WarpedSources) -> Tensor:
+        """The view-aggregated correlation :math:`(B, G, D, h, w)`, from all sources at
+        once or (inference) visited one at a time."""
+        if not isinstance(warped, Tensor):
+            return streamed_view_mean(ref, warped, self.groups, self.temperature)
         cor = group_correlation(ref, warped, self.groups)
         weights = softmax_view_weights(cor, self.temperature, ref.shape[1])
         return weighted_view_mean(cor, weights)
 
-    def forward(self, ref: Tensor, warped: Tensor, ctx: StageContext) -> AggregatedCost:
+    def forward(
+        self, ref: Tensor, warped: Tensor | WarpedSources, ctx: StageContext
+    ) -> AggregatedCost:
         fused = self.correlate(ref, warped)
         return AggregatedCost(volume=fused, shared=fused)

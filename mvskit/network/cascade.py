@@ -291,10 +291,16 @@ class CascadeMVSNet(nn.Module):
         if hypotheses is None:
             with record_function(f"{name}.sample"), _full_precision(device):
                 hypotheses = self.samplers[stage](ctx)
-        with record_function(f"{name}.warp"), _full_precision(device):
-            warped = plane_sweep(features[:, 1:], ctx.proj_src_from_ref, hypotheses)
+        aggregator = self.aggregators[stage]
+        warped: Tensor | _SourceStream
+        if aggregator.streams_sources and not torch.is_grad_enabled():
+            # inference: each source is warped as the aggregator reaches it
+            warped = _SourceStream(name, features[:, 1:], ctx.proj_src_from_ref, hypotheses)
+        else:
+            with record_function(f"{name}.warp"), _full_precision(device):
+                warped = plane_sweep(features[:, 1:], ctx.proj_src_from_ref, hypotheses)
         with record_function(f"{name}.aggregate"), self._autocast(device):
-            agg = self.aggregators[stage](features[:, 0], warped, ctx)
+            agg = aggregator(features[:, 0], warped, ctx)
         del warped
         with record_function(f"{name}.regularize"), self._autocast(device):
             logits = self._run("regularizers", self.regularizers[stage], agg.volume, ctx)
@@ -428,6 +434,24 @@ class _KeepBatchNormBuffers:
             for b, saved in zip(self.buffers, self.saved):
                 b.copy_(saved)
         self.saved = []
+
+
+class _SourceStream:
+    """:class:`~mvskit.kernel.interfaces.WarpedSources` of one stage: source ``i`` is warped
+    (:func:`plane_sweep`, at full precision) when the aggregator reaches it."""
+
+    def __init__(self, name: str, src: Tensor, proj: Tensor, hypotheses: Tensor) -> None:
+        self.name, self.src, self.proj, self.hypotheses = name, src, proj, hypotheses
+
+    def __len__(self) -> int:
+        return int(self.src.shape[1])
+
+    def __iter__(self) -> Iterator[Tensor]:
+        for i in range(len(self)):
+            with record_function(f"{self.name}.warp"), _full_precision(self.src.device):
+                part = plane_sweep(self.src[:, i : i + 1], self.proj[:, i : i + 1], self.hypotheses)
+            yield part
+            del part
 
 
 def _full_precision(device: torch.device) -> contextlib.AbstractContextManager[Any]:

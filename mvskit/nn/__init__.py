@@ -1,6 +1,11 @@
 """Neural building blocks shared by components of several plugins."""
 
-from mvskit.nn.correlation import group_correlation, softmax_view_weights, weighted_view_mean
+from mvskit.nn.correlation import (
+    group_correlation,
+    softmax_view_weights,
+    streamed_view_mean,
+    weighted_view_mean,
+)
 from mvskit.nn.fpn import FPN4
 from mvskit.nn.layers import (
     ConvBnReLU2d,
@@ -30,6 +35,7 @@ __all__ = [
     "group_correlation",
     "grouped_mean",
     "softmax_view_weights",
+    "streamed_view_mean",
     "to_plane_major",
     "weighted_view_mean",
 ]

@@ -22,6 +22,7 @@ kept or reduced over non-adjacent axes.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from typing import Any, cast
 
 import torch
@@ -108,3 +109,34 @@ def weighted_view_mean(correlation: Tensor, weights: Tensor, eps: float = 1e-8) 
             fused = fused + term
         del term
     return fused.div_(weight_sum.unsqueeze(1)) if inplace else fused / weight_sum.unsqueeze(1)
+
+
+def streamed_view_mean(
+    ref: Tensor, sources: Iterable[Tensor], groups: int, temperature: float, eps: float = 1e-8
+) -> Tensor:
+    """:func:`group_correlation`, :func:`softmax_view_weights` and
+    :func:`weighted_view_mean` of sources visited one at a time, without autograd: the same
+    operations in the same order, so the same values to the bit, with one source's warped
+    volume and correlation alive at a time.
+
+    Args:
+        ref: :math:`(B, C, h, w)`.
+        sources: each source's warped volume :math:`(B, 1, C, D, h, w)`, in source order.
+    """
+    fused: Tensor | None = None
+    weight_sum: Tensor | None = None
+    for warped in sources:
+        cor = group_correlation(ref, warped, groups)
+        del warped
+        a = softmax_view_weights(cor, temperature, ref.shape[1])[:, 0]
+        term = a.unsqueeze(1) * cor[:, 0]
+        del cor
+        if fused is None or weight_sum is None:
+            weight_sum, fused = eps + a, term
+        else:
+            weight_sum.add_(a)
+            fused.add_(term)
+        del term
+    if fused is None or weight_sum is None:
+        raise ValueError("streamed_view_mean needs at least one source")
+    return fused.div_(weight_sum.unsqueeze(1))

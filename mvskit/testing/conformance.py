@@ -23,6 +23,9 @@ kinds each applies to are in :data:`APPLIES_TO`, and calling one on another kind
   the same result with and without autograd (many have a separate in-place path for
   inference).
 - :func:`check_source_permutation` (aggregators): invariant to the order of the sources.
+- :func:`check_streamed_sources` (aggregators): one that sets ``streams_sources`` gives
+  the same result to the bit from the sources one at a time as from the whole warped
+  tensor; any other is handed the whole tensor, also in inference.
 - :func:`check_responds_to_sources` (aggregators): moving one source of one sample to
   the wrong depth (its warped volume shifted by one plane) changes that sample's cost and
   no other sample's.
@@ -54,7 +57,7 @@ from __future__ import annotations
 import copy
 import itertools
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import replace
 from typing import Any
 
@@ -245,6 +248,28 @@ def _require(check: Callable[..., None], name: str, registry: Registry | None) -
     return kind
 
 
+def _whole(arg: Any) -> Any:
+    """A :class:`~mvskit.kernel.interfaces.WarpedSources` argument as the one
+    :math:`(B, S, C, D, h, w)` tensor it stands for (a stream is warped again each time it
+    is iterated, so reading it here leaves the forward's own pass untouched)."""
+    if isinstance(arg, Tensor) or not hasattr(arg, "__iter__") or not hasattr(arg, "__len__"):
+        return arg
+    return torch.cat(list(arg), dim=1)
+
+
+class _Sources:
+    """The sources of a warped tensor :math:`(B, S, C, D, h, w)` one at a time."""
+
+    def __init__(self, warped: Tensor) -> None:
+        self.warped = warped
+
+    def __len__(self) -> int:
+        return int(self.warped.shape[1])
+
+    def __iter__(self) -> Iterator[Tensor]:
+        return (self.warped[:, i : i + 1].clone() for i in range(len(self)))
+
+
 def capture(net: CascadeMVSNet, slot: str, batch: MVSBatch) -> list[tuple[tuple, StageContext]]:
     """The positional inputs each stage's ``slot`` component received in one forward."""
     seen: list[tuple[tuple, StageContext]] = []
@@ -254,7 +279,8 @@ def capture(net: CascadeMVSNet, slot: str, batch: MVSBatch) -> list[tuple[tuple,
 
         def hook(_m: Any, args: tuple) -> None:
             ctx = next(a for a in args if isinstance(a, StageContext))
-            seen.append((tuple(a for a in args if not isinstance(a, StageContext)), ctx))
+            given = (_whole(a) for a in args if not isinstance(a, StageContext))
+            seen.append((tuple(given), ctx))
 
         hooks.append(comp.register_forward_pre_hook(hook))
     try:
@@ -486,6 +512,39 @@ def check_source_permutation(name: str, registry: Registry | None = None) -> Non
                 )
 
 
+def check_streamed_sources(name: str, registry: Registry | None = None) -> None:
+    _require(check_streamed_sources, name, registry)
+    net = tiny_network(name, registry, dtype=torch.float64).eval()
+    batch = mixed_batch(num_views=4, dtype=torch.float64)
+    if not getattr(_entry(name, registry or get_registry()).cls, "streams_sources", False):
+        given: list[Any] = []
+        hooks = [
+            agg.register_forward_pre_hook(lambda _m, args: given.append(args[1]))
+            for agg in net.aggregators
+        ]
+        try:
+            with torch.no_grad():
+                net(batch)
+        finally:
+            for h in hooks:
+                h.remove()
+        assert given and all(isinstance(w, Tensor) for w in given), (
+            f"{name}: does not set streams_sources, yet was handed the sources one at a time"
+        )
+        return
+    for s, ((ref, warped), ctx) in enumerate(capture(net, "aggregator", batch)):
+        comp = net.aggregators[s]
+        with torch.no_grad():
+            whole = comp(ref, warped, ctx)
+            streamed = comp(ref, _Sources(warped), ctx)
+        for part in ("volume", "shared"):
+            a, b = getattr(whole, part), getattr(streamed, part)
+            assert (a is None) == (b is None) and (a is None or torch.equal(a, b)), (
+                f"{name}: stage {s + 1} {part} differs when the sources come one at a time "
+                f"(streams_sources is set: the result must be the same to the bit)"
+            )
+
+
 def check_responds_to_sources(name: str, registry: Registry | None = None) -> None:
     _require(check_responds_to_sources, name, registry)
     net = tiny_network(name, registry, dtype=torch.float64).eval()
@@ -652,6 +711,7 @@ APPLIES_TO: dict[str, frozenset[ComponentKind]] = {
     "check_gradients": frozenset(_LEARNED),
     "check_grad_paths": frozenset(_LEARNED),
     "check_source_permutation": frozenset({ComponentKind.COST_AGGREGATOR}),
+    "check_streamed_sources": frozenset({ComponentKind.COST_AGGREGATOR}),
     "check_responds_to_sources": frozenset({ComponentKind.COST_AGGREGATOR}),
     "check_translation_equivariance": frozenset({ComponentKind.REGULARIZER}),
     "check_hypotheses": frozenset({ComponentKind.DEPTH_SAMPLER}),
@@ -664,6 +724,7 @@ STAGE_CHECKS: list[Callable[..., None]] = [
     check_gradients,
     check_grad_paths,
     check_source_permutation,
+    check_streamed_sources,
     check_responds_to_sources,
     check_translation_equivariance,
     check_hypotheses,

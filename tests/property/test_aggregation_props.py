@@ -10,7 +10,12 @@ import torch
 from hypothesis import given
 from hypothesis import strategies as st
 
-from mvskit.nn import group_correlation, softmax_view_weights, weighted_view_mean
+from mvskit.nn import (
+    group_correlation,
+    softmax_view_weights,
+    streamed_view_mean,
+    weighted_view_mean,
+)
 from mvskit.testing.batches import assert_samples_independent
 
 dims = st.fixed_dictionaries(
@@ -115,3 +120,15 @@ def test_aggregation_is_the_same_with_and_without_autograd(d: dict) -> None:
     tracked = _aggregate(ref.requires_grad_(True), warped.requires_grad_(True), d["G"], d["T"])
     assert tracked.requires_grad
     torch.testing.assert_close(tracked.detach(), plain, rtol=1e-12, atol=1e-14)
+
+
+@given(d=dims, dtype=st.sampled_from([torch.float32, torch.float64]))
+def test_sources_one_at_a_time_give_the_same_bits(d: dict, dtype: torch.dtype) -> None:
+    """The inference path that visits one source at a time (what the network hands an
+    aggregator that streams its sources) is the batched aggregation to the bit."""
+    ref, warped = (t.to(dtype) for t in _inputs(d))
+    with torch.no_grad():
+        whole = _aggregate(ref, warped, d["G"], d["T"])
+        sources = (warped[:, i : i + 1] for i in range(d["S"]))
+        streamed = streamed_view_mean(ref, sources, d["G"], d["T"])
+    assert torch.equal(streamed, whole)

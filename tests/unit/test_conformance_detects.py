@@ -34,6 +34,21 @@ class OrderDependent(GroupCorrelation):
         return AggregatedCost(fused, fused)
 
 
+class StreamsWrongly(GroupCorrelation):
+    """Claims to take its sources one at a time, then reads only the first of them."""
+
+    class Config(CorrelationSettings):
+        type: Literal["broken.stream"] = "broken.stream"
+
+    streams_sources = True
+
+    def forward(self, ref, warped, ctx):
+        if not isinstance(warped, torch.Tensor):
+            warped = next(iter(warped))
+        fused = self.correlate(ref, warped)
+        return AggregatedCost(fused, fused)
+
+
 class WrongChannels(GroupCorrelation):
     """Declares more channels than it produces."""
 
@@ -130,6 +145,7 @@ class KnowsWhereItIs(Reg2d):
 
 BROKEN = (
     OrderDependent,
+    StreamsWrongly,
     WrongChannels,
     IgnoresSources,
     GradPathDiffers,
@@ -153,6 +169,13 @@ class Case(NamedTuple):
 
 CAUGHT = {
     "order dependence": Case("broken.order", "check_source_permutation", "source order"),
+    # the whole warped tensor gives the right result: only the streamed inference path errs
+    "a wrong streamed path": Case(
+        "broken.stream",
+        "check_streamed_sources",
+        "differs when the sources come one at a time",
+        passes="check_source_permutation",
+    ),
     # a wrong declaration may surface as any error of assembly
     "wrong declared channels": Case(
         "broken.channels", "check_contract", "channels", None, Exception

@@ -12,7 +12,7 @@ from mvskit.kernel.interfaces.component import (
     ComponentKind,
     ContextKey,
 )
-from mvskit.kernel.interfaces.cost_aggregator import AggregatedCost, CostAggregator
+from mvskit.kernel.interfaces.cost_aggregator import AggregatedCost, CostAggregator, WarpedSources
 from mvskit.kernel.interfaces.depth_sampler import DepthSampler
 from mvskit.kernel.interfaces.feature_extractor import FeatureExtractor
 from mvskit.kernel.interfaces.fuser import Fuser, FusionView, PointCloud, ViewFusion
@@ -41,4 +41,5 @@ __all__ = [
     "PointCloud",
     "Regularizer",
     "ViewFusion",
+    "WarpedSources",
 ]

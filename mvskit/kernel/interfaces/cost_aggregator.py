@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar, Protocol
 
 from torch import Tensor
 
@@ -28,6 +29,16 @@ class AggregatedCost:
     shared: Tensor | None = None
 
 
+class WarpedSources(Protocol):
+    """The warped sources of a stage, handed over one at a time: each step of the iteration
+    warps the next source, :math:`(B, 1, C, D, h, w)`, in source order; ``len`` is ``S``.
+    What an aggregator with :attr:`CostAggregator.streams_sources` may get in inference."""
+
+    def __iter__(self) -> Iterator[Tensor]: ...
+
+    def __len__(self) -> int: ...
+
+
 class CostAggregator(ComponentModule[AggregatorSpec], ABC):
     """Aggregates the views of one stage into a cost volume.
 
@@ -41,9 +52,22 @@ class CostAggregator(ComponentModule[AggregatorSpec], ABC):
         view ``i + 1``), ``ctx`` -> :class:`AggregatedCost` with ``volume`` of
         :attr:`out_channels` channels. The result must not depend on the order of the
         sources (up to float rounding).
+
+    An aggregator whose class sets :attr:`streams_sources` also takes, without autograd,
+    :class:`WarpedSources` as ``warped``: it visits each source once, in order, so that one
+    source's warped volume is alive at a time instead of all ``S``; it must give the same
+    result as from the whole tensor (the conformance suite checks it bit for bit).
     """
 
     kind: ClassVar[ComponentKind] = ComponentKind.COST_AGGREGATOR
+    #: whether :meth:`forward` accepts :class:`WarpedSources` in inference; a subclass that
+    #: defines its own ``forward`` does not inherit it (it may use ``warped`` as a tensor)
+    streams_sources: ClassVar[bool] = False
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "forward" in cls.__dict__ and "streams_sources" not in cls.__dict__:
+            cls.streams_sources = False
 
     @property
     @abstractmethod

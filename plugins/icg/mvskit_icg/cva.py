@@ -30,7 +30,7 @@ from pydantic import Field
 from torch import Tensor, nn
 
 from mvskit.components import CorrelationSettings, GroupCorrelation
-from mvskit.kernel.interfaces import PREVIOUS_COST, AggregatedCost, ContextKey
+from mvskit.kernel.interfaces import PREVIOUS_COST, AggregatedCost, ContextKey, WarpedSources
 from mvskit.kernel.records import AggregatorSpec, StageContext
 from mvskit.nn import ConvBnReLU2d, DeconvBnReLU2d
 
@@ -114,7 +114,12 @@ class CrossViewAggregation(GroupCorrelation):
     def out_channels(self) -> int:
         return self.groups + self.coarse_channels + self.fine_channels
 
-    def forward(self, ref: Tensor, warped: Tensor, ctx: StageContext) -> AggregatedCost:
+    #: the sources are read by :meth:`correlate` only, one at a time in inference
+    streams_sources = True
+
+    def forward(
+        self, ref: Tensor, warped: Tensor | WarpedSources, ctx: StageContext
+    ) -> AggregatedCost:
         fused = self.correlate(ref, warped)
         if not self.cross_view:
             return AggregatedCost(volume=fused, shared=fused)

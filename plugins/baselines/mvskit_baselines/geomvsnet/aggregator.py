@@ -27,7 +27,7 @@ from pydantic import Field
 from torch import Tensor, nn
 
 from mvskit.components import CorrelationSettings, GroupCorrelation
-from mvskit.kernel.interfaces import AggregatedCost, ContextKey
+from mvskit.kernel.interfaces import AggregatedCost, ContextKey, WarpedSources
 from mvskit.kernel.records import AggregatorSpec, StageContext, StageOutput
 from mvskit_baselines.geomvsnet.filter import frequency_filter
 from mvskit_baselines.geomvsnet.fusion_net import GeometryFusion
@@ -110,7 +110,12 @@ class GeometryAwareAggregation(GroupCorrelation):
         fusion = ctx.shared[SHARED_KEY]
         return fusion(ctx.ref_image.to(ref.dtype), depth, ctx.depth_range, ref, self.tail)
 
-    def forward(self, ref: Tensor, warped: Tensor, ctx: StageContext) -> AggregatedCost:
+    #: the sources are read by :meth:`correlate` only, one at a time in inference
+    streams_sources = True
+
+    def forward(
+        self, ref: Tensor, warped: Tensor | WarpedSources, ctx: StageContext
+    ) -> AggregatedCost:
         if self.fuses:
             ref = self.fuse(ref, ctx)
         fused = self.correlate(ref, warped)
