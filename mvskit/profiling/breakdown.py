@@ -27,7 +27,8 @@ class Breakdown:
     """Seconds per forward (mean over the profiled forwards).
 
     Attributes:
-        scopes: scope name -> wall seconds inside it (children included).
+        scopes: scope name -> wall seconds inside it (children included, but for the
+            warps of sources an aggregator takes one at a time, which count as ``warp``).
         ops: ``(operator, self seconds, calls per forward)``, largest first.
         total_s: wall seconds of the whole forward.
         device: ``"cpu"`` or ``"cuda"``: for CUDA, the times are the kernels' device time.
@@ -82,6 +83,17 @@ def profile_forward(network: torch.nn.Module, batch: MVSBatch, *, repeats: int =
             scopes[event.key] = total_us / 1e6 / repeats
         elif self_us > 0 and not event.key.startswith("ProfilerStep"):
             ops.append((event.key, self_us / 1e6 / repeats, event.count / repeats))
+    # an aggregator that takes its sources one at a time warps them inside its own scope:
+    # that time is the warp's, not the aggregation's
+    for event in prof.events():
+        if _SCOPE.match(event.name) and event.name.endswith(".aggregate"):
+            field = "device_time_total" if cuda else "cpu_time_total"
+            inner = sum(
+                float(getattr(child, field, 0.0))
+                for child in event.cpu_children
+                if child.name.endswith(".warp")
+            )
+            scopes[event.name] -= inner / 1e6 / repeats
     ops.sort(key=lambda op: -op[1])
     total = sum(scopes.values())
     return Breakdown(scopes=scopes, ops=ops, total_s=total, device="cuda" if cuda else "cpu")

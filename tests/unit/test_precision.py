@@ -78,9 +78,12 @@ def test_profile_covers_every_stage_and_part(net: mvskit.CascadeMVSNet) -> None:
     assert all(v >= 0 for v in b.scopes.values())
     assert b.total_s == pytest.approx(sum(b.scopes.values()))
     names = [op for op, _, _ in b.ops]
-    assert "aten::grid_sampler_2d" in names  # the warp is one grid_sample per stage
+    assert "aten::grid_sampler_2d" in names
     calls = dict((op, c) for op, _, c in b.ops)
-    assert calls["aten::grid_sampler_2d"] == 4
+    # inference warps each source when its (streaming) aggregator reaches it: one
+    # grid_sample per source and stage, timed as the warp, not as the aggregation
+    assert calls["aten::grid_sampler_2d"] == 4 * (tiny_batch().num_views - 1)
+    assert all(b.scopes[f"stage{s}.warp"] > 0 for s in range(4))
     text = format_breakdown(b)
     assert "stage 4" in text and "regularize" in text and "aten::grid_sampler_2d" in text
 
