@@ -270,8 +270,11 @@ class _Sources:
         return (self.warped[:, i : i + 1].clone() for i in range(len(self)))
 
 
-def capture(net: CascadeMVSNet, slot: str, batch: MVSBatch) -> list[tuple[tuple, StageContext]]:
-    """The positional inputs each stage's ``slot`` component received in one forward."""
+def capture(
+    net: CascadeMVSNet, slot: str, batch: MVSBatch, *, whole: bool = True
+) -> list[tuple[tuple, StageContext]]:
+    """The positional inputs each stage's ``slot`` component received in one forward
+    (without autograd); ``whole``: sources handed one at a time as one tensor."""
     seen: list[tuple[tuple, StageContext]] = []
     hooks = []
     for s in range(net.num_stages):
@@ -279,7 +282,7 @@ def capture(net: CascadeMVSNet, slot: str, batch: MVSBatch) -> list[tuple[tuple,
 
         def hook(_m: Any, args: tuple) -> None:
             ctx = next(a for a in args if isinstance(a, StageContext))
-            given = (_whole(a) for a in args if not isinstance(a, StageContext))
+            given = (_whole(a) if whole else a for a in args if not isinstance(a, StageContext))
             seen.append((tuple(given), ctx))
 
         hooks.append(comp.register_forward_pre_hook(hook))
@@ -517,17 +520,7 @@ def check_streamed_sources(name: str, registry: Registry | None = None) -> None:
     net = tiny_network(name, registry, dtype=torch.float64).eval()
     batch = mixed_batch(num_views=4, dtype=torch.float64)
     if not getattr(_entry(name, registry or get_registry()).cls, "streams_sources", False):
-        given: list[Any] = []
-        hooks = [
-            agg.register_forward_pre_hook(lambda _m, args: given.append(args[1]))
-            for agg in net.aggregators
-        ]
-        try:
-            with torch.no_grad():
-                net(batch)
-        finally:
-            for h in hooks:
-                h.remove()
+        given = [args[1] for args, _ in capture(net, "aggregator", batch, whole=False)]
         assert given and all(isinstance(w, Tensor) for w in given), (
             f"{name}: does not set streams_sources, yet was handed the sources one at a time"
         )
@@ -539,10 +532,8 @@ def check_streamed_sources(name: str, registry: Registry | None = None) -> None:
             streamed = comp(ref, _Sources(warped), ctx)
         for part in ("volume", "shared"):
             a, b = getattr(whole, part), getattr(streamed, part)
-            assert (a is None) == (b is None) and (a is None or torch.equal(a, b)), (
-                f"{name}: stage {s + 1} {part} differs when the sources come one at a time "
-                f"(streams_sources is set: the result must be the same to the bit)"
-            )
+            same = (a is None) == (b is None) and (a is None or torch.equal(a, b))
+            assert same, f"{name}: stage {s + 1} {part} differs when the sources come one at a time"
 
 
 def check_responds_to_sources(name: str, registry: Registry | None = None) -> None:
