@@ -145,15 +145,14 @@ class ConsistencyFuser(Fuser):
             workers=self.config.threads or torch.get_num_threads(),
         )
         final = photo & result.geo_mask
-        # only the points need a fused depth: ConsistencyResult.fused_depth's rule, taken
-        # at the final pixels (row-major flat indices, cheaper to gather than 2-D ones)
+        # only the points need a fused depth: taken at the final pixels (row-major flat
+        # indices, cheaper to gather than 2-D ones)
         index = torch.nonzero(final.reshape(-1)).squeeze(1)
-        at = lambda t: t.reshape(-1).index_select(0, index)  # noqa: E731
-        ref_depth = at(depth)
-        fused = (at(result.depth_sum) + ref_depth).double() / (at(result.num_consistent) + 1)
+        fused = result.fused_depth(depth, index)
         keep = self.keep_reference_depth(view, conf)
         if keep is not None:
-            fused = torch.where(at(keep.to(dev)), ref_depth.double(), fused)
+            at = lambda t: t.reshape(-1).index_select(0, index)  # noqa: E731
+            fused = torch.where(at(keep.to(dev)), at(depth).double(), fused)
         points = _points(fused, index, final.shape[1], cams, view.image.to(dev), ref)
         return ViewFusion(ref, points, photo, result.geo_mask, final, result.pass_level)
 

@@ -157,10 +157,13 @@ class ConsistencyResult:
     num_consistent: Tensor
     pass_level: Tensor
 
-    def fused_depth(self, ref_depth: Tensor) -> Tensor:
-        """``(ref + sum) / (1 + n)`` in float64, the official averaging rule."""
-        total = self.depth_sum + ref_depth.float()
-        return total.double() / (self.num_consistent + 1).double()
+    def fused_depth(self, ref_depth: Tensor, index: Tensor | None = None) -> Tensor:
+        """``(ref + sum) / (1 + n)`` in float64, the official averaging rule: :math:`(H, W)`,
+        or :math:`(N,)` at the flat row-major pixel ``index`` only, where given."""
+        total, count, ref = self.depth_sum, self.num_consistent, ref_depth.float()
+        if index is not None:
+            total, count, ref = (t.reshape(-1).index_select(0, index) for t in (total, count, ref))
+        return (total + ref).double() / (count + 1).double()
 
 
 def check_consistency(
