@@ -85,11 +85,11 @@ def profile_forward(network: torch.nn.Module, batch: MVSBatch, *, repeats: int =
             ops.append((event.key, self_us / 1e6 / repeats, event.count / repeats))
     # an aggregator that takes its sources one at a time warps them inside its own scope:
     # that time is the warp's, not the aggregation's
+    time_of = "device_time_total" if cuda else "cpu_time_total"
     for event in prof.events():
         if _SCOPE.match(event.name) and event.name.endswith(".aggregate"):
-            field = "device_time_total" if cuda else "cpu_time_total"
             inner = sum(
-                float(getattr(child, field, 0.0))
+                float(getattr(child, time_of, 0.0))
                 for child in event.cpu_children
                 if child.name.endswith(".warp")
             )
