@@ -11,7 +11,9 @@ Top-down at 8b channels: ``t = out1``-input ``c3``; then three times
 ``t = up2(t) + lateral_k(inner_k(c))`` for ``c = c2, c1, c0``, where ``up2`` is bilinear x2
 with ``align_corners=True`` and ``inner_k`` a 1x1 conv with bias. ``lateral_k`` is the
 identity in the plain pyramid (ICG-MVSNet puts its Intra-View Fusion there). Without
-autograd the sum is formed in place; a lateral block with an
+autograd the sum is formed in place, and with the identity lateral in bands of rows
+(:func:`row_bands`: ``inner`` of a band of ``c`` is that band of ``inner(c)``, to the bit),
+so the wide 1x1 output never exists at full size; a lateral block with an
 ``accumulate(top, inner, skip)`` method computes ``top + lateral(inner(skip))`` itself, with
 and without autograd (Intra-View Fusion: in place without autograd, pooling the narrow skip
 map; with autograd, the gating and the sum as one function). Outputs
@@ -21,13 +23,34 @@ at strides 4, 2, 1.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
 from mvskit.nn.layers import ConvBnReLU2d
+
+#: pixels per row band of the in-place top-down sums without autograd (a band of the
+#: 8b-channel map stays in cache: 32768 pixels x 64 channels = 8 MiB in float32)
+BAND_PIXELS = 1 << 15
+
+
+def row_bands(height: int, width: int, pixels: int | None = None) -> Iterator[slice]:
+    """Consecutive row slices covering ``height`` rows, each of about ``pixels`` pixels
+    (default :data:`BAND_PIXELS`; at least one row) of a map ``width`` wide."""
+    step = max(1, (BAND_PIXELS if pixels is None else pixels) // max(1, width))
+    for start in range(0, height, step):
+        yield slice(start, min(height, start + step))
+
+
+def add_inner_in_bands(top: Tensor, inner: nn.Module, skip: Tensor) -> Tensor:
+    """``top += inner(skip)`` in place, one band of rows at a time, for a pointwise
+    ``inner`` (a 1x1 convolution): the sum of the full-size maps without the full-size
+    ``inner(skip)``. Returns ``top``."""
+    for rows in row_bands(skip.shape[-2], skip.shape[-1]):
+        top[:, :, rows].add_(inner(skip[:, :, rows]))
+    return top
 
 
 class FPN4(nn.Module):
@@ -94,6 +117,8 @@ class FPN4(nn.Module):
                 top = accumulate(top, inner, skip)
             elif torch.is_grad_enabled():
                 top = top + lateral(inner(skip))
+            elif isinstance(lateral, nn.Identity):
+                add_inner_in_bands(top, inner, skip)
             else:
                 top.add_(lateral(inner(skip)))
             outs.append(out(top))

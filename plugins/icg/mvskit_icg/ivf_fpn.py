@@ -16,7 +16,8 @@ In the pyramid the block's input is a 1x1 convolution with bias of the skip map
 calls :meth:`IntraViewFusion.accumulate`, which computes ``top + block(inner(skip))``.
 Without autograd it works in place and takes the row and column means of ``x`` as
 ``inner`` of the means of ``skip`` (an affine map commutes with averaging), so the wide
-map is never pooled. With autograd the forward is the official block's, bit for bit, and
+map is never pooled, and forms the gated sum in bands of rows, so ``inner(skip)`` never
+exists at full size. With autograd the forward is the official block's, bit for bit, and
 the gating and the sum are one function (:func:`gated_sum`) whose backward reduces with
 matrix products instead of broadcasting full-size products.
 """
@@ -32,6 +33,7 @@ from torch import Tensor, nn
 
 from mvskit.components import FPN
 from mvskit.kernel.config import ComponentConfig
+from mvskit.nn.fpn import row_bands
 
 
 class _GatedSum(torch.autograd.Function):
@@ -127,15 +129,20 @@ class IntraViewFusion(nn.Module):
 
         Without autograd, ``top`` is updated in place and the pooled means of
         ``inner(skip)`` are ``inner`` of the means of ``skip`` (an affine map commutes with
-        averaging), so the wide map is never pooled. With autograd, the means are those of
-        ``inner(skip)`` (the official forward's values) and the sum is :func:`gated_sum`."""
+        averaging), so the wide map is never pooled; the gated sum is formed one band of
+        rows at a time (:func:`~mvskit.nn.fpn.row_bands`), so ``inner(skip)`` never exists
+        at full size. With autograd, the means are those of ``inner(skip)`` (the official
+        forward's values) and the sum is :func:`gated_sum`."""
         if torch.is_grad_enabled():
             x = inner(skip)
             a_h, a_w = self.gates(x.mean(3, keepdim=True), x.mean(2, keepdim=True))
             return gated_sum(top, x, a_h, a_w)
         a_h, a_w = self.gates(inner(skip.mean(3, keepdim=True)), inner(skip.mean(2, keepdim=True)))
-        x = inner(skip).mul_(a_w)
-        return top.addcmul_(x, a_h)
+        for rows in row_bands(skip.shape[-2], skip.shape[-1]):
+            # a band of inner(skip) is inner of that band of skip, to the bit
+            x = inner(skip[:, :, rows]).mul_(a_w)
+            top[:, :, rows].addcmul_(x, a_h[:, :, rows])
+        return top
 
 
 def intra_view_fusion(channels: int, reduced: int) -> nn.Module:
