@@ -301,7 +301,9 @@ class CascadeMVSNet(nn.Module):
                 warped = plane_sweep(features[:, 1:], ctx.proj_src_from_ref, hypotheses)
         with record_function(f"{name}.aggregate"), self._autocast(device):
             agg = aggregator(features[:, 0], warped, ctx)
-        del warped
+        # the features are not needed after aggregation: where the caller handed over its
+        # only reference (as forward does), they are freed before the regularizer runs
+        del warped, features
         with record_function(f"{name}.regularize"), self._autocast(device):
             logits = self._run("regularizers", self.regularizers[stage], agg.volume, ctx)
         with record_function(f"{name}.head"), _full_precision(device):
@@ -334,8 +336,9 @@ class CascadeMVSNet(nn.Module):
         previous: StageOutput | None = None
         for s in range(self.num_stages):
             ctx = self.stage_context(s, padded, previous)
-            out = self.forward_stage(s, features[s], ctx)
-            features[s] = None  # type: ignore[call-overload]  # free as we go
+            # hand the stage its features without keeping a reference here: they are
+            # freed inside the stage, once aggregated
+            out = self.forward_stage(s, _take(features, s), ctx)
             stages.append(out)
             previous = out.detached()
         confidence = upsample_confidence(stages[-1].confidence, padded.image_size)
@@ -452,6 +455,12 @@ class _SourceStream:
                 part = plane_sweep(self.src[:, i : i + 1], self.proj[:, i : i + 1], self.hypotheses)
             yield part
             del part
+
+
+def _take(items: list[Any], index: int) -> Any:
+    """``items[index]``, leaving ``None`` in its place (the list no longer holds it)."""
+    item, items[index] = items[index], None
+    return item
 
 
 def _full_precision(device: torch.device) -> contextlib.AbstractContextManager[Any]:
