@@ -15,6 +15,7 @@ import torch
 
 from mvskit.cli.common import add_forward_timing
 from mvskit.profiling.forward import BenchResult, cpu_description, format_results, run_isolated
+from mvskit.utils import hugepages
 
 #: the repository root, where the ``benchmarks`` package of reference structures lives
 REPO = Path(__file__).resolve().parents[1]
@@ -31,9 +32,18 @@ def run_pair(
 ) -> list[BenchResult]:
     """Benchmarks ``module:build_reference`` (float32) then ``module:build_mvskit``
     (``config``) at each of ``precisions`` and prints their table, with ratios to the
-    reference structure; returns the results in that order."""
-    rows = [("reference-structure", "build_reference", "fp32")]
-    rows += [("mvskit", "build_mvskit", p) for p in precisions]
+    reference structure; returns the results in that order.
+
+    The reference structure runs twice: with torch's default allocations, as the official
+    scripts run, and with huge-page allocations (:mod:`mvskit.utils.hugepages`), as
+    mvskit's rows and command line run. The table's ratios are to the first; a line after
+    it gives mvskit's ratios to the second, the difference the code structure makes alone.
+    """
+    rows = [
+        ("reference-structure", "build_reference", "fp32", "0"),
+        ("reference-structure", "build_reference", "fp32", "1"),
+    ]
+    rows += [("mvskit", "build_mvskit", p, "1") for p in precisions]
     results = [
         run_isolated(
             {
@@ -48,13 +58,21 @@ def run_pair(
                 "builder_args": {"config": config},
                 "pythonpath": [str(REPO)],
                 "precision": precision,
+                "env": {hugepages.VARIABLE: huge},
             }
         )
-        for label, builder, precision in rows
+        for label, builder, precision, huge in rows
     ]
     h, w = size
     print(f"\n{config} forward, {h}x{w}, V={views}, {threads} thread(s); {cpu_description()}")
     print(format_results(results, baseline=0), flush=True)
+    same = results[1]
+    for r in results[2:]:
+        time_ratio, peak_ratio = r.median_s / same.median_s, r.peak_rss_mib / same.peak_rss_mib
+        print(
+            f"{r.label} {r.precision} against the reference structure with huge pages: "
+            f"time {time_ratio:.2f}x, peak {peak_ratio:.2f}x"
+        )
     return results
 
 

@@ -4,6 +4,10 @@ Every module ``mvskit/cli/cmd_<name>.py`` defines ``register(subparsers)``, whic
 sub-command; :func:`main` discovers them, so a new command is one new file. Every failure
 goes through one error path (:mod:`mvskit.cli.errors`): one message and a documented exit
 code (``docs/errors.md``), a traceback only for a bug (or with ``MVSKIT_DEBUG=1``).
+
+Importing this package turns on torch's huge-page allocations for large CPU tensors
+(:mod:`mvskit.utils.hugepages`) unless ``THP_MEM_ALLOC_ENABLE`` is set already; it must
+happen before torch is imported, so it comes before every other import.
 """
 
 from __future__ import annotations
@@ -14,8 +18,12 @@ import pkgutil
 import sys
 from collections.abc import Sequence
 
-from mvskit.cli.common import run_command
-from mvskit.cli.errors import CLIError, ExitCode, report
+from mvskit.utils import hugepages
+
+hugepages.enable()
+
+from mvskit.cli.common import run_command  # noqa: E402  (after the allocator setting)
+from mvskit.cli.errors import CLIError, ExitCode, report  # noqa: E402
 
 
 def build_parser() -> argparse.ArgumentParser:

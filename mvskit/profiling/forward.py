@@ -27,6 +27,7 @@ from mvskit.kernel.records import MVSBatch
 from mvskit.network import CascadeMVSNet, build_network, load_network
 from mvskit.profiling.breakdown import profile_forward
 from mvskit.profiling.isolated import run_json_worker
+from mvskit.utils import hugepages
 
 
 @dataclass
@@ -48,6 +49,7 @@ class BenchResult:
     device: str = "cpu"
     peak_cuda_mib: float | None = None  # CUDA allocator peak during the forwards
     breakdown: dict[str, Any] | None = None  # Breakdown.to_dict() with --profile
+    huge_pages: bool = False  # torch's huge-page CPU allocations (mvskit.utils.hugepages)
 
     @property
     def median_s(self) -> float:
@@ -136,12 +138,14 @@ def measure(
 
 
 def run_isolated(spec: dict[str, Any]) -> BenchResult:
-    """Runs one measurement in a fresh interpreter (``python -m mvskit.profiling.forward``)."""
+    """Runs one measurement in a fresh interpreter (``python -m mvskit.profiling.forward``);
+    ``spec["env"]`` (optional) sets environment variables of that interpreter."""
     data = run_json_worker(
         ["-m", "mvskit.profiling.forward", json.dumps(spec)],
         threads=spec["threads"],
         label=str(spec.get("label")),
         pythonpath=spec.get("pythonpath", ()),
+        env=spec.get("env"),
     )
     data["size"] = tuple(data["size"])
     return BenchResult(**data)
@@ -173,6 +177,7 @@ def _worker(spec: dict[str, Any]) -> BenchResult:
         repeats=spec.get("repeats", 3),
     )
     result.rss_import_mib = rss_import
+    result.huge_pages = hugepages.enabled()
     if spec.get("profile"):
         result.breakdown = profile_forward(network, batch).to_dict()
     return result
@@ -180,9 +185,11 @@ def _worker(spec: dict[str, Any]) -> BenchResult:
 
 def cpu_description() -> str:
     """The CPU model (Linux ``/proc/cpuinfo``, else :func:`platform.processor`) and the
-    vector instruction set torch's CPU kernels use on it, e.g. ``AMD EPYC, torch CPU
-    kernels AVX2``. bf16 is only fast where the CPU has bf16 instructions (AVX-512 BF16,
-    AMX); elsewhere it is emulated and slower than float32."""
+    vector instruction set torch's CPU kernels use on it, and the kernel's transparent
+    huge-page mode, e.g. ``AMD EPYC, torch CPU kernels AVX2, huge pages madvise``. bf16 is
+    only fast where the CPU has bf16 instructions (AVX-512 BF16, AMX); elsewhere it is
+    emulated and slower than float32. Huge-page allocations (:mod:`mvskit.utils.hugepages`)
+    take effect where the mode is ``always`` or ``madvise``."""
     model = platform.processor() or "unknown CPU"
     try:
         with open("/proc/cpuinfo", encoding="utf-8") as f:
@@ -192,12 +199,14 @@ def cpu_description() -> str:
                     break
     except OSError:
         pass
-    return f"{model}, torch CPU kernels {torch.backends.cpu.get_cpu_capability()}"
+    isa = torch.backends.cpu.get_cpu_capability()
+    return f"{model}, torch CPU kernels {isa}, huge pages {hugepages.kernel_mode() or 'unknown'}"
 
 
 def format_results(results: list[BenchResult], baseline: int | None = None) -> str:
     """A table; with ``baseline`` (an index), ratios of time and memory to that row."""
-    head = ["network", "precision", "threads", "params", "median s", "cpu s", "import MiB"]
+    head = ["network", "precision", "threads", "huge pages", "params", "median s", "cpu s"]
+    head.append("import MiB")
     head += ["peak MiB", "forward MiB"]
     if any(r.peak_cuda_mib is not None for r in results):
         head.append("CUDA peak MiB")
@@ -209,6 +218,7 @@ def format_results(results: list[BenchResult], baseline: int | None = None) -> s
             r.label,
             r.precision,
             str(r.threads),
+            "on" if r.huge_pages else "off",
             f"{r.parameters:,}",
             f"{r.median_s:.3f}",
             f"{r.median_cpu_s:.3f}",

@@ -6,7 +6,7 @@ import json
 import os
 import subprocess
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +18,7 @@ def run_json_worker(
     label: str,
     pythonpath: Sequence[str | Path] = (),
     cwd: str | Path | None = None,
+    env: Mapping[str, str] | None = None,
 ) -> Any:
     """Runs ``python ARGS`` with ``OMP_NUM_THREADS=threads``; returns the JSON value on
     the last line of its standard output.
@@ -25,20 +26,23 @@ def run_json_worker(
     A fresh process per measurement keeps one run's allocator state, thread pool and
     imports out of the next one's figures. ``pythonpath`` is prepended to ``PYTHONPATH``
     (for builders that live outside the installed packages, such as the reference
-    structures under ``benchmarks/``).
+    structures under ``benchmarks/``). ``env`` sets further variables (for example
+    ``THP_MEM_ALLOC_ENABLE``, which torch reads when it starts).
 
     Raises:
         RuntimeError: the worker failed; the message holds the end of its standard error.
     """
-    env = dict(os.environ, OMP_NUM_THREADS=str(threads))
+    variables = dict(os.environ, **(env or {}), OMP_NUM_THREADS=str(threads))
     extra = [str(p) for p in pythonpath]
     if extra:
-        env["PYTHONPATH"] = os.pathsep.join([*extra, env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+        variables["PYTHONPATH"] = os.pathsep.join([*extra, variables.get("PYTHONPATH", "")]).rstrip(
+            os.pathsep
+        )
     proc = subprocess.run(
         [sys.executable, *args],
         capture_output=True,
         text=True,
-        env=env,
+        env=variables,
         cwd=cwd,
         check=False,
     )

@@ -128,9 +128,12 @@ def test_bench_measures_each_precision_and_prints_the_profile(
     assert out.count("time per forward by part") == 2 and "aten::grid_sampler_2d" in out
 
 
-def test_benchmarks_name_the_cpu_and_its_kernel_instruction_set() -> None:
+def test_benchmarks_name_the_cpu_its_kernel_instruction_set_and_huge_pages() -> None:
     from mvskit.profiling.forward import cpu_description
+    from mvskit.utils import hugepages
 
     text = cpu_description()
-    assert text.endswith(f", torch CPU kernels {torch.backends.cpu.get_cpu_capability()}")
+    isa = torch.backends.cpu.get_cpu_capability()
+    mode = hugepages.kernel_mode() or "unknown"
+    assert text.endswith(f", torch CPU kernels {isa}, huge pages {mode}")
     assert not text.startswith(",")
