@@ -23,7 +23,6 @@ import math
 import torch
 import torch.nn.functional as F
 from mvskit_icg.ivf_fpn import IntraViewFusion
-from timm.layers.coord_attn import CoordAttn
 from torch import Tensor, nn
 
 from mvskit.geometry.camera import projection_matrix, scale_intrinsics
@@ -94,6 +93,14 @@ def reg2d_3d(reg: nn.Module, x: Tensor) -> Tensor:
     return F.conv3d(y, reg.prob.weight, reg.prob.bias).squeeze(1)
 
 
+def _coord_attn() -> type[nn.Module]:
+    """timm's ``CoordAttn``, imported when the reference structure is built or run (timm
+    loads torchvision, about 128 MiB resident, which mvskit's own rows must not carry)."""
+    from timm.layers.coord_attn import CoordAttn
+
+    return CoordAttn
+
+
 def fpn_reference(fpn: nn.Module, image: Tensor) -> list[Tensor]:
     """The pyramid with out-of-place operations throughout (as the official code)."""
     # reference structure: the official op order, kept apart from mvskit.nn.fpn on purpose
@@ -112,7 +119,7 @@ def fpn_reference(fpn: nn.Module, image: Tensor) -> list[Tensor]:
         lat = inner(skip)
         # the official block is timm's: its forward, run on the block's own weights
         ivf = isinstance(lateral, IntraViewFusion)
-        lat = CoordAttn.forward(lateral, lat) if ivf else lateral(lat)
+        lat = _coord_attn().forward(lateral, lat) if ivf else lateral(lat)
         top = F.interpolate(top, scale_factor=2.0, mode="bilinear", align_corners=True) + lat
         outs.append(out(top))
     return outs
@@ -173,6 +180,7 @@ class ReferenceStructureICG(nn.Module):
 
 
 def build_reference(config: str = "icg_mvsnet") -> ReferenceStructureICG:
+    _coord_attn()  # the official process imports timm up front
     torch.manual_seed(0)
     return ReferenceStructureICG(build_network(config).eval())
 
