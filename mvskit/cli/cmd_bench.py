@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 from dataclasses import asdict
 
@@ -19,6 +20,7 @@ from mvskit.kernel.config import load_config
 from mvskit.network.checkpoint import load_checkpoint
 from mvskit.profiling.breakdown import Breakdown, format_breakdown
 from mvskit.profiling.forward import cpu_description, format_results, run_isolated
+from mvskit.utils import hugepages
 
 
 def _arguments(p: argparse.ArgumentParser) -> None:
@@ -37,6 +39,14 @@ def _arguments(p: argparse.ArgumentParser) -> None:
         "also print where one forward's time goes, per stage and part and per operator",
     )
     p.add_argument("--warmup", type=int, default=1)
+    p.add_argument(
+        "--huge-pages",
+        nargs="+",
+        choices=["on", "off"],
+        default=None,
+        help="torch's huge-page CPU allocations (THP_MEM_ALLOC_ENABLE) to measure, each in "
+        "its own process (default: as this command runs, on unless the variable says 0)",
+    )
     p.add_argument(
         "--json", type=output_file("--json"), help="also write the results to this JSON file"
     )
@@ -77,10 +87,12 @@ def bench(args: argparse.Namespace) -> int:
 
         if not torch.cuda.is_available():
             raise CLIError(f"--device {args.device}: no CUDA device here")
+    # the measurement processes inherit this command's setting unless asked otherwise
+    settings = args.huge_pages or ["on" if hugepages.enabled() else "off"]
     results = []
     for config in args.configs:
         for precision in args.precision:
-            for threads in args.threads:
+            for threads, huge in itertools.product(args.threads, settings):
                 spec = {
                     "label": config,
                     "threads": threads,
@@ -93,6 +105,7 @@ def bench(args: argparse.Namespace) -> int:
                     "precision": precision,
                     "device": args.device,
                     "profile": args.profile,
+                    "env": {hugepages.VARIABLE: "1" if huge == "on" else "0"},
                 }
                 spec["checkpoint" if _is_checkpoint(config) else "config"] = config
                 results.append(run_isolated(spec))

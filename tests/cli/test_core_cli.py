@@ -122,13 +122,18 @@ def test_bench_reports_time_memory_parameters(tmp_path: Path) -> None:
         "0",
         "--repeats",
         "1",
+        "--huge-pages",
+        "off",
+        "on",
         "--json",
         str(report),
     ).stdout
-    assert "1,471,054" in out and "peak MiB" in out
+    assert "1,471,054" in out and "peak MiB" in out and "huge pages" in out
     data = json.loads(report.read_text())
-    assert data[0]["parameters"] == 1471054 and data[0]["threads"] == 1
-    assert data[0]["peak_rss_mib"] > data[0]["rss_before_mib"] > 0
+    assert [row["huge_pages"] for row in data] == [False, True]
+    for row in data:
+        assert row["parameters"] == 1471054 and row["threads"] == 1
+        assert row["peak_rss_mib"] > row["rss_before_mib"] > 0
 
 
 def test_bench_refuses_what_it_cannot_measure(tmp_path: Path) -> None:
