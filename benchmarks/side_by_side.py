@@ -7,6 +7,7 @@ agreement their ``--check`` prints."""
 from __future__ import annotations
 
 import argparse
+import statistics
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -29,60 +30,88 @@ def run_pair(
     threads: int,
     repeats: int,
     precisions: tuple[str, ...] = ("fp32",),
+    rounds: int = 1,
 ) -> list[BenchResult]:
     """Benchmarks ``module:build_reference`` (float32) then ``module:build_mvskit``
     (``config``) at each of ``precisions`` and prints their table, with ratios to the
-    reference structure; returns the results in that order.
+    reference structure; returns the results in that order (of the last round).
 
     The reference structure runs twice: with torch's default allocations, as the official
     scripts run, and with huge-page allocations (:mod:`mvskit.utils.hugepages`), as
-    mvskit's rows and command line run. The table's ratios are to the first; a line after
-    it gives mvskit's ratios to the second, the difference the code structure makes alone.
+    mvskit's rows and command line run. The table's ratios are to the first; the lines
+    after it give mvskit's ratios to the second too, the difference the code structure
+    makes alone. With ``rounds`` > 1 every row is measured once per round, the rows of a
+    round one after the other, and the ratios are printed per round with their median:
+    on a shared machine the load moves between processes, and the spread over rounds is
+    how far one ratio can be trusted.
     """
     rows = [
         ("reference-structure", "build_reference", "fp32", "0"),
         ("reference-structure", "build_reference", "fp32", "1"),
     ]
     rows += [("mvskit", "build_mvskit", p, "1") for p in precisions]
-    results = [
-        run_isolated(
-            {
-                "label": label,
-                "threads": threads,
-                "size": size,
-                "views": views,
-                "batch": 1,
-                "warmup": 1,
-                "repeats": repeats,
-                "builder": f"{module}:{builder}",
-                "builder_args": {"config": config},
-                "pythonpath": [str(REPO)],
-                "precision": precision,
-                "env": {hugepages.VARIABLE: huge},
-            }
-        )
-        for label, builder, precision, huge in rows
-    ]
     h, w = size
     print(f"\n{config} forward, {h}x{w}, V={views}, {threads} thread(s); {cpu_description()}")
-    print(format_results(results, baseline=0), flush=True)
-    same = results[1]
-    for r in results[2:]:
-        time_ratio, peak_ratio = r.median_s / same.median_s, r.peak_rss_mib / same.peak_rss_mib
-        print(
-            f"{r.label} {r.precision} against the reference structure with huge pages: "
-            f"time {time_ratio:.2f}x, peak {peak_ratio:.2f}x"
-        )
-    return results
+    per_round: list[list[BenchResult]] = []
+    for index in range(rounds):
+        results = [
+            run_isolated(
+                {
+                    "label": label,
+                    "threads": threads,
+                    "size": size,
+                    "views": views,
+                    "batch": 1,
+                    "warmup": 1,
+                    "repeats": repeats,
+                    "builder": f"{module}:{builder}",
+                    "builder_args": {"config": config},
+                    "pythonpath": [str(REPO)],
+                    "precision": precision,
+                    "env": {hugepages.VARIABLE: huge},
+                }
+            )
+            for label, builder, precision, huge in rows
+        ]
+        per_round.append(results)
+        if rounds > 1:
+            print(f"round {index + 1} of {rounds}")
+        print(format_results(results, baseline=0), flush=True)
+    for k in range(2, len(rows)):
+        for base, what in ((0, "default allocations"), (1, "huge pages")):
+            time_ratios = [r[k].median_s / r[base].median_s for r in per_round]
+            peak_ratios = [r[k].peak_rss_mib / r[base].peak_rss_mib for r in per_round]
+            print(
+                f"{rows[k][0]} {rows[k][2]} against the reference structure with {what}: "
+                f"time {_ratios(time_ratios)}, peak {_ratios(peak_ratios)}"
+            )
+    return per_round[-1]
+
+
+def _ratios(values: list[float]) -> str:
+    """``0.42x`` for one value; ``median 0.42x (0.38-0.47 over 3 rounds)`` for several."""
+    if len(values) == 1:
+        return f"{values[0]:.2f}x"
+    return (
+        f"median {statistics.median(values):.2f}x ({min(values):.2f}-{max(values):.2f} "
+        f"over {len(values)} rounds)"
+    )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """``--size``, ``--views``, ``--threads`` (default 1 2), ``--repeats``, ``--precision``
-    (the mvskit rows :func:`run_pair` measures) and ``--check``."""
+    (the mvskit rows :func:`run_pair` measures), ``--rounds`` and ``--check``."""
     add_forward_timing(
         parser,
         threads=[1, 2],
         precision_help="mvskit rows to measure (the reference structure runs in float32)",
+    )
+    parser.add_argument(
+        "--rounds",
+        type=int,
+        default=1,
+        help="measure every row this many times, in alternation, and print the ratios of "
+        "each round with their median (default 1)",
     )
     parser.add_argument(
         "--check", action="store_true", help="first check on a small input that both agree"
@@ -102,6 +131,7 @@ def run_pairs(module: str, configs: Iterable[str], args: argparse.Namespace) -> 
                 threads,
                 args.repeats,
                 tuple(args.precision),
+                rounds=args.rounds,
             )
 
 
