@@ -96,6 +96,7 @@ def reg2d_3d(reg: nn.Module, x: Tensor) -> Tensor:
 def _coord_attn() -> type[nn.Module]:
     """timm's ``CoordAttn``, imported when the reference structure is built or run (timm
     loads torchvision, about 128 MiB resident, which mvskit's own rows must not carry)."""
+    # lazy: timm and torchvision, for the reference rows only
     from timm.layers.coord_attn import CoordAttn
 
     return CoordAttn
