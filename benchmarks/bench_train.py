@@ -34,6 +34,12 @@ adds each row's step peak: a fresh process per row builds only that row and repo
 peak resident memory over two steps minus its resident memory before them (weights,
 batch and imports excluded), with the ratio to the reference step's. On a shared machine
 only ratios measured in the same run mean something.
+
+``--huge-pages off on`` measures one block of rows per setting of torch's huge-page
+allocations (:mod:`mvskit.utils.hugepages`; off by default, as the official scripts run;
+``mvskit train`` runs with them on), each block's ratios to its own reference step, and
+then mvskit's rows with huge pages against the reference step without (two processes, so
+less robust to load than the interleaved rows of one block).
 """
 
 from __future__ import annotations
@@ -48,6 +54,7 @@ import time
 from pathlib import Path
 
 from mvskit.profiling.isolated import run_json_worker
+from mvskit.utils import hugepages
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -252,11 +259,15 @@ def wall_step_seconds(rows: list[dict], batch: int) -> list[float]:
 
 
 def run_isolated(spec: dict) -> list[dict]:
+    """One worker process; ``spec["huge_pages"]`` (``on``/``off``) sets torch's huge-page
+    allocations there (:mod:`mvskit.utils.hugepages`)."""
+    huge = "1" if spec.get("huge_pages") == "on" else "0"
     return run_json_worker(
         [__file__, "--worker", json.dumps(spec)],
         threads=spec["threads"],
         label=spec["label"],
         cwd=ROOT,
+        env={hugepages.VARIABLE: huge},
     )
 
 
@@ -286,6 +297,15 @@ def main() -> int:
         help="only these rows besides reference-step (comma-separated: trainer, plain-loop, "
         "trainer-ckpt)",
     )
+    parser.add_argument(
+        "--huge-pages",
+        nargs="+",
+        choices=["off", "on"],
+        default=["off"],
+        help="torch's huge-page CPU allocations in the worker processes, one block of rows "
+        "per setting (default off, as the official scripts run; `mvskit train` runs with "
+        "them on)",
+    )
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
@@ -299,70 +319,88 @@ def main() -> int:
         print(json.dumps(result))
         return 0
     h, w = (int(v) for v in args.size.split("x"))
-    modes = ["steps"] + (["end-to-end"] if args.end_to_end else [])
     for threads in args.threads:
-        rows = []
-        base = {
-            "threads": threads,
-            "size": [h, w],
-            "views": args.views,
-            "batch": args.batch,
-            "steps": args.steps,
-            "warmup": args.warmup,
-            "config": args.config,
-            "overrides": args.overrides,
-            "checkpointing": args.checkpointing.split(",") if args.checkpointing else [],
-            "rows": args.rows.split(",") if args.rows else [],
-        }
-        for mode in modes:
-            rows.extend(run_isolated({**base, "label": mode, "mode": mode}))
-        peaks: dict[str, float] = {}
-        if args.memory:
-            for row in rows_of(base):
-                spec = {**base, "label": f"memory {row}", "mode": "memory", "row": row}
-                peaks[row] = run_isolated(spec)[0]["step_peak_bytes"]
-        print(
-            f"\n{args.config} training, {h}x{w}, V={args.views}, batch {args.batch}, "
-            f"{threads} thread(s), median of {args.steps} steps after {args.warmup} warm-up"
-        )
-        header = (
-            f"{'row':<15} {'threads':>7} {'step s':>8} {'samples/s':>10} {'/reference':>10} "
-            f"{'cpu s':>8} {'/reference':>10}"
-        )
-        if peaks:
-            header += f" {'peak MiB':>9} {'/reference':>10}"
-        print(header)
-        reference = rows[0]["samples_per_s"]
-        reference_cpu = rows[0]["median_cpu_s"]
-        for r in rows:
-            rate = r["samples_per_s"]
-            line = (
-                f"{r['label']:<15} {r['threads']:>7} {r['median_step_s']:>8.3f} {rate:>10.3f} "
-                f"{rate / reference:>10.2f}"
-            )
-            if "median_cpu_s" in r:
-                line += f" {r['median_cpu_s']:>8.3f} {reference_cpu / r['median_cpu_s']:>10.2f}"
-            else:
-                line += f" {'':>8} {'':>10}"
-            if r["label"] in peaks:
-                peak = peaks[r["label"]]
-                line += f" {peak / 2**20:>9.0f} {peak / peaks['reference-step']:>10.2f}"
-            print(line)
-        by_label = {r["label"]: r for r in rows}
-        if "end-to-end" in by_label:
-            e2e = by_label["end-to-end"]
-            print(
-                f"end-to-end / step-only samples/s within the end-to-end run: "
-                f"{e2e['step_only_s'] / e2e['median_step_s']:.2f} "
-                f"(step alone {e2e['step_only_s']:.3f} s, with data loading and logging "
-                f"{e2e['median_step_s']:.3f} s)"
-            )
-            if "trainer" in by_label:
-                print(
-                    f"end-to-end / trainer row samples/s (another process): "
-                    f"{e2e['samples_per_s'] / by_label['trainer']['samples_per_s']:.2f}"
-                )
+        blocks = {huge: _block(args, threads, huge, (h, w)) for huge in args.huge_pages}
+        if "off" in blocks and "on" in blocks:
+            official = blocks["off"][0]["samples_per_s"]  # the reference step, default pages
+            for r in blocks["on"][1:]:
+                if "median_cpu_s" in r:
+                    print(
+                        f"{r['label']} with huge pages against reference-step without "
+                        f"(two processes): {r['samples_per_s'] / official:.2f}x samples/s"
+                    )
     return 0
+
+
+def _block(args: argparse.Namespace, threads: int, huge: str, size: tuple[int, int]) -> list[dict]:
+    """Measures and prints the rows at one thread count and huge-page setting; returns
+    them, the reference step first."""
+    h, w = size
+    modes = ["steps"] + (["end-to-end"] if args.end_to_end else [])
+    rows = []
+    base = {
+        "threads": threads,
+        "size": [h, w],
+        "views": args.views,
+        "batch": args.batch,
+        "steps": args.steps,
+        "warmup": args.warmup,
+        "config": args.config,
+        "overrides": args.overrides,
+        "checkpointing": args.checkpointing.split(",") if args.checkpointing else [],
+        "rows": args.rows.split(",") if args.rows else [],
+        "huge_pages": huge,
+    }
+    for mode in modes:
+        rows.extend(run_isolated({**base, "label": mode, "mode": mode}))
+    peaks: dict[str, float] = {}
+    if args.memory:
+        for row in rows_of(base):
+            spec = {**base, "label": f"memory {row}", "mode": "memory", "row": row}
+            peaks[row] = run_isolated(spec)[0]["step_peak_bytes"]
+    print(
+        f"\n{args.config} training, {h}x{w}, V={args.views}, batch {args.batch}, "
+        f"{threads} thread(s), huge pages {huge}, median of {args.steps} steps after "
+        f"{args.warmup} warm-up"
+    )
+    header = (
+        f"{'row':<15} {'threads':>7} {'step s':>8} {'samples/s':>10} {'/reference':>10} "
+        f"{'cpu s':>8} {'/reference':>10}"
+    )
+    if peaks:
+        header += f" {'peak MiB':>9} {'/reference':>10}"
+    print(header)
+    reference = rows[0]["samples_per_s"]
+    reference_cpu = rows[0]["median_cpu_s"]
+    for r in rows:
+        rate = r["samples_per_s"]
+        line = (
+            f"{r['label']:<15} {r['threads']:>7} {r['median_step_s']:>8.3f} {rate:>10.3f} "
+            f"{rate / reference:>10.2f}"
+        )
+        if "median_cpu_s" in r:
+            line += f" {r['median_cpu_s']:>8.3f} {reference_cpu / r['median_cpu_s']:>10.2f}"
+        else:
+            line += f" {'':>8} {'':>10}"
+        if r["label"] in peaks:
+            peak = peaks[r["label"]]
+            line += f" {peak / 2**20:>9.0f} {peak / peaks['reference-step']:>10.2f}"
+        print(line)
+    by_label = {r["label"]: r for r in rows}
+    if "end-to-end" in by_label:
+        e2e = by_label["end-to-end"]
+        print(
+            f"end-to-end / step-only samples/s within the end-to-end run: "
+            f"{e2e['step_only_s'] / e2e['median_step_s']:.2f} "
+            f"(step alone {e2e['step_only_s']:.3f} s, with data loading and logging "
+            f"{e2e['median_step_s']:.3f} s)"
+        )
+        if "trainer" in by_label:
+            print(
+                f"end-to-end / trainer row samples/s (another process): "
+                f"{e2e['samples_per_s'] / by_label['trainer']['samples_per_s']:.2f}"
+            )
+    return rows
 
 
 if __name__ == "__main__":
