@@ -23,25 +23,14 @@ at strides 4, 2, 1.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from mvskit.nn.bands import row_bands
 from mvskit.nn.layers import ConvBnReLU2d
-
-#: pixels per row band of the in-place top-down sums without autograd (a band of the
-#: 8b-channel map stays in cache: 32768 pixels x 64 channels = 8 MiB in float32)
-BAND_PIXELS = 1 << 15
-
-
-def row_bands(height: int, width: int, pixels: int | None = None) -> Iterator[slice]:
-    """Consecutive row slices covering ``height`` rows, each of about ``pixels`` pixels
-    (default :data:`BAND_PIXELS`; at least one row) of a map ``width`` wide."""
-    step = max(1, (BAND_PIXELS if pixels is None else pixels) // max(1, width))
-    for start in range(0, height, step):
-        yield slice(start, min(height, start + step))
 
 
 def add_inner_in_bands(top: Tensor, inner: nn.Module, skip: Tensor) -> Tensor:

@@ -20,6 +20,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from mvskit.nn.bands import row_bands
+
 
 def to_plane_major(volume: Tensor) -> Tensor:
     """:math:`(B, C, D, h, w)` -> :math:`(B D, C, h, w)`, in channels-last memory order
@@ -286,6 +288,32 @@ class PlaneDeconvBnReLU3d(_DeconvBnReLU):
         c = cast(nn.ConvTranspose3d, self.conv)
         args: tuple[Any, ...] = (c.stride[1:], c.padding[1:], c.output_padding[1:])
         return F.conv_transpose2d(x, weight[:, :, 0], bias, *args)
+
+    def add_to(self, skip: Tensor, x: Tensor) -> Tensor:
+        """``skip + self(x)``: in place in ``skip`` without autograd in eval mode, one band
+        of output rows at a time (:func:`~mvskit.nn.bands.row_bands`), so the block's
+        full-size output never exists; out of place otherwise. The bands are exact for
+        the default sizes (kernel 3, stride 2, padding 1, output padding 1), where output
+        rows ``2a .. 2b - 1`` depend on input rows ``a .. b`` only; other sizes, and
+        outputs that are not twice the input, take the full output."""
+        c = cast(nn.ConvTranspose3d, self.conv)
+        sizes = (c.kernel_size[1:], c.stride[1:], c.padding[1:], c.output_padding[1:])
+        H, W = x.shape[-2:]
+        if (
+            torch.is_grad_enabled()
+            or self.bn.training
+            or sizes != ((3, 3), (2, 2), (1, 1), (1, 1))
+            or tuple(skip.shape[-2:]) != (2 * H, 2 * W)
+        ):
+            z = self(x)
+            return skip + z if torch.is_grad_enabled() else z.add_(skip)
+        weight, bias = fold_batchnorm(cast(Tensor, c.weight), None, self.bn, out_dim=self.OUT_DIM)
+        for rows in row_bands(H, x.shape[0] * W):
+            a, b = rows.start, rows.stop
+            part = self.convolve(x[:, :, a : min(H, b + 1)], weight, bias)[:, :, : 2 * (b - a)]
+            skip[:, :, 2 * a : 2 * b].add_(part.relu_())
+            del part
+        return skip
 
 
 def grouped_mean(x: Tensor, dim: int, groups: int) -> Tensor:

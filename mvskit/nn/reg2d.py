@@ -22,14 +22,15 @@ prob   conv with bias           b -> 1         1x1x1      1
 
 ``y = conv6(conv5(x4)); y = x4 + conv7(y); y = x2 + conv9(y); y = x0 + conv11(y)``, with
 ``x0 = conv0(x)``, ``x2 = conv2(conv1(x0))``, ``x4 = conv4(conv3(x2))``. Stage maps must be
-multiples of 8.
+multiples of 8. Without autograd each skip sum is formed in place, one band of rows at a
+time (:meth:`~mvskit.nn.layers.PlaneDeconvBnReLU3d.add_to`): the full-resolution output
+of ``conv11`` never exists beside ``x0``, and the values are the same to the bit.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-import torch
 from torch import Tensor, nn
 
 from mvskit.nn.layers import PlaneConv3d, PlaneConvBnReLU3d, PlaneDeconvBnReLU3d, to_plane_major
@@ -61,12 +62,12 @@ class Reg2d(nn.Module):
         B, _, D, H, W = cost.shape
         x = to_plane_major(cost)
         x0 = self.conv0(x, D)
+        del x  # the plane-major copy of the cost volume
         x2 = self.conv2(self.conv1(x0, D), D)
         x4 = self.conv4(self.conv3(x2, D), D)
         y = self.conv6(self.conv5(x4, D), D)
         for up, skip in ((self.conv7, x4), (self.conv9, x2), (self.conv11, x0)):
-            z = up(y)
-            y = skip + z if torch.is_grad_enabled() else z.add_(skip)
-            del z
+            # without autograd: skip += up(y) in place, in bands of rows
+            y = up.add_to(skip, y)
         del x0, x2, x4
         return self.prob(y, D).view(B, D, H, W)

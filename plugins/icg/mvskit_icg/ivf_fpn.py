@@ -33,7 +33,7 @@ from torch import Tensor, nn
 
 from mvskit.components import FPN
 from mvskit.kernel.config import ComponentConfig
-from mvskit.nn.fpn import row_bands
+from mvskit.nn.bands import row_bands
 
 
 class _GatedSum(torch.autograd.Function):
@@ -130,7 +130,7 @@ class IntraViewFusion(nn.Module):
         Without autograd, ``top`` is updated in place and the pooled means of
         ``inner(skip)`` are ``inner`` of the means of ``skip`` (an affine map commutes with
         averaging), so the wide map is never pooled; the gated sum is formed one band of
-        rows at a time (:func:`~mvskit.nn.fpn.row_bands`), so ``inner(skip)`` never exists
+        rows at a time (:func:`~mvskit.nn.bands.row_bands`), so ``inner(skip)`` never exists
         at full size. With autograd, the means are those of ``inner(skip)`` (the official
         forward's values) and the sum is :func:`gated_sum`."""
         if torch.is_grad_enabled():

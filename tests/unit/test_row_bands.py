@@ -1,0 +1,92 @@
+"""The in-place sums formed in bands of rows without autograd (the pyramid's top-down
+sums, the regularizer's skip sums) equal the sums of the full-size maps to the bit."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from hypothesis import given
+from hypothesis import strategies as st
+from mvskit_icg.ivf_fpn import IntraViewFusionFPN
+
+import mvskit.nn.bands as bands_module
+from mvskit.nn.bands import row_bands
+from mvskit.nn.fpn import FPN4
+from mvskit.nn.layers import PlaneDeconvBnReLU3d
+from mvskit.nn.reg2d import Reg2d
+from tests.icg.test_ivf_is_coord_attn import _randomise
+
+
+@given(st.integers(0, 300), st.integers(1, 300), st.integers(1, 5000))
+def test_row_bands_cover_the_rows_in_order(height: int, width: int, pixels: int) -> None:
+    bands = list(row_bands(height, width, pixels))
+    rows = [r for band in bands for r in range(height)[band]]
+    assert rows == list(range(height))
+    assert all(band.stop - band.start >= 1 for band in bands)
+    assert all(band.stop - band.start <= max(1, pixels // width) for band in bands)
+
+
+def _pyramids(kind: str) -> torch.nn.Module:
+    torch.manual_seed(0)
+    if kind == "plain":
+        net: torch.nn.Module = FPN4(base_channels=4)
+    else:
+        net = IntraViewFusionFPN(IntraViewFusionFPN.Config(base_channels=4), 4)
+    gen = torch.Generator().manual_seed(7)
+    _randomise(net, gen)  # BatchNorm statistics and all weights away from their defaults
+    return net.eval()
+
+
+@pytest.mark.parametrize("kind", ["plain", "ivf"])
+@pytest.mark.parametrize("band_pixels", [1, 50, 24 * 5])
+def test_banded_sums_equal_one_band_bitwise(
+    kind: str, band_pixels: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    net = _pyramids(kind)
+    x = torch.rand(2, 3, 32, 24, generator=torch.Generator().manual_seed(3))
+    with torch.no_grad():
+        monkeypatch.setattr(bands_module, "BAND_PIXELS", 1 << 30)  # one band: full-size maps
+        whole = net(x)
+        monkeypatch.setattr(bands_module, "BAND_PIXELS", band_pixels)
+        banded = net(x)
+    assert len(whole) == len(banded) == 4
+    for a, b in zip(whole, banded):
+        assert torch.equal(a, b)
+
+
+@pytest.mark.parametrize("band_pixels", [1, 40, 200])
+@pytest.mark.parametrize("batch", [1, 2])
+def test_regularizer_skip_sums_in_bands_equal_one_band_bitwise(
+    band_pixels: int, batch: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    torch.manual_seed(0)
+    reg = Reg2d(in_channels=4, base_channels=4)
+    _randomise(reg, torch.Generator().manual_seed(2))
+    reg.eval()
+    cost = torch.randn(batch, 4, 3, 16, 24, generator=torch.Generator().manual_seed(5))
+    with torch.no_grad():
+        monkeypatch.setattr(bands_module, "BAND_PIXELS", 1 << 30)
+        whole = reg(cost)
+        monkeypatch.setattr(bands_module, "BAND_PIXELS", band_pixels)
+        banded = reg(cost)
+    assert torch.equal(whole, banded)
+    tracked = reg(cost)  # with autograd: out of place, the full outputs
+    torch.testing.assert_close(tracked.detach(), whole, rtol=1e-4, atol=1e-4)
+
+
+def test_a_banded_transposed_block_adds_its_output_in_place() -> None:
+    torch.manual_seed(0)
+    up = PlaneDeconvBnReLU3d(6, 3)
+    _randomise(up, torch.Generator().manual_seed(1))
+    up.eval()
+    x = torch.randn(4, 6, 5, 7)
+    skip = torch.randn(4, 3, 10, 14)
+    with torch.no_grad():
+        want = skip + up(x)
+        target = skip.clone()
+        got = up.add_to(target, x)
+    assert got is target and torch.equal(got, want)
+    # sizes it cannot band: the full output, added out of place with autograd
+    odd = torch.randn(4, 3, 11, 14)
+    with pytest.raises(RuntimeError):
+        up.add_to(odd, x)  # shapes that do not add up are torch's error, as before
