@@ -290,12 +290,14 @@ class PlaneDeconvBnReLU3d(_DeconvBnReLU):
         return F.conv_transpose2d(x, weight[:, :, 0], bias, *args)
 
     def add_to(self, skip: Tensor, x: Tensor) -> Tensor:
-        """``skip + self(x)``: in place in ``skip`` without autograd in eval mode, one band
-        of output rows at a time (:func:`~mvskit.nn.bands.row_bands`), so the block's
-        full-size output never exists; out of place otherwise. The bands are exact for
-        the default sizes (kernel 3, stride 2, padding 1, output padding 1), where output
-        rows ``2a .. 2b - 1`` depend on input rows ``a .. b`` only; other sizes, and
-        outputs that are not twice the input, take the full output."""
+        """``skip + self(x)``. Without autograd in eval mode it is formed in place in
+        ``skip``, one band of output rows at a time (:func:`~mvskit.nn.bands.row_bands`),
+        so the block's full-size output never exists. The bands are exact for the default
+        sizes (kernel 3, stride 2, padding 1, output padding 1), where output rows
+        ``2a .. 2b - 1`` depend on input rows ``a .. b`` only. Otherwise (autograd,
+        training mode, other sizes, an output that is not twice the input) the full
+        output is formed and ``skip`` added to it (in place in that output without
+        autograd, as the decoder did before)."""
         c = cast(nn.ConvTranspose3d, self.conv)
         sizes = (c.kernel_size[1:], c.stride[1:], c.padding[1:], c.output_padding[1:])
         H, W = x.shape[-2:]
