@@ -3,9 +3,12 @@
 Without autograd, a sum ``top += f(x)`` of full-resolution maps, where ``f`` is local
 along the rows (a 1x1 convolution, a transposed convolution), can be formed one band of
 rows at a time: only a band of ``f(x)`` exists at once, which stays in cache and keeps the
-wide full-size map from ever being allocated. Each band's values are the full
-computation's to the bit (the convolution of a band is that band of the convolution; the
-tests compare against one band).
+wide full-size map from ever being allocated. The convolution of a band is that band of
+the convolution, and on the presets the banded forward is the whole one to the bit
+(checked at 128x160 to 512x640, batch 1 and 2). That is up to the convolution library: it
+may choose another kernel for a band than for the whole map, and for some shapes (a single
+plane, very narrow bands) a band's values then differ from the whole map's in the last
+bits, as float rounding does. The tests allow that rounding and nothing more.
 """
 
 from __future__ import annotations

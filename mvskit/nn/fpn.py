@@ -12,7 +12,7 @@ Top-down at 8b channels: ``t = out1``-input ``c3``; then three times
 with ``align_corners=True`` and ``inner_k`` a 1x1 conv with bias. ``lateral_k`` is the
 identity in the plain pyramid (ICG-MVSNet puts its Intra-View Fusion there). Without
 autograd the sum is formed in place, and with the identity lateral in bands of rows
-(:func:`row_bands`: ``inner`` of a band of ``c`` is that band of ``inner(c)``, to the bit),
+(:func:`row_bands`: ``inner`` of a band of ``c`` is that band of ``inner(c)``),
 so the wide 1x1 output never exists at full size; a lateral block with an
 ``accumulate(top, inner, skip)`` method computes ``top + lateral(inner(skip))`` itself, with
 and without autograd (Intra-View Fusion: in place without autograd, pooling the narrow skip

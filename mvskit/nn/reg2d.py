@@ -24,7 +24,7 @@ prob   conv with bias           b -> 1         1x1x1      1
 ``x0 = conv0(x)``, ``x2 = conv2(conv1(x0))``, ``x4 = conv4(conv3(x2))``. Stage maps must be
 multiples of 8. Without autograd each skip sum is formed in place, one band of rows at a
 time (:meth:`~mvskit.nn.layers.PlaneDeconvBnReLU3d.add_to`): the full-resolution output
-of ``conv11`` never exists beside ``x0``, and the values are the same to the bit.
+of ``conv11`` never exists beside ``x0`` (same values; see :mod:`mvskit.nn.bands`).
 """
 
 from __future__ import annotations

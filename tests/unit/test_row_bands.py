@@ -1,5 +1,9 @@
 """The in-place sums formed in bands of rows without autograd (the pyramid's top-down
-sums, the regularizer's skip sums) equal the sums of the full-size maps to the bit."""
+sums, the regularizer's skip sums) equal the sums of the full-size maps.
+
+A wrong band offset or halo moves values by their own size; the convolution library's
+choice of another kernel for a band moves them by float rounding only (see
+``mvskit.nn.bands``), which is all the comparisons allow."""
 
 from __future__ import annotations
 
@@ -39,7 +43,7 @@ def _pyramids(kind: str) -> torch.nn.Module:
 
 @pytest.mark.parametrize("kind", ["plain", "ivf"])
 @pytest.mark.parametrize("band_pixels", [1, 50, 24 * 5])
-def test_banded_sums_equal_one_band_bitwise(
+def test_banded_sums_equal_one_band(
     kind: str, band_pixels: int, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     net = _pyramids(kind)
@@ -51,12 +55,12 @@ def test_banded_sums_equal_one_band_bitwise(
         banded = net(x)
     assert len(whole) == len(banded) == 4
     for a, b in zip(whole, banded):
-        assert torch.equal(a, b)
+        torch.testing.assert_close(b, a, rtol=1e-5, atol=1e-5)
 
 
 @pytest.mark.parametrize("band_pixels", [1, 40, 200])
 @pytest.mark.parametrize("batch", [1, 2])
-def test_regularizer_skip_sums_in_bands_equal_one_band_bitwise(
+def test_regularizer_skip_sums_in_bands_equal_one_band(
     band_pixels: int, batch: int, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     torch.manual_seed(0)
@@ -69,7 +73,7 @@ def test_regularizer_skip_sums_in_bands_equal_one_band_bitwise(
         whole = reg(cost)
         monkeypatch.setattr(bands_module, "BAND_PIXELS", band_pixels)
         banded = reg(cost)
-    assert torch.equal(whole, banded)
+    torch.testing.assert_close(banded, whole, rtol=1e-5, atol=1e-5)
     tracked = reg(cost)  # with autograd: out of place, the full outputs
     torch.testing.assert_close(tracked.detach(), whole, rtol=1e-4, atol=1e-4)
 
@@ -85,7 +89,8 @@ def test_a_banded_transposed_block_adds_its_output_in_place() -> None:
         want = skip + up(x)
         target = skip.clone()
         got = up.add_to(target, x)
-    assert got is target and torch.equal(got, want)
+    assert got is target
+    torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)
     # sizes it cannot band: the full output, added out of place with autograd
     odd = torch.randn(4, 3, 11, 14)
     with pytest.raises(RuntimeError):

@@ -139,7 +139,7 @@ class IntraViewFusion(nn.Module):
             return gated_sum(top, x, a_h, a_w)
         a_h, a_w = self.gates(inner(skip.mean(3, keepdim=True)), inner(skip.mean(2, keepdim=True)))
         for rows in row_bands(skip.shape[-2], skip.shape[-1]):
-            # a band of inner(skip) is inner of that band of skip, to the bit
+            # a band of inner(skip) is inner of that band of skip (mvskit.nn.bands)
             x = inner(skip[:, :, rows]).mul_(a_w)
             top[:, :, rows].addcmul_(x, a_h[:, :, rows])
         return top
