@@ -261,13 +261,12 @@ def wall_step_seconds(rows: list[dict], batch: int) -> list[float]:
 def run_isolated(spec: dict) -> list[dict]:
     """One worker process; ``spec["huge_pages"]`` (``on``/``off``) sets torch's huge-page
     allocations there (:mod:`mvskit.utils.hugepages`)."""
-    huge = "1" if spec.get("huge_pages") == "on" else "0"
     return run_json_worker(
         [__file__, "--worker", json.dumps(spec)],
         threads=spec["threads"],
         label=spec["label"],
         cwd=ROOT,
-        env={hugepages.VARIABLE: huge},
+        env=hugepages.environment(spec.get("huge_pages") == "on"),
     )
 
 

@@ -46,10 +46,10 @@ def run_pair(
     how far one ratio can be trusted.
     """
     rows = [
-        ("reference-structure", "build_reference", "fp32", "0"),
-        ("reference-structure", "build_reference", "fp32", "1"),
+        ("reference-structure", "build_reference", "fp32", False),
+        ("reference-structure", "build_reference", "fp32", True),
     ]
-    rows += [("mvskit", "build_mvskit", p, "1") for p in precisions]
+    rows += [("mvskit", "build_mvskit", p, True) for p in precisions]
     h, w = size
     print(f"\n{config} forward, {h}x{w}, V={views}, {threads} thread(s); {cpu_description()}")
     per_round: list[list[BenchResult]] = []
@@ -68,7 +68,7 @@ def run_pair(
                     "builder_args": {"config": config},
                     "pythonpath": [str(REPO)],
                     "precision": precision,
-                    "env": {hugepages.VARIABLE: huge},
+                    "env": hugepages.environment(huge),
                 }
             )
             for label, builder, precision, huge in rows

@@ -105,7 +105,7 @@ def bench(args: argparse.Namespace) -> int:
                     "precision": precision,
                     "device": args.device,
                     "profile": args.profile,
-                    "env": {hugepages.VARIABLE: "1" if huge == "on" else "0"},
+                    "env": hugepages.environment(huge == "on"),
                 }
                 spec["checkpoint" if _is_checkpoint(config) else "config"] = config
                 results.append(run_isolated(spec))

@@ -45,6 +45,12 @@ def enabled(environ: MutableMapping[str, str] | None = None) -> bool:
     return (os.environ if environ is None else environ).get(VARIABLE) == "1"
 
 
+def environment(on: bool) -> dict[str, str]:
+    """The variables that turn torch's huge-page allocations on or off in a child
+    process started with them (``{VARIABLE: "1"}`` or ``{VARIABLE: "0"}``)."""
+    return {VARIABLE: "1" if on else "0"}
+
+
 def kernel_mode(setting: Path = KERNEL_SETTING) -> str | None:
     """The kernel's transparent-huge-page mode (``always``, ``madvise`` or ``never``), or
     ``None`` where the system does not say (not Linux, or no such setting)."""
@@ -58,4 +64,4 @@ def kernel_mode(setting: Path = KERNEL_SETTING) -> str | None:
     return None
 
 
-__all__ = ["KERNEL_SETTING", "VARIABLE", "enable", "enabled", "kernel_mode"]
+__all__ = ["KERNEL_SETTING", "VARIABLE", "enable", "enabled", "environment", "kernel_mode"]

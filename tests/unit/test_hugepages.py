@@ -19,6 +19,11 @@ def test_enable_sets_the_variable_only_where_it_is_unset() -> None:
     assert not hugepages.enable(kept) and kept == {hugepages.VARIABLE: "0"}
 
 
+def test_environment_is_what_enabled_reads() -> None:
+    assert hugepages.enabled(hugepages.environment(True))
+    assert not hugepages.enabled(hugepages.environment(False))
+
+
 @pytest.mark.parametrize(("value", "on"), [("1", True), ("0", False), ("", False), ("yes", False)])
 def test_enabled_reads_the_variable_as_torch_does(value: str, on: bool) -> None:
     assert hugepages.enabled({hugepages.VARIABLE: value}) is on
