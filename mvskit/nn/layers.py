@@ -20,6 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from mvskit.nn import bands
 from mvskit.nn.bands import row_bands
 
 
@@ -292,30 +293,53 @@ class PlaneDeconvBnReLU3d(_DeconvBnReLU):
     def add_to(self, skip: Tensor, x: Tensor) -> Tensor:
         """``skip + self(x)``. Without autograd in eval mode it is formed in place in
         ``skip``, one band of output rows at a time (:func:`~mvskit.nn.bands.row_bands`),
-        so the block's full-size output never exists. The bands are exact for the default
-        sizes (kernel 3, stride 2, padding 1, output padding 1), where output rows
-        ``2a .. 2b - 1`` depend on input rows ``a .. b`` only. Otherwise (autograd,
-        training mode, other sizes, an output that is not twice the input) the full
-        output is formed and ``skip`` added to it (in place in that output without
-        autograd, as the decoder did before)."""
-        c = cast(nn.ConvTranspose3d, self.conv)
-        sizes = (c.kernel_size[1:], c.stride[1:], c.padding[1:], c.output_padding[1:])
-        H, W = x.shape[-2:]
-        if (
-            torch.is_grad_enabled()
-            or self.bn.training
-            or sizes != ((3, 3), (2, 2), (1, 1), (1, 1))
-            or tuple(skip.shape[-2:]) != (2 * H, 2 * W)
-        ):
+        so the block's full-size output never exists. With kernel ``k``, stride ``s`` and
+        padding ``p`` along the rows, output row ``o`` sums the input rows ``i`` with
+        ``0 <= o + p - s i < k``, so output rows ``R0 .. R1 - 1`` are the transposed
+        convolution of input rows ``ceil((R0 + p - k + 1) / s) .. (R1 - 1 + p) // s``
+        (clipped to the map), cropped. Otherwise (autograd, training mode, an output
+        size that is not the block's output for ``x``, output padding rows that no input
+        row reaches) the full output is formed and ``skip`` added to it (in place in that
+        output without autograd)."""
+        if not self._bandable(skip, x):
             z = self(x)
             return skip + z if torch.is_grad_enabled() else z.add_(skip)
-        weight, bias = fold_batchnorm(cast(Tensor, c.weight), None, self.bn, out_dim=self.OUT_DIM)
-        for rows in row_bands(H, x.shape[0] * W):
-            a, b = rows.start, rows.stop
-            part = self.convolve(x[:, :, a : min(H, b + 1)], weight, bias)[:, :, : 2 * (b - a)]
-            skip[:, :, 2 * a : 2 * b].add_(part.relu_())
+        weight, bias = fold_batchnorm(
+            cast(Tensor, self.conv.weight), None, self.bn, out_dim=self.OUT_DIM
+        )
+        (k, _), (s, sw), (p, pw), (_, opw) = self._plane_sizes()
+        w_args = ((s, sw), (0, pw), (0, opw))
+        N, _, H, W = x.shape
+        # bands of s output rows per input row of a band of input pixels
+        band_rows = s * max(1, bands.BAND_PIXELS // (N * W))
+        for band in row_bands(skip.shape[-2], 1, band_rows):
+            r0, r1 = band.start, band.stop
+            i0 = max(0, -((k - 1 - r0 - p) // s))  # ceil((r0 + p - k + 1) / s)
+            i1 = min(H, (r1 - 1 + p) // s + 1)
+            part = F.conv_transpose2d(x[:, :, i0:i1], weight[:, :, 0], bias, *w_args)
+            first = r0 + p - s * i0  # the band's first row in ``part``
+            skip[:, :, r0:r1].add_(part[:, :, first : first + r1 - r0].relu_())
             del part
         return skip
+
+    def _plane_sizes(self) -> tuple[tuple[int, int], ...]:
+        """(kernel, stride, padding, output padding), each (rows, columns), of the plane
+        transposed convolution."""
+        c = cast(nn.ConvTranspose3d, self.conv)
+        sizes = (c.kernel_size, c.stride, cast("tuple[int, ...]", c.padding), c.output_padding)
+        return tuple((int(v[1]), int(v[2])) for v in sizes)
+
+    def _bandable(self, skip: Tensor, x: Tensor) -> bool:
+        """Whether :meth:`add_to` can form the sum in place in bands."""
+        if torch.is_grad_enabled() or self.bn.training or x.dim() != 4 or skip.dim() != 4:
+            return False
+        (k, kw), (s, sw), (p, pw), (op, opw) = self._plane_sizes()
+        H, W = x.shape[-2:]
+        out = ((H - 1) * s - 2 * p + k + op, (W - 1) * sw - 2 * pw + kw + opw)
+        if tuple(skip.shape) != (x.shape[0], self.bn.num_features, *out):
+            return False
+        # every output row must be reached by an input row (no rows of bias only)
+        return k >= s and out[0] - 1 + p <= (H - 1) * s + k - 1
 
 
 def grouped_mean(x: Tensor, dim: int, groups: int) -> Tensor:

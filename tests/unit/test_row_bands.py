@@ -95,3 +95,41 @@ def test_a_banded_transposed_block_adds_its_output_in_place() -> None:
     odd = torch.randn(4, 3, 11, 14)
     with pytest.raises(RuntimeError):
         up.add_to(odd, x)  # shapes that do not add up are torch's error, as before
+
+
+@pytest.mark.parametrize(
+    "sizes", [(3, 2, 1, 1), (5, 2, 2, 1), (3, 1, 1, 0), (4, 2, 1, 0), (5, 3, 2, 2), (1, 1, 0, 0)]
+)
+@pytest.mark.parametrize("height", [1, 2, 5])
+@pytest.mark.parametrize("band_pixels", [1, 13, 1 << 30])
+def test_transposed_blocks_of_any_size_add_in_bands(
+    sizes: tuple[int, int, int, int], height: int, band_pixels: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    torch.manual_seed(0)
+    up = PlaneDeconvBnReLU3d(5, 3, *sizes)
+    _randomise(up, torch.Generator().manual_seed(1))
+    up.eval()
+    x = torch.randn(4, 5, height, 7, generator=torch.Generator().manual_seed(2))
+    with torch.no_grad():
+        full = up(x)
+        skip = torch.randn(full.shape, generator=torch.Generator().manual_seed(3))
+        want = skip + full
+        monkeypatch.setattr(bands_module, "BAND_PIXELS", band_pixels)
+        target = skip.clone()
+        got = up.add_to(target, x)
+    assert got is target  # formed in place, in bands
+    torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)
+
+
+def test_output_rows_no_input_reaches_are_added_out_of_place() -> None:
+    # kernel 3, stride 3, output padding 2: the last two rows are the bias alone
+    up = PlaneDeconvBnReLU3d(2, 2, 3, 3, 0, 2)
+    _randomise(up, torch.Generator().manual_seed(1))
+    up.eval()
+    x = torch.randn(1, 2, 3, 4)
+    with torch.no_grad():
+        full = up(x)
+        skip = torch.randn(full.shape)
+        got = up.add_to(skip.clone(), x)
+    assert full.shape[-2] == 11
+    torch.testing.assert_close(got, skip + full, rtol=1e-6, atol=1e-6)
