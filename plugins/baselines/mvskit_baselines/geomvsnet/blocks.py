@@ -16,10 +16,14 @@ conv. Convolutions have no bias.
 
 from __future__ import annotations
 
+import functools
+
+import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
 from mvskit.nn import PlaneConv3d, cat_channels, fold_batchnorm
+from mvskit.nn.bands import row_bands
 
 
 def _cat(first: Tensor | None, second: Tensor | None) -> Tensor:
@@ -63,12 +67,14 @@ class GeoBlock3d(nn.Module):
         self.shortcut_bn = nn.BatchNorm2d(out_channels)
 
     def forward(self, x: Tensor, g1: Tensor | None, g2: Tensor | None, depth: int) -> Tensor:
+        if not (self.bn1.training or torch.is_grad_enabled()):
+            return self._banded(x, g1, g2)
         x = _cat(x, g1)
         if self.bn1.training:
             y = F.relu(self.bn1(self.conv1(x, depth)), inplace=True)
             y = self.bn2(self.conv2(_cat(g2, y), depth))
             return F.relu(y + self.shortcut_bn(self.shortcut_conv(x, depth)), inplace=True)
-        # eval: BatchNorm folded into the convolutions, the sum formed in place
+        # eval with autograd: BatchNorm folded into the convolutions
         y = F.relu(
             self.conv1(x, depth, *fold_batchnorm(self.conv1.weight, None, self.bn1)), inplace=True
         )
@@ -77,6 +83,68 @@ class GeoBlock3d(nn.Module):
             x, depth, *fold_batchnorm(self.shortcut_conv.weight, None, self.shortcut_bn)
         )
         return F.relu(y.add_(shortcut), inplace=True)
+
+    def _banded(self, x: Tensor, g1: Tensor | None, g2: Tensor | None) -> Tensor:
+        """Eval without autograd: BatchNorm folded into the convolutions, the output formed
+        one band of output rows at a time (:func:`~mvskit.nn.bands.row_bands`), so neither
+        concatenation nor the first convolution's output exists at full size. Output rows
+        ``r0 .. r1 - 1`` of the strided convolutions (3x3, padding 1, stride ``s``) read
+        rows ``s r0 - 1 .. s (r1 - 1) + 1`` of their inputs, and the first convolution's
+        rows there read one row more on each side; rows outside the map are zeros, as the
+        padding is."""
+        w1, b1 = fold_batchnorm(self.conv1.weight, None, self.bn1)
+        w2, b2 = fold_batchnorm(self.conv2.weight, None, self.bn2)
+        ws, bs = fold_batchnorm(self.shortcut_conv.weight, None, self.shortcut_bn)
+        w1, w2, ws = w1[:, :, 0], w2[:, :, 0], ws[:, :, 0]
+        s = self.conv2.stride[1]
+        N, _, H, W = x.shape
+        Ho, Wo = (H - 1) // s + 1, (W - 1) // s + 1
+        layout = (
+            torch.channels_last
+            if x.is_contiguous(memory_format=torch.channels_last)
+            else torch.contiguous_format
+        )
+        out = torch.empty(
+            (N, w2.shape[0], Ho, Wo), dtype=x.dtype, device=x.device, memory_format=layout
+        )
+        for band in row_bands(Ho, N * Wo):
+            r0, r1 = band.start, band.stop
+            lo, hi = s * r0 - 1, s * (r1 - 1) + 2  # rows the strided convolutions read
+            q0, q1 = max(0, lo), min(H, hi)  # of them, those inside the map
+            xin = _band_of([(x, 0), (g1, 0)], q0 - 1, q1 + 1, layout)
+            y = F.relu(F.conv2d(xin, w1, b1, padding=(0, 1)), inplace=True)  # rows q0 .. q1 - 1
+            yin = _band_of([(g2, 0), (y, q0)], lo, hi, layout)
+            z = F.conv2d(yin, w2, b2, stride=s, padding=(0, 1))
+            del y, yin
+            start = lo - (q0 - 1)  # row lo in xin
+            z.add_(F.conv2d(xin[:, :, start : start + hi - lo], ws, bs, stride=s, padding=(0, 1)))
+            out[:, :, r0:r1] = z.relu_()
+            del xin, z
+        return out
+
+
+def _band_of(
+    parts: list[tuple[Tensor | None, int]], lo: int, hi: int, layout: torch.memory_format
+) -> Tensor:
+    """Rows ``lo .. hi - 1`` of the concatenation along the channels of ``parts``, each a
+    map and the global row of its row 0 (0 for a full map, its first row for a band), with
+    zeros where a part has no row (outside the map, as the convolutions' padding)."""
+    maps = [(t, base) for t, base in parts if t is not None]
+    N, _, _, W = maps[0][0].shape
+    out = torch.empty(
+        (N, sum(t.shape[1] for t, _ in maps), hi - lo, W),
+        dtype=functools.reduce(torch.promote_types, (t.dtype for t, _ in maps)),
+        device=maps[0][0].device,
+        memory_format=layout,
+    )
+    channel = 0
+    for t, base in maps:
+        a, b, c = max(lo, base), min(hi, base + t.shape[2]), t.shape[1]
+        out[:, channel : channel + c, a - lo : b - lo] = t[:, :, a - base : b - base]
+        out[:, channel : channel + c, : a - lo] = 0
+        out[:, channel : channel + c, b - lo :] = 0
+        channel += c
+    return out
 
 
 #: Offset that marks invalid pixels in :func:`closest_pool` (normalised depths are ~[0, 1]).

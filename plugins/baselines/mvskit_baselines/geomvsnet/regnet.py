@@ -14,11 +14,16 @@ official model, whose widths are fixed) and GB = :class:`GeoBlock3d`:
   pixels whose pre-activation values are all <= 0 become exact ties (the first, far
   plane wins them).
 
-Stage maps must be multiples of 8.
+Stage maps must be multiples of 8. Without autograd in eval mode the planes run a group at a
+time (about :data:`PLANE_GROUP_PIXELS` pixels, at least one plane): the U-Net's maps exist
+for one group only.
 """
 
 from __future__ import annotations
 
+from typing import cast
+
+import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
@@ -26,6 +31,8 @@ from mvskit.nn import PlaneConvBnReLU3d, PlaneDeconvBnReLU3d, to_plane_major
 from mvskit_baselines.geomvsnet.blocks import GeoBlock3d
 
 _STRIDES = (2, 1, 2, 1, 2)
+#: pixels of the plane groups of an inference forward (one 512x640 plane is 327680)
+PLANE_GROUP_PIXELS = 1 << 18
 
 
 class GeoRegNet(nn.Module):
@@ -59,13 +66,33 @@ class GeoRegNet(nn.Module):
                 + " a probability prior"
             )
         B, _, D, H, W = cost.shape
+        planes = to_plane_major(cost)
         g1 = to_plane_major(prior) if prior is not None else None
+        if torch.is_grad_enabled() or self.training:
+            return self._planes(planes, g1).view(B, D, H, W)
+        # no layer mixes planes: without autograd the planes run a group at a time, so
+        # the encoder's maps, kept for the decoder, exist for one group only
+        step = max(1, PLANE_GROUP_PIXELS // (H * W))
+        if step >= B * D:
+            return self._planes(planes, g1).view(B, D, H, W)
+        logits = planes.new_empty(B * D, 1, H, W)
+        for i in range(0, B * D, step):
+            group = slice(i, i + step)
+            logits[group] = self._planes(planes[group], g1[group] if g1 is not None else None)
+        return logits.view(B, D, H, W)
+
+    def _planes(self, planes: Tensor, g1: Tensor | None) -> Tensor:
+        """Plane-major cost :math:`(N, G, h, w)` and prior :math:`(N, 1, h, w)` -> logits
+        :math:`(N, 1, h, w)`."""
+        N = planes.shape[0]  # every kernel has depth 1: the plane count is not needed
         g2 = F.max_pool2d(g1, 2, 2) if g1 is not None else None
         g3 = F.max_pool2d(g2, 2, 2) if g2 is not None else None
-        feats = [self.conv_init(to_plane_major(cost), D)]
+        feats = [self.conv_init(planes, N)]
+        del planes
         for block, g in zip(self.encoder, (g1, g2, g2, g3, g3)):
-            feats.append(block(feats[-1], g, g, D))
+            feats.append(block(feats[-1], g, g, N))
         y = feats.pop()
         for deconv in self.decoder:
-            y = deconv(y) + feats.pop()
-        return self.prob(y).view(B, D, H, W)
+            # skip + deconv(y); without autograd in place in the skip, in bands of rows
+            y = cast(PlaneDeconvBnReLU3d, deconv).add_to(feats.pop(), y)
+        return self.prob(y)
