@@ -46,6 +46,16 @@ from mvskit.kernel.records import (
 )
 from mvskit.kernel.registry import Registry, get_registry
 from mvskit.kernel.slots import slot as slot_named
+from mvskit.utils import heap
+
+
+def _release_heap(device: torch.device) -> None:
+    """Without autograd on the CPU, hands the C heap's free memory back to the system
+    (:mod:`mvskit.utils.heap`) before a stage's aggregation and regularizer: freed
+    volumes of earlier steps would otherwise stay resident under the next step's
+    temporaries."""
+    if device.type == "cpu" and not torch.is_grad_enabled():
+        heap.release()
 
 
 class AssemblyError(ValueError):
@@ -292,6 +302,7 @@ class CascadeMVSNet(nn.Module):
             with record_function(f"{name}.sample"), _full_precision(device):
                 hypotheses = self.samplers[stage](ctx)
         aggregator = self.aggregators[stage]
+        _release_heap(device)
         warped: Tensor | _SourceStream
         if aggregator.streams_sources and not torch.is_grad_enabled():
             # inference: each source is warped as the aggregator reaches it
@@ -304,6 +315,7 @@ class CascadeMVSNet(nn.Module):
         # the features are not needed after aggregation: where the caller handed over its
         # only reference (as forward does), they are freed before the regularizer runs
         del warped, features
+        _release_heap(device)
         with record_function(f"{name}.regularize"), self._autocast(device):
             logits = self._run("regularizers", self.regularizers[stage], agg.volume, ctx)
         with record_function(f"{name}.head"), _full_precision(device):
