@@ -90,14 +90,36 @@ def plane_sweep(src_features: Tensor, proj_src_from_ref: Tensor, hypotheses: Ten
     src_features = src_features.to(work)
     with torch.no_grad():
         grid = sampling_grid(proj_src_from_ref.to(work), hypotheses.to(work), (Hs, Ws))
+    # without autograd, channel groups of a source sampled as separate batch items
+    # (same grid, same values): grid_sample's CPU kernel is parallel over batch items
+    # only, and narrower items run faster
+    k = 1 if torch.is_grad_enabled() else channel_split(B * S, C, torch.get_num_threads())
+    N = B * S
     warped = F.grid_sample(
-        src_features.reshape(B * S, C, Hs, Ws),
-        grid.reshape(B * S, D * H, W, 2),
+        src_features.reshape(N * k, C // k, Hs, Ws),
+        grid.reshape(N, 1, D * H, W, 2).expand(N, k, D * H, W, 2).reshape(N * k, D * H, W, 2),
         mode="bilinear",
         padding_mode="zeros",
         align_corners=True,
     )
     return warped.reshape(B, S, C, D, H, W)
+
+
+#: channels per sampled item below which :func:`channel_split` does not split further
+MIN_SPLIT_CHANNELS = 2
+
+
+def channel_split(items: int, channels: int, threads: int) -> int:
+    """Into how many channel groups :func:`plane_sweep` samples each of ``items`` source
+    maps of ``channels`` channels without autograd: groups of 8 channels where the map
+    has more (faster on one CPU thread, measured at 16-64 channels), then halved while
+    there are fewer items than threads and the groups keep at least
+    :data:`MIN_SPLIT_CHANNELS` channels (on 2 threads, a 512x640 map of 8 channels
+    sampled 1.4x faster as two items of 4)."""
+    k = channels // 8 if channels > 8 and channels % 8 == 0 else 1
+    while items * k < threads and (channels // k) % 2 == 0 and channels // k > MIN_SPLIT_CHANNELS:
+        k *= 2
+    return k
 
 
 def homography(

@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from mvskit.geometry import plane_sweep, sampling_grid, source_pixels
-from mvskit.geometry.warping import normalise_pixels
+from mvskit.geometry.warping import channel_split, normalise_pixels
 from mvskit.utils.shapes import ShapeError
 
 F64 = torch.float64
@@ -129,3 +129,54 @@ def test_low_precision_features_are_warped_with_a_float32_grid(low: torch.dtype)
     grid = sampling_grid(P.float(), hyp.float(), (8, 640))[0, 0, 0, 0, :, 0]
     u = (grid + 1) * (640 - 1) / 2
     assert (u - (x + 0.37)).abs().max() < 1e-3
+
+
+@pytest.mark.parametrize(
+    ("items", "channels", "threads", "want"),
+    [
+        (1, 8, 1, 1),  # 8 channels: one item on one thread
+        (1, 8, 2, 2),  # two items of 4 for two threads
+        (1, 8, 8, 4),  # never below 2 channels an item
+        (1, 64, 1, 8),  # groups of 8 channels
+        (1, 16, 2, 2),
+        (1, 16, 4, 4),
+        (4, 8, 2, 1),  # enough items already
+        (1, 12, 1, 1),  # 12 is not a multiple of 8
+        (1, 12, 2, 2),
+        (1, 3, 4, 1),  # odd channel counts are not split
+    ],
+)
+def test_channel_split_counts(items: int, channels: int, threads: int, want: int) -> None:
+    assert channel_split(items, channels, threads) == want
+
+
+@pytest.mark.parametrize("threads", [1, 2, 4])
+@pytest.mark.parametrize(("B", "C"), [(1, 8), (2, 8), (1, 16), (1, 6)])
+def test_plane_sweep_in_channel_groups_is_the_whole_sampling(threads: int, B: int, C: int) -> None:
+    """Without autograd the channels are sampled in groups; every value must be the one
+    grid_sample gives for the whole map (the same arithmetic per sample: bit for bit)."""
+    S, D, H, W = 2, 3, 6, 10
+    gen = torch.Generator().manual_seed(1)
+    src = torch.rand(B, S, C, H, W, generator=gen)
+    hyp = 1.0 + torch.rand(B, D, H, W, generator=gen)
+    P = torch.eye(4).expand(B, S, 4, 4).clone()
+    P[..., 0, 3] = torch.rand(B, S, generator=gen) * 3 - 1.5  # shifts of a few pixels
+    P[..., 1, 3] = torch.rand(B, S, generator=gen) * 2 - 1.0
+    P[..., 0, 1] = 0.05  # and a shear, so rows sample differently
+    old = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        with torch.no_grad():
+            got = plane_sweep(src, P, hyp)
+    finally:
+        torch.set_num_threads(old)
+    grid = sampling_grid(P, hyp, (H, W))
+    want = torch.nn.functional.grid_sample(
+        src.reshape(B * S, C, H, W),
+        grid.reshape(B * S, D * H, W, 2),
+        mode="bilinear",
+        padding_mode="zeros",
+        align_corners=True,
+    ).reshape(B, S, C, D, H, W)
+    assert got.shape == want.shape
+    assert torch.equal(got, want)
