@@ -6,6 +6,7 @@ halo or padding moves values by their own size."""
 
 from __future__ import annotations
 
+import inspect
 import itertools
 
 import pytest
@@ -14,8 +15,11 @@ from mvskit_baselines.geomvsnet import regnet
 from mvskit_baselines.geomvsnet.blocks import GeoBlock3d
 from mvskit_baselines.geomvsnet.regnet import GeoRegNet
 
+import mvskit
 import mvskit.nn.bands as bands_module
 from mvskit.nn.layers import to_plane_major
+from mvskit.utils import heap
+from tests.baselines.synthetic import plane_batch
 from tests.icg.test_ivf_is_coord_attn import _randomise
 
 TOL = dict(rtol=1e-5, atol=1e-5)
@@ -92,3 +96,28 @@ def test_regularizer_in_plane_groups_and_bands_equals_the_full_forward(
     with torch.no_grad():
         alone = net(cost[:1, :, 1:2], p[:1, :, 1:2] if p is not None else None)
     assert_close_to_scale(alone[0, 0], want[0, 1])
+
+
+def test_inference_returns_freed_heap_memory_after_each_fusion(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Without autograd on the CPU: the cascade asks before each stage's aggregation and
+    regularizer, and each fusing stage's aggregator after its fusion network; with
+    autograd nothing asks (returned memory would only fault in again)."""
+    calls: list[str] = []
+
+    def spy(min_free: int = heap.MIN_FREE) -> bool:
+        calls.append(inspect.stack()[1].function)
+        return False
+
+    monkeypatch.setattr(heap, "release", spy)
+    net = mvskit.build_network("geomvsnet").eval()
+    batch = plane_batch(1, 3)
+    with torch.no_grad():
+        net(batch)
+    stages = net.num_stages
+    assert calls.count("forward") == stages - 1  # the aggregators of stages 2 .. 4
+    assert calls.count("_release_heap") == 2 * stages
+    calls.clear()
+    net(batch)
+    assert calls == []

@@ -22,6 +22,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, ClassVar, Literal
 
+import torch
 import torch.nn.functional as F
 from pydantic import Field
 from torch import Tensor, nn
@@ -29,6 +30,7 @@ from torch import Tensor, nn
 from mvskit.components import CorrelationSettings, GroupCorrelation
 from mvskit.kernel.interfaces import AggregatedCost, ContextKey, WarpedSources
 from mvskit.kernel.records import AggregatorSpec, StageContext, StageOutput
+from mvskit.utils import heap
 from mvskit_baselines.geomvsnet.filter import frequency_filter
 from mvskit_baselines.geomvsnet.fusion_net import GeometryFusion
 
@@ -118,6 +120,9 @@ class GeometryAwareAggregation(GroupCorrelation):
     ) -> AggregatedCost:
         if self.fuses:
             ref = self.fuse(ref, ctx)
+            if ref.device.type == "cpu" and not torch.is_grad_enabled():
+                # the fusion network's freed maps, before the correlation's volumes
+                heap.release()
         fused = self.correlate(ref, warped)
         return AggregatedCost(volume=fused, shared=fused)
 
