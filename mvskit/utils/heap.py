@@ -1,9 +1,9 @@
 """Handing the C heap's free memory back to the operating system between stages.
 
 torch allocates CPU tensors with the C library's ``malloc``. glibc's ``malloc`` serves
-large blocks with ``mmap`` at first, but every such block freed raises its threshold, so
-that after the first few stages of a cascade forward the feature maps and cost volumes
-come from the heap. Freed heap memory stays resident in the process until ``malloc`` is
+large blocks with ``mmap`` at first, but freeing such a block raises the size from which
+it does so to that block's size (up to 32 MiB), so that after the first few stages of a
+cascade forward most feature maps and cost volumes come from the heap. Freed heap memory stays resident in the process until ``malloc`` is
 asked to return it (``malloc_trim``): it is reused for later blocks where they fit, and
 otherwise counts in the process's resident memory, on top of the tensors alive. In a
 512x640 GeoMVSNet forward that was 100-400 MiB above the tensors alive.
@@ -15,8 +15,9 @@ again, page by page, when it is next used: returning 80-120 MiB before every sta
 512x640 MVSTER forward (8 calls) tripled its minor page faults and took 5-10 % longer.
 So the default threshold is high: a cascade forward without autograd asks before each
 stage's aggregation and regularizer, and memory is returned only where a large amount has
-built up (in a 512x640 GeoMVSNet forward, once, about 300 MiB before the last
-regularizer). Results are unchanged: only where the memory comes from changes. On other C
+built up. In a 512x640 GeoMVSNet forward that happens twice: after the last stage's
+geometry fusion network (GeoMVSNet's aggregator asks there too) and before its
+regularizer, about 300 MiB each time. Results are unchanged: only where the memory comes from changes. On other C
 libraries (musl, macOS, Windows) it does nothing.
 
 This module imports nothing heavy.
