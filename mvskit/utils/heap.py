@@ -3,10 +3,11 @@
 torch allocates CPU tensors with the C library's ``malloc``. glibc's ``malloc`` serves
 large blocks with ``mmap`` at first, but freeing such a block raises the size from which
 it does so to that block's size (up to 32 MiB), so that after the first few stages of a
-cascade forward most feature maps and cost volumes come from the heap. Freed heap memory stays resident in the process until ``malloc`` is
-asked to return it (``malloc_trim``): it is reused for later blocks where they fit, and
-otherwise counts in the process's resident memory, on top of the tensors alive. In a
-512x640 GeoMVSNet forward that was 100-400 MiB above the tensors alive.
+cascade forward most feature maps and cost volumes come from the heap. Freed heap memory
+stays resident in the process until ``malloc`` is asked to return it (``malloc_trim``): it
+is reused for later blocks where they fit, and otherwise counts in the process's resident
+memory, on top of the tensors alive. In a 512x640 GeoMVSNet forward that was 100-400 MiB
+above the tensors alive.
 
 :func:`release` asks glibc to return the free memory when the heap holds at least
 ``min_free`` bytes of it (``mallinfo2``'s ``fordblks``; default :data:`MIN_FREE`). The call
@@ -17,8 +18,9 @@ So the default threshold is high: a cascade forward without autograd asks before
 stage's aggregation and regularizer, and memory is returned only where a large amount has
 built up. In a 512x640 GeoMVSNet forward that happens twice: after the last stage's
 geometry fusion network (GeoMVSNet's aggregator asks there too) and before its
-regularizer, about 300 MiB each time. Results are unchanged: only where the memory comes from changes. On other C
-libraries (musl, macOS, Windows) it does nothing.
+regularizer, which took the resident memory down by about 370 and 130 MiB. Results are
+unchanged: only where the memory comes from changes. On other C libraries (musl, macOS,
+Windows) it does nothing.
 
 This module imports nothing heavy.
 """
