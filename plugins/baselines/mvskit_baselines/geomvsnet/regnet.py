@@ -68,12 +68,10 @@ class GeoRegNet(nn.Module):
         B, _, D, H, W = cost.shape
         planes = to_plane_major(cost)
         g1 = to_plane_major(prior) if prior is not None else None
-        if torch.is_grad_enabled() or self.training:
-            return self._planes(planes, g1).view(B, D, H, W)
         # no layer mixes planes: without autograd the planes run a group at a time, so
         # the encoder's maps, kept for the decoder, exist for one group only
         step = max(1, PLANE_GROUP_PIXELS // (H * W))
-        if step >= B * D:
+        if torch.is_grad_enabled() or self.training or step >= B * D:
             return self._planes(planes, g1).view(B, D, H, W)
         logits = planes.new_empty(B * D, 1, H, W)
         for i in range(0, B * D, step):
@@ -88,7 +86,6 @@ class GeoRegNet(nn.Module):
         g2 = F.max_pool2d(g1, 2, 2) if g1 is not None else None
         g3 = F.max_pool2d(g2, 2, 2) if g2 is not None else None
         feats = [self.conv_init(planes, N)]
-        del planes
         for block, g in zip(self.encoder, (g1, g2, g2, g3, g3)):
             feats.append(block(feats[-1], g, g, N))
         y = feats.pop()
