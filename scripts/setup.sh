@@ -47,7 +47,7 @@ pip=("$venv/bin/python" -m pip install --disable-pip-version-check -q)
 # triton is torch.compile's GPU code generator, which mvskit does not use; the ICG plugin's
 # timm import would load it through torchvision (~80 MB resident per process, 0.9 GB disk).
 "$venv/bin/python" -m pip uninstall -y -q triton 2>/dev/null || true
-"$venv/bin/python" -c "import mvskit, mvskit_icg, mvskit_baselines, open3d, timm, pytest, hypothesis" \
+"$venv/bin/python" -c "import mvskit, mvskit_icg, mvskit_baselines, open3d, timm, numba, pytest, hypothesis" \
   || { echo "[setup] environment check failed" >&2; exit 1; }
 echo "$want" > "$venv/.mvskit-stamp"
 echo "[setup] done"

@@ -50,6 +50,12 @@ class FuserSettings(ComponentConfig):
         ge=1,
         description="CPU threads working on chunks side by side (default: torch's count)",
     )
+    kernel: Literal["auto", "fused", "tensor"] = Field(
+        "auto",
+        description="fused: the consistency check as one compiled loop (numba; CPU, "
+        "float64); tensor: as tensor operations (any device); auto: fused where it applies. "
+        "Both give the same results",
+    )
     full_masks: bool = Field(
         False,
         description="run the geometric test at every pixel (for the saved masks); by "
@@ -143,6 +149,7 @@ class ConsistencyFuser(Fuser):
             chunk_pixels=self.config.chunk_pixels or (1 << 22 if dev.type == "cuda" else 1 << 17),
             pixels=None if self.config.full_masks else photo,
             workers=self.config.threads or torch.get_num_threads(),
+            kernel=self.config.kernel,
         )
         final = photo & result.geo_mask
         # only the points need a fused depth: taken at the final pixels (row-major flat

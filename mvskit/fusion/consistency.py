@@ -33,12 +33,32 @@ import math
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import torch
 from torch import Tensor
 
+from mvskit.fusion.fused import run_chunk
 from mvskit.fusion.remap import PaddedImages, RemapMode, remap_bilinear
+
+Kernel = Literal["auto", "fused", "tensor"]
+
+#: the fused kernel's work is split into this many chunks per worker thread (balance)
+FUSED_CHUNKS_PER_WORKER = 4
+#: and its chunks have at least this many pixels
+FUSED_MIN_CHUNK = 4096
+
+
+def _use_fused(kernel: Kernel, device: torch.device, dtype: torch.dtype) -> bool:
+    if kernel not in ("auto", "fused", "tensor"):
+        raise ValueError(f"kernel must be 'auto', 'fused' or 'tensor', got {kernel!r}")
+    applies = device.type == "cpu" and dtype == torch.float64
+    if kernel == "fused" and not applies:
+        raise ValueError(
+            f"kernel 'fused' runs on the CPU in float64 only, got {device.type} and {dtype}"
+        )
+    return kernel == "fused" or (kernel == "auto" and applies)
 
 
 @dataclass(frozen=True)
@@ -177,6 +197,7 @@ def check_consistency(
     chunk_pixels: int = 1 << 17,
     pixels: Tensor | None = None,
     workers: int = 1,
+    kernel: Kernel = "auto",
 ) -> ConsistencyResult:
     """Checks reference pixels against every source at once.
 
@@ -196,6 +217,9 @@ def check_consistency(
             depend on which others are checked.
         workers: CPU threads that process chunks side by side (each op single-threaded,
             which stays fast on a busy machine where per-op thread teams stall).
+        kernel: ``"fused"`` runs each chunk as one compiled loop
+            (:mod:`mvskit.fusion.fused`, CPU and float64 only), ``"tensor"`` as tensor
+            operations; ``"auto"`` takes ``"fused"`` where it applies.
 
     Returns:
         A :class:`ConsistencyResult`.
@@ -224,10 +248,26 @@ def check_consistency(
         index = torch.nonzero(pixels.to(device).reshape(-1)).squeeze(1)
         total = len(index)
     step = max(1, chunk_pixels // max(1, S))
+    fused = _use_fused(kernel, device, dtype)
+    if fused:
+        # the kernel's memory does not grow with a chunk: chunks only share out the work
+        step = max(FUSED_MIN_CHUNK, -(-total // (FUSED_CHUNKS_PER_WORKER * max(1, workers))))
+        bounds = (
+            torch.tensor(levels.pixel, dtype=dtype),
+            torch.tensor(levels.relative, dtype=torch.float32),
+            torch.tensor(levels.min_views, dtype=torch.int64),
+        )
 
     def run(p0: int) -> None:
         p1 = min(total, p0 + step)
         where = torch.arange(p0, p1, device=device) if index is None else index[p0:p1]
+        if fused:
+            run_chunk(
+                ref32, where, W, padded.shape[1:], padded.flat,
+                (cams.ref_inv_K, cams.to_source, cams.back), bounds, zero_z,
+                remap == "opencv4", (passed, count, dsum),
+            )  # fmt: skip
+            return
         d32 = ref32[where]
         x = (where % W).to(dtype)
         y = torch.div(where, W, rounding_mode="floor").to(dtype)
@@ -256,6 +296,8 @@ def check_consistency(
     else:
         for p0 in starts:
             run(p0)
+    if fused:
+        torch.lt(passed, L, out=geo)
     shape = (H, W)
     return ConsistencyResult(
         geo.view(shape), dsum.view(shape), count.view(shape), passed.view(shape)
