@@ -237,3 +237,42 @@ def consistency(
             out_level[k] = level
             out_count[k] = votes[L - 1, i]
             out_sum[k] = acc[i]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def points(
+    pixels: Any,  # (P,) int64 flat row-major indices, ascending
+    W: int,
+    level: Any,  # (H*W,) uint8 first passing level
+    L: int,
+    total: Any,  # (H*W,) float32 depth sums
+    count: Any,  # (H*W,) int64 consistent sources
+    depth: Any,  # (H*W,) float32 reference depth
+    keep: Any,  # (H*W,) bool: the raw depth replaces the fused one
+    inv_K: Any,  # (3, 3) float64
+    world_from_ref: Any,  # (3, 4) float64
+    image: Any,  # (H*W, 3) uint8
+    xyz: Any,  # (P, 3) float32 out
+    rgb: Any,  # (P, 3) uint8 out
+) -> int:
+    """The points of :func:`mvskit.fusion.fused.fused_points` (which documents the
+    arguments); returns how many were written."""
+    n = 0
+    for p in range(pixels.shape[0]):
+        k = pixels[p]
+        if level[k] >= L:
+            continue
+        d = f64(depth[k]) if keep[k] else f64(f32(total[k] + depth[k])) / f64(count[k] + 1)
+        x = f64(k % W)
+        y = f64(k // W)
+        b0 = x * d
+        b1 = y * d
+        c0 = inv_K[0, 0] * b0 + inv_K[0, 1] * b1 + inv_K[0, 2] * d
+        c1 = inv_K[1, 0] * b0 + inv_K[1, 1] * b1 + inv_K[1, 2] * d
+        c2 = inv_K[2, 0] * b0 + inv_K[2, 1] * b1 + inv_K[2, 2] * d
+        for r in range(3):
+            w = world_from_ref[r, 0] * c0 + world_from_ref[r, 1] * c1 + world_from_ref[r, 2] * c2
+            xyz[n, r] = f32(w + world_from_ref[r, 3])
+            rgb[n, r] = image[k, r]
+        n += 1
+    return n

@@ -17,7 +17,13 @@ import torch
 from pydantic import Field
 from torch import Tensor
 
-from mvskit.fusion.consistency import ConsistencyLevels, PairCameras, check_consistency
+from mvskit.fusion.consistency import (
+    ConsistencyLevels,
+    PairCameras,
+    check_consistency,
+    uses_fused_kernel,
+)
+from mvskit.fusion.fused import fused_points
 from mvskit.fusion.remap import PaddedImages
 from mvskit.fusion.voxel import VoxelGrid
 from mvskit.kernel.interfaces.fuser import Fuser, FusionView, PointCloud, ViewFusion
@@ -73,6 +79,17 @@ class ConsistencyFuser(Fuser):
     config: FuserSettings
     #: value for a reprojected homogeneous z of exactly 0 (None: leave the division by 0)
     zero_z: ClassVar[float | None] = 1e-5
+    _frame_buffer: Tensor | None = None
+
+    def _buffer(self, sources: Sequence[FusionView], device: torch.device) -> Tensor:
+        """The framed source maps' buffer, kept from one reference view to the next (a new
+        one each time would be faulted in again, page by page)."""
+        need = PaddedImages.buffer_size(len(sources), *sources[0].depth.shape)
+        buffer = self._frame_buffer
+        if buffer is None or buffer.device != device or buffer.numel() < need:
+            buffer = torch.empty(need, dtype=torch.float32, device=device)
+            self._frame_buffer = buffer
+        return buffer
 
     @property
     def voxel_size(self) -> float | None:
@@ -138,29 +155,43 @@ class ConsistencyFuser(Fuser):
         conf = self.confidence(view, where).to(device=dev, dtype=torch.float32)
         threshold = torch.tensor(self.confidence_threshold(), dtype=torch.float32, device=dev)
         photo = conf > threshold
-        padded = PaddedImages([src.depth.to(dev) for src in sources])
+        buffer = self._buffer(sources, dev)
+        padded = PaddedImages([src.depth.to(dev) for src in sources], out=buffer)
+        fused_kernel = uses_fused_kernel(self.config.kernel, dev, self.dtype)
+        checked = torch.nonzero(photo.reshape(-1)).squeeze(1) if fused_kernel else photo
+        levels = self.levels(len(sources))
         result = check_consistency(
             depth,
             padded,
             cams,
-            self.levels(len(sources)),
+            levels,
             remap=self.config.remap,
             zero_z=self.zero_z,
             chunk_pixels=self.config.chunk_pixels or (1 << 22 if dev.type == "cuda" else 1 << 17),
-            pixels=None if self.config.full_masks else photo,
+            pixels=None if self.config.full_masks else checked,
             workers=self.config.threads or torch.get_num_threads(),
             kernel=self.config.kernel,
         )
         final = photo & result.geo_mask
-        # only the points need a fused depth: taken at the final pixels (row-major flat
-        # indices, cheaper to gather than 2-D ones)
-        index = torch.nonzero(final.reshape(-1)).squeeze(1)
-        fused = result.fused_depth(depth, index)
         keep = self.keep_reference_depth(view, conf)
-        if keep is not None:
-            at = lambda t: t.reshape(-1).index_select(0, index)  # noqa: E731
-            fused = torch.where(at(keep.to(dev)), at(depth).double(), fused)
-        points = _points(fused, index, final.shape[1], cams, view.image.to(dev), ref)
+        if fused_kernel:
+            # the photometric pixels that passed, fused and back-projected in one loop
+            xyz, rgb = fused_points(
+                checked, final.shape[1], result.pass_level, len(levels), result.depth_sum,
+                result.num_consistent, depth, keep, cams.ref_inv_K, cams.world_from_ref,
+                view.image,
+            )  # fmt: skip
+            view_index = torch.full((len(xyz),), ref, dtype=torch.int64)
+            points = PointCloud(xyz, rgb, view_index)
+        else:
+            # only the points need a fused depth: taken at the final pixels (row-major
+            # flat indices, cheaper to gather than 2-D ones)
+            index = torch.nonzero(final.reshape(-1)).squeeze(1)
+            fused = result.fused_depth(depth, index)
+            if keep is not None:
+                at = lambda t: t.reshape(-1).index_select(0, index)  # noqa: E731
+                fused = torch.where(at(keep.to(dev)), at(depth).double(), fused)
+            points = _points(fused, index, final.shape[1], cams, view.image.to(dev), ref)
         return ViewFusion(ref, points, photo, result.geo_mask, final, result.pass_level)
 
 

@@ -50,7 +50,8 @@ FUSED_CHUNKS_PER_WORKER = 4
 FUSED_MIN_CHUNK = 4096
 
 
-def _use_fused(kernel: Kernel, device: torch.device, dtype: torch.dtype) -> bool:
+def uses_fused_kernel(kernel: Kernel, device: torch.device, dtype: torch.dtype) -> bool:
+    """Whether ``kernel`` means the compiled loop for this device and compute dtype."""
     if kernel not in ("auto", "fused", "tensor"):
         raise ValueError(f"kernel must be 'auto', 'fused' or 'tensor', got {kernel!r}")
     applies = device.type == "cpu" and dtype == torch.float64
@@ -212,9 +213,10 @@ def check_consistency(
             1e-5 there; ``None`` leaves the division by zero, as MVSTER / GeoMVSNet do).
         chunk_pixels: about how many (pixel, source) pairs are processed at once; bounds
             the working memory (roughly 200 bytes per pair in float64).
-        pixels: optional :math:`(H, W)` bool, the pixels to check (default all); the
-            others get ``geo_mask`` False and no votes. Each pixel's result does not
-            depend on which others are checked.
+        pixels: optional :math:`(H, W)` bool, the pixels to check (default all), or
+            their flat row-major indices (1-D int64, ascending); the others get
+            ``geo_mask`` False and no votes. Each pixel's result does not depend on which
+            others are checked.
         workers: CPU threads that process chunks side by side (each op single-threaded,
             which stays fast on a busy machine where per-op thread teams stall).
         kernel: ``"fused"`` runs each chunk as one compiled loop
@@ -243,12 +245,18 @@ def check_consistency(
         index = None
         total = H * W
     else:
-        if tuple(pixels.shape) != (H, W):
-            raise ValueError(f"pixels: expected shape {(H, W)}, got {tuple(pixels.shape)}")
-        index = torch.nonzero(pixels.to(device).reshape(-1)).squeeze(1)
+        if pixels.dtype == torch.int64 and pixels.dim() == 1:
+            index = pixels.to(device)
+        elif tuple(pixels.shape) != (H, W) or pixels.dtype != torch.bool:
+            raise ValueError(
+                f"pixels: expected an {(H, W)} bool mask or 1-D int64 flat indices, got "
+                f"{pixels.dtype} of shape {tuple(pixels.shape)}"
+            )
+        else:
+            index = torch.nonzero(pixels.to(device).reshape(-1)).squeeze(1)
         total = len(index)
     step = max(1, chunk_pixels // max(1, S))
-    fused = _use_fused(kernel, device, dtype)
+    fused = uses_fused_kernel(kernel, device, dtype)
     if fused:
         # the kernel's memory does not grow with a chunk: chunks only share out the work
         step = max(FUSED_MIN_CHUNK, -(-total // (FUSED_CHUNKS_PER_WORKER * max(1, workers))))

@@ -28,19 +28,15 @@ from __future__ import annotations
 
 from typing import Any
 
+import torch
 from torch import Tensor
 
-_KERNEL: Any = None
 
+def _compiled() -> Any:
+    """The compiled module (numba is imported on first use)."""
+    from mvskit.fusion import _fused_kernel
 
-def kernel() -> Any:
-    """The compiled kernel (built on first use)."""
-    global _KERNEL
-    if _KERNEL is None:
-        from mvskit.fusion._fused_kernel import consistency
-
-        _KERNEL = consistency
-    return _KERNEL
+    return _fused_kernel
 
 
 def run_chunk(
@@ -65,7 +61,7 @@ def run_chunk(
     (int64) and the float32 sum of those sources' ``d_reproj``.
     """
     np_ = lambda t: t.detach().numpy()  # noqa: E731
-    kernel()(
+    _compiled().consistency(
         np_(ref32),
         np_(where),
         W,
@@ -79,3 +75,50 @@ def run_chunk(
         v4,
         *(np_(t) for t in out),
     )
+
+
+def fused_points(
+    pixels: Tensor,
+    W: int,
+    level: Tensor,
+    L: int,
+    total: Tensor,
+    count: Tensor,
+    depth: Tensor,
+    keep: Tensor | None,
+    inv_K: Tensor,
+    world_from_ref: Tensor,
+    image: Tensor,
+) -> tuple[Tensor, Tensor]:
+    """The points of the checked pixels that passed, in one loop.
+
+    Of the flat row-major ``pixels`` (int64, ascending), those whose ``level`` is below
+    ``L`` get the fused depth ``(total + depth) / (count + 1)`` (the sum in float32, the
+    division in float64, as :meth:`ConsistencyResult.fused_depth`), or their raw ``depth``
+    where ``keep``, and are back-projected with the float64 ``inv_K`` and
+    ``world_from_ref`` :math:`(3, 4)` as :func:`mvskit.fusion.base._points` does. Returns
+    the :math:`(N, 3)` float32 positions and uint8 colours of ``image`` :math:`(H, W, 3)`,
+    in pixel order. ``level``, ``total``, ``count``, ``depth`` and ``keep`` are
+    :math:`(H, W)` CPU tensors.
+    """
+    P = pixels.shape[0]
+    xyz = torch.empty(P, 3, dtype=torch.float32)
+    rgb = torch.empty(P, 3, dtype=torch.uint8)
+    flat = lambda t: t.detach().reshape(-1).contiguous().numpy()  # noqa: E731
+    keep = torch.zeros_like(level, dtype=torch.bool) if keep is None else keep
+    n = _compiled().points(
+        pixels.contiguous().numpy(),
+        W,
+        flat(level),
+        L,
+        flat(total),
+        flat(count),
+        flat(depth.float()),
+        flat(keep.bool()),
+        inv_K.contiguous().numpy(),
+        world_from_ref.contiguous().numpy(),
+        image.detach().reshape(-1, 3).contiguous().numpy(),
+        xyz.numpy(),
+        rgb.numpy(),
+    )
+    return xyz[:n], rgb[:n]

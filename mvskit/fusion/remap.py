@@ -43,9 +43,12 @@ class PaddedImages:
         images: :math:`(S, H, W)`, converted to float32.
     """
 
-    def __init__(self, images: Tensor | Sequence[Tensor]) -> None:
+    def __init__(self, images: Tensor | Sequence[Tensor], out: Tensor | None = None) -> None:
         """``images`` may also be a sequence of :math:`(H, W)` maps of one size (written
-        into the frame directly, without stacking them first)."""
+        into the frame directly, without stacking them first). ``out``, a float32 tensor
+        of at least :math:`S (H + 4) (W + 4)` elements on the images' device, is used as
+        the buffer instead of a new one (fresh memory costs a page fault per 4 KiB on its
+        first write, which for ten 864x1152 maps is more than the copy itself)."""
         maps = list(images) if not isinstance(images, Tensor) else None
         if maps is not None:
             shapes = {tuple(m.shape) for m in maps}
@@ -58,7 +61,19 @@ class PaddedImages:
                 raise ValueError(f"expected images of shape (S, H, W), got {tuple(images.shape)}")
             (S, H, W), like = images.shape, images
         # one pass over the buffer: zero the frame, copy the interior
-        padded = like.new_empty(S, H + 2 * _PAD, W + 2 * _PAD, dtype=torch.float32)
+        size = (S, H + 2 * _PAD, W + 2 * _PAD)
+        if out is not None:
+            if out.dtype != torch.float32 or out.device != like.device:
+                raise ValueError(
+                    f"out: expected a float32 buffer on {like.device}, got {out.dtype} on "
+                    f"{out.device}"
+                )
+            need = self.buffer_size(S, H, W)
+            if out.numel() < need:
+                raise ValueError(f"out: {out.numel()} elements, too few for padded {size}")
+            padded = out.reshape(-1)[:need].view(size)
+        else:
+            padded = like.new_empty(size, dtype=torch.float32)
         padded[:, :_PAD].zero_()
         padded[:, -_PAD:].zero_()
         padded[:, _PAD:-_PAD, :_PAD].zero_()
@@ -76,6 +91,11 @@ class PaddedImages:
     @property
     def device(self) -> torch.device:
         return self.flat.device
+
+    @staticmethod
+    def buffer_size(S: int, H: int, W: int) -> int:
+        """Elements of the buffer that ``S`` framed :math:`(H, W)` maps fill."""
+        return S * (H + 2 * _PAD) * (W + 2 * _PAD)
 
     def taps(self, ix: Tensor, iy: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """The taps at ``(ix, iy)``, ``(ix + 1, iy)``, ``(ix, iy + 1)`` and ``(ix + 1, iy + 1)``.

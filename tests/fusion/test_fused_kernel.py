@@ -17,7 +17,16 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mvskit.fusion import ConsistencyLevels, PairCameras, check_consistency, dynamic_levels
+from mvskit.fusion import (
+    ConsistencyLevels,
+    DynamicDTUFuser,
+    DynamicTnTFuser,
+    PairCameras,
+    PcdFuser,
+    check_consistency,
+    dynamic_levels,
+)
+from mvskit.fusion.remap import PaddedImages
 from mvskit.fusion.synthetic import synthetic_scene
 
 
@@ -146,7 +155,7 @@ def test_kernel_sampling_equals_remap_bilinear(mode) -> None:
     ties (OpenCV 4 rounds them half to even), the image edges, far and non-finite
     positions."""
     from mvskit.fusion import _fused_kernel as k
-    from mvskit.fusion.remap import PaddedImages, remap_bilinear
+    from mvskit.fusion.remap import remap_bilinear
 
     H, W = 5, 7
     image = torch.rand(1, H, W, generator=torch.Generator().manual_seed(0)) + 1
@@ -205,3 +214,40 @@ def test_fused_equals_tensor_on_random_rigs(problem, remap, zero_z) -> None:
     cams = PairCameras.build(K, E, Ks, Es)
     a, b = _both(ref, src, cams, LEVELS["dtu log"], remap=remap, zero_z=zero_z)
     _assert_same(a, b)
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda k: DynamicDTUFuser(DynamicDTUFuser.Config(kernel=k)),  # keeps confident depths
+        lambda k: DynamicDTUFuser(DynamicDTUFuser.Config(kernel=k, keep_confident=None)),
+        lambda k: DynamicTnTFuser(DynamicTnTFuser.Config(scene="Family", kernel=k)),
+        lambda k: PcdFuser(PcdFuser.Config(min_views=2, kernel=k)),  # no zero-z guard
+        lambda k: DynamicDTUFuser(DynamicDTUFuser.Config(kernel=k, full_masks=True)),
+    ],
+)
+def test_fused_points_equal_the_tensor_path(make) -> None:
+    """The fused depth and back-projection loop against the tensor path's, per view."""
+    views = synthetic_scene(5, 30, 44, num_sources=4, seed=6).views
+    fused, tensor = make("fused"), make("tensor")
+    for ref in (0, 3, 1):  # the fused fuser reuses its frame buffer across views
+        a, b = tensor.fuse_reference(views, ref), fused.fuse_reference(views, ref)
+        assert len(b.points) > 0
+        assert torch.equal(a.points.xyz.view(torch.int32), b.points.xyz.view(torch.int32))
+        assert torch.equal(a.points.rgb, b.points.rgb)
+        assert torch.equal(a.points.view, b.points.view)
+        for name in ("photo_mask", "geo_mask", "final_mask", "pass_level"):
+            assert torch.equal(getattr(a, name), getattr(b, name)), name
+
+
+def test_frame_buffer_is_reused_and_checked() -> None:
+    maps = [torch.rand(5, 7, generator=torch.Generator().manual_seed(i)) for i in range(3)]
+    fresh = PaddedImages(maps)
+    buffer = torch.full((PaddedImages.buffer_size(3, 5, 7) + 9,), math.nan)
+    reused = PaddedImages(maps, out=buffer)
+    assert torch.equal(reused.flat, fresh.flat)
+    assert reused.flat.data_ptr() == buffer.data_ptr()
+    with pytest.raises(ValueError, match="too few"):
+        PaddedImages(maps, out=torch.empty(PaddedImages.buffer_size(3, 5, 7) - 1))
+    with pytest.raises(ValueError, match="float32 buffer"):
+        PaddedImages(maps, out=torch.empty(500, dtype=torch.float64))
