@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from mvskit.evaluation.spatial import kd_tree, morton_order
+from mvskit.evaluation.spatial import grid_nearest, kd_tree, morton_order
 from mvskit.evaluation.thinning import thin_points, thinning_order
 from mvskit.io import DataError, MissingFileError
 from mvskit.io.ply import write_ply
@@ -135,14 +135,19 @@ def _nearest(
         return np.zeros(0)
     if len(tree_points) == 0:
         return np.full(len(queries), np.inf)
-    tree = kd_tree(tree_points)
-    # two passes: a tight bound first lets the search prune at once for the many close
-    # points; the few farther ones (outliers) are searched again up to max_dist. Each
-    # found distance is the same exact nearest distance either way.
+    # two passes: the many close points first, in a grid of cells of edge max_dist / 20
+    # (1 mm) where each finds its neighbour in its own cell or the next; the few farther
+    # ones (outliers) are searched again with a KD-tree up to max_dist. Each found distance
+    # is the same exact nearest distance either way.
     near = max_dist / 20
-    dist, _ = tree.query(queries, k=1, distance_upper_bound=near, workers=workers)
+    dist = grid_nearest(tree_points, queries, near, workers)
+    tree = None
+    if dist is None:  # a grid too large for its keys
+        tree = kd_tree(tree_points)
+        dist, _ = tree.query(queries, k=1, distance_upper_bound=near, workers=workers)
     far = np.flatnonzero(np.isinf(dist))
     if len(far):
+        tree = kd_tree(tree_points) if tree is None else tree
         bound = np.nextafter(max_dist, np.inf)  # distances >= max_dist are dropped anyway
         dist[far], _ = tree.query(queries[far], k=1, distance_upper_bound=bound, workers=workers)
     return dist
