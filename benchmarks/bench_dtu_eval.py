@@ -44,6 +44,7 @@ from scipy.io import savemat  # noqa: E402
 
 from benchmarks import dtu_eval_reference  # noqa: E402
 from benchmarks.ratio_table import medians, print_ratio_table  # noqa: E402
+from mvskit.evaluation.dtu import dtu_eval  # noqa: E402
 from mvskit.evaluation.files import evaluate_dtu_file  # noqa: E402
 from mvskit.evaluation.thinning import thinning_order  # noqa: E402
 from mvskit.io.ply import write_ply  # noqa: E402
@@ -107,6 +108,12 @@ def main() -> int:
         )
         print(f"reference KD-tree engine: {dtu_eval_reference.KD_BACKEND}")
         order = thinning_order(case["pred"], 0)
+        # mvskit's compiled loops load from numba's cache (or compile, on a machine's
+        # first run): done once before the timed runs, as a long evaluation would
+        t0 = time.perf_counter()
+        tiny = np.random.default_rng(1).random((500, 3))
+        dtu_eval(tiny, tiny, downsample=0.2, workers=args.threads)
+        print(f"mvskit warm-up (compiled loops loaded): {time.perf_counter() - t0:.2f} s")
         files = (folder / "pred.ply", folder / "gt.ply", folder / "ObsMask1_10.mat")
         plane = folder / "Plane1.mat"
         (folder / "vis_ref").mkdir()
