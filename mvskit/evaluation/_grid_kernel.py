@@ -46,6 +46,16 @@ def _key(cx: int, cy: int, cz: int) -> int:
     return (cx << (2 * AXIS_BITS)) | (cy << AXIS_BITS) | cz
 
 
+@numba.njit(**_JIT, inline="always")
+def _find(keys: Any, cells: Any, key: int) -> int:
+    """The cell number of ``key``, -1 where no point is in it."""
+    mask = keys.shape[0] - 1
+    s = _slot(key, mask)
+    while keys[s] != _EMPTY and keys[s] != key:
+        s = (s + 1) & mask
+    return -1 if keys[s] == _EMPTY else cells[s]
+
+
 @numba.njit(**_JIT)
 def build(points: Any, lo: Any, inv_h: float) -> Any:
     """Groups ``points`` :math:`(N, 3)` by cell; returns the hash table (keys and cell
@@ -105,7 +115,6 @@ def nearest(
 ) -> None:
     """For each query, the squared distance to its nearest grouped point if below
     ``bound2`` (``inf`` otherwise), written to ``out``; see ``grid_nearest``."""
-    mask = keys.shape[0] - 1
     limit = (1 << AXIS_BITS) - 1
     for q in range(queries.shape[0]):
         p = queries[q]
@@ -133,13 +142,9 @@ def nearest(
             nx, ny, nz = cx + ox, cy + oy, cz + oz
             if nx < 0 or ny < 0 or nz < 0 or nx > limit or ny > limit or nz > limit:
                 continue
-            key = _key(nx, ny, nz)
-            s = _slot(key, mask)
-            while keys[s] != _EMPTY and keys[s] != key:
-                s = (s + 1) & mask
-            if keys[s] == _EMPTY:
+            c = _find(keys, cells, _key(nx, ny, nz))
+            if c < 0:
                 continue
-            c = cells[s]
             for j in range(start[c], start[c + 1]):
                 dx = p[0] - grouped[j, 0]
                 dy = p[1] - grouped[j, 1]
