@@ -79,7 +79,7 @@ def grid_nearest(
     out = np.full(len(qs), np.inf)
     if len(pts) == 0 or len(qs) == 0:
         return out
-    from mvskit.evaluation import _grid_kernel as k
+    from mvskit.evaluation import _grid_kernel as k  # lazy: numba, where a loop runs
 
     h = float(bound) * (1 + _EDGE_SLACK)
     lo = pts.min(0)

@@ -32,13 +32,6 @@ import torch
 from torch import Tensor
 
 
-def _compiled() -> Any:
-    """The compiled module (numba is imported on first use)."""
-    from mvskit.fusion import _fused_kernel
-
-    return _fused_kernel
-
-
 def run_chunk(
     ref32: Tensor,
     where: Tensor,
@@ -122,3 +115,10 @@ def fused_points(
         rgb.numpy(),
     )
     return xyz[:n], rgb[:n]
+
+
+def _compiled() -> Any:
+    """The compiled module (numba is imported on first use)."""
+    from mvskit.fusion import _fused_kernel  # lazy: numba, where a loop runs
+
+    return _fused_kernel

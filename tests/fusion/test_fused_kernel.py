@@ -17,15 +17,8 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mvskit.fusion import (
-    ConsistencyLevels,
-    DynamicDTUFuser,
-    DynamicTnTFuser,
-    PairCameras,
-    PcdFuser,
-    check_consistency,
-    dynamic_levels,
-)
+import mvskit.fusion as fusion
+from mvskit.fusion import ConsistencyLevels, PairCameras, check_consistency, dynamic_levels
 from mvskit.fusion.remap import PaddedImages
 from mvskit.fusion.synthetic import synthetic_scene
 
@@ -217,19 +210,20 @@ def test_fused_equals_tensor_on_random_rigs(problem, remap, zero_z) -> None:
 
 
 @pytest.mark.parametrize(
-    "make",
+    ("kind", "options"),
     [
-        lambda k: DynamicDTUFuser(DynamicDTUFuser.Config(kernel=k)),  # keeps confident depths
-        lambda k: DynamicDTUFuser(DynamicDTUFuser.Config(kernel=k, keep_confident=None)),
-        lambda k: DynamicTnTFuser(DynamicTnTFuser.Config(scene="Family", kernel=k)),
-        lambda k: PcdFuser(PcdFuser.Config(min_views=2, kernel=k)),  # no zero-z guard
-        lambda k: DynamicDTUFuser(DynamicDTUFuser.Config(kernel=k, full_masks=True)),
+        ("DynamicDTUFuser", {}),  # keeps confident depths
+        ("DynamicDTUFuser", {"keep_confident": None}),
+        ("DynamicTnTFuser", {"scene": "Family"}),
+        ("PcdFuser", {"min_views": 2}),  # no zero-z guard
+        ("DynamicDTUFuser", {"full_masks": True}),
     ],
 )
-def test_fused_points_equal_the_tensor_path(make) -> None:
+def test_fused_points_equal_the_tensor_path(kind, options) -> None:
     """The fused depth and back-projection loop against the tensor path's, per view."""
     views = synthetic_scene(5, 30, 44, num_sources=4, seed=6).views
-    fused, tensor = make("fused"), make("tensor")
+    cls = getattr(fusion, kind)
+    fused, tensor = (cls(cls.Config(kernel=k, **options)) for k in ("fused", "tensor"))
     for ref in (0, 3, 1):  # the fused fuser reuses its frame buffer across views
         a, b = tensor.fuse_reference(views, ref), fused.fuse_reference(views, ref)
         assert len(b.points) > 0
