@@ -83,7 +83,8 @@ class ConsistencyFuser(Fuser):
 
     def _buffer(self, sources: Sequence[FusionView], device: torch.device) -> Tensor:
         """The framed source maps' buffer, kept from one reference view to the next (a new
-        one each time would be faulted in again, page by page)."""
+        one each time would be faulted in again, page by page). A fuser instance therefore
+        fuses one reference view at a time, as ``iter_fuse`` does."""
         need = PaddedImages.buffer_size(len(sources), *sources[0].depth.shape)
         buffer = self._frame_buffer
         if buffer is None or buffer.device != device or buffer.numel() < need:

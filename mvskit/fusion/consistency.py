@@ -235,7 +235,8 @@ def check_consistency(
     H, W = ref_depth.shape
     device, dtype = cams.to_source.device, cams.to_source.dtype
     ref32 = ref_depth.to(device=device, dtype=torch.float32).reshape(-1)
-    counter = _LevelCounter(levels, S, dtype, device)
+    fused = uses_fused_kernel(kernel, device, dtype)
+    counter = None if fused else _LevelCounter(levels, S, dtype, device)
     L = len(levels)
     geo = torch.zeros(H * W, dtype=torch.bool, device=device)
     dsum = torch.zeros(H * W, dtype=torch.float32, device=device)
@@ -256,7 +257,6 @@ def check_consistency(
             index = torch.nonzero(pixels.to(device).reshape(-1)).squeeze(1)
         total = len(index)
     step = max(1, chunk_pixels // max(1, S))
-    fused = uses_fused_kernel(kernel, device, dtype)
     if fused:
         # the kernel's memory does not grow with a chunk: chunks only share out the work
         step = max(FUSED_MIN_CHUNK, -(-total // (FUSED_CHUNKS_PER_WORKER * max(1, workers))))
@@ -280,6 +280,7 @@ def check_consistency(
         x = (where % W).to(dtype)
         y = torch.div(where, W, rounding_mode="floor").to(dtype)
         err_c, err_d, d_reproj = _errors(d32, x, y, padded, cams, remap, zero_z)
+        assert counter is not None
         first = counter.first_level(err_c, err_d)
         level, n_last = counter.pass_level(first)
         passed[where] = level
