@@ -40,6 +40,11 @@ from mvskit_baselines.geomvsnet.blocks import GeoBlock2d, closest_pool
 _ENCODER = [(16, 2), (32, 1), (64, 2), (128, 1), (256, 2)]
 
 
+def _add_in_place(a: Tensor, b: Tensor) -> Tensor:
+    """``a + b`` into ``a`` (without autograd; the same values as ``a + b``)."""
+    return a.add_(b)
+
+
 def _up5(cin: int, cout: int) -> DeconvBnReLU2d:
     return DeconvBnReLU2d(cin, cout, 5, 2, 2, 1)
 
@@ -102,6 +107,8 @@ class GeometryFusion(nn.Module):
             depth_range: :math:`(B, 2)`; feature: :math:`(B, C, h, w)` with
             ``C = tail_channels[tail]``.
         """
+        if tail not in range(len(self.tails)):
+            raise ValueError(f"fusion tail {tail} does not exist (0, 1 or 2)")
         H, W = feature.shape[-2:]
         ph, pw = (-H) % self.size_multiple, (-W) % self.size_multiple
         if ph or pw:
@@ -117,28 +124,40 @@ class GeometryFusion(nn.Module):
         d4, _ = closest_pool(d3, m3)
         geo = [(d, d2), (d2, d2), (d2, d3), (d3, d3), (d3, d4)]
 
+        # each map is dropped once its last use is done (and without autograd the skip
+        # sums are formed in place): at full resolution the maps of both branches would
+        # otherwise all be alive at the end
+        add = _add_in_place if not torch.is_grad_enabled() else torch.add
         r0 = self.rgb_init(torch.cat((rgb, d), dim=1))
         r = [r0]
         for block, (g1, g2) in zip(self.rgb_enc, geo):
             r.append(block(r[-1], g1, g2))
-        r4p = self.rgb_dec4(r[5]) + r[4]
-        r2p = self.rgb_dec2(r4p) + r[2]
-        r1p = self.rgb_dec1(r2p) + r[1]
-        r0p = self.rgb_dec0(r1p) + r0
+        r5 = r[5]
+        r4p = add(self.rgb_dec4(r5), r[4])
+        r2p = add(self.rgb_dec2(r4p), r[2])
+        r1p = add(self.rgb_dec1(r2p), r[1])
+        del r
+        r0p = add(self.rgb_dec0(r1p), r0)
+        del r0, r1p
         rgb_depth = self.rgb_out(r0p)[:, :1]
+        del r0p
 
         s0 = self.depth_init(torch.cat((d, rgb_depth), dim=1))
+        del rgb_depth
         enc = self.depth_enc
         s1 = enc[0](s0, *geo[0])
         s2 = enc[1](s1, *geo[1])
         s3 = enc[2](torch.cat((r2p, s2), dim=1), *geo[2])
+        del r2p
         s4 = enc[3](s3, *geo[3])
+        del s3
         s5 = enc[4](torch.cat((r4p, s4), dim=1), *geo[4])
+        del r4p, geo, d2, d3, d4
+        skip = (s2, s1, s0)[tail]  # the other tails' skips are not needed
+        del s0, s1, s2
 
-        x = self.dec5(self.dec4(s4 + self.dec3(r[5] + s5)))
-        for k, (skip, step) in enumerate(zip((s2, s1, s0), (None, self.dec6, self.dec7))):
-            if step is not None:
-                x = step(x)
-            if k == tail:
-                return self.tails[k](skip + x, feature)[..., :H, :W]
-        raise ValueError(f"fusion tail {tail} does not exist (0, 1 or 2)")
+        x = self.dec5(self.dec4(add(s4, self.dec3(add(r5, s5)))))
+        del r5, s4, s5
+        for step in (self.dec6, self.dec7)[:tail]:
+            x = step(x)
+        return self.tails[tail](add(skip, x), feature)[..., :H, :W]
