@@ -47,12 +47,19 @@ def _key(cx: int, cy: int, cz: int) -> int:
 
 
 @numba.njit(**_JIT, inline="always")
-def _find(keys: Any, cells: Any, key: int) -> int:
-    """The cell number of ``key``, -1 where no point is in it."""
+def _probe(keys: Any, key: int) -> int:
+    """The slot that holds ``key``, or the empty slot where it would go (linear probing)."""
     mask = keys.shape[0] - 1
     s = _slot(key, mask)
     while keys[s] != _EMPTY and keys[s] != key:
         s = (s + 1) & mask
+    return s
+
+
+@numba.njit(**_JIT, inline="always")
+def _find(keys: Any, cells: Any, key: int) -> int:
+    """The cell number of ``key``, -1 where no point is in it."""
+    s = _probe(keys, key)
     return -1 if keys[s] == _EMPTY else cells[s]
 
 
@@ -64,7 +71,6 @@ def build(points: Any, lo: Any, inv_h: float) -> Any:
     size = 1
     while size < 2 * N + 2:
         size *= 2
-    mask = size - 1
     keys = np.full(size, _EMPTY, dtype=np.int64)
     cells = np.empty(size, dtype=np.int64)
     cell_of = np.empty(N, dtype=np.int64)
@@ -73,9 +79,7 @@ def build(points: Any, lo: Any, inv_h: float) -> Any:
     for i in range(N):
         cx, cy, cz = _cell(points[i], lo, inv_h)
         key = _key(cx, cy, cz)
-        s = _slot(key, mask)
-        while keys[s] != _EMPTY and keys[s] != key:
-            s = (s + 1) & mask
+        s = _probe(keys, key)
         if keys[s] == _EMPTY:
             keys[s] = key
             cells[s] = n_cells

@@ -42,6 +42,26 @@ _INLINE = {"cache": True, "nogil": True, "error_model": "numpy", "inline": "alwa
 
 
 @numba.njit(**_INLINE)
+def linear(M: Any, a: float, b: float, c: float) -> tuple[float, float, float]:
+    """``M @ (a, b, c)`` for a :math:`(3, 3)` ``M``, each row summed left to right."""
+    return (
+        M[0, 0] * a + M[0, 1] * b + M[0, 2] * c,
+        M[1, 0] * a + M[1, 1] * b + M[1, 2] * c,
+        M[2, 0] * a + M[2, 1] * b + M[2, 2] * c,
+    )
+
+
+@numba.njit(**_INLINE)
+def affine(M: Any, a: float, b: float, c: float) -> tuple[float, float, float]:
+    """``M @ (a, b, c, 1)`` for a :math:`(3, 4)` ``M``, each row summed left to right."""
+    return (
+        M[0, 0] * a + M[0, 1] * b + M[0, 2] * c + M[0, 3],
+        M[1, 0] * a + M[1, 1] * b + M[1, 2] * c + M[1, 3],
+        M[2, 0] * a + M[2, 1] * b + M[2, 2] * c + M[2, 3],
+    )
+
+
+@numba.njit(**_INLINE)
 def clamped(v: Any, size: int) -> Any:
     """``_finite_clamped``'s effect: into ``[-8, size + 8]``, NaN to -8 (the comparisons
     fail for it); ``+inf`` goes to ``size + 8`` rather than -8, which samples the same 0."""
@@ -155,35 +175,12 @@ def consistency(
             y[i] = f64(k // W)
         for i in range(m):
             d = f64(d32[i])
-            b0 = x[i] * d
-            b1 = y[i] * d
-            r0[i] = inv_K[0, 0] * b0 + inv_K[0, 1] * b1 + inv_K[0, 2] * d
-            r1[i] = inv_K[1, 0] * b0 + inv_K[1, 1] * b1 + inv_K[1, 2] * d
-            r2[i] = inv_K[2, 0] * b0 + inv_K[2, 1] * b1 + inv_K[2, 2] * d
+            r0[i], r1[i], r2[i] = linear(inv_K, x[i] * d, y[i] * d, d)
         votes[:, :m] = 0
         for s in range(S):
-            t00, t01, t02, t03 = (
-                to_source[s, 0, 0],
-                to_source[s, 0, 1],
-                to_source[s, 0, 2],
-                to_source[s, 0, 3],
-            )
-            t10, t11, t12, t13 = (
-                to_source[s, 1, 0],
-                to_source[s, 1, 1],
-                to_source[s, 1, 2],
-                to_source[s, 1, 3],
-            )
-            t20, t21, t22, t23 = (
-                to_source[s, 2, 0],
-                to_source[s, 2, 1],
-                to_source[s, 2, 2],
-                to_source[s, 2, 3],
-            )
+            T = to_source[s]
             for i in range(m):
-                q0 = t00 * r0[i] + t01 * r1[i] + t02 * r2[i] + t03
-                q1 = t10 * r0[i] + t11 * r1[i] + t12 * r2[i] + t13
-                q2 = t20 * r0[i] + t21 * r1[i] + t22 * r2[i] + t23
+                q0, q1, q2 = affine(T, r0[i], r1[i], r2[i])
                 xs[i] = q0 / q2
                 ys[i] = q1 / q2
             for i in range(m):
@@ -191,16 +188,10 @@ def consistency(
             image = flat[s]
             for i in range(m):
                 v[i] = blend(image, tap[i], stride, fx[i], fy[i], v4)
-            c00, c01, c02, c03 = back[s, 0, 0], back[s, 0, 1], back[s, 0, 2], back[s, 0, 3]
-            c10, c11, c12, c13 = back[s, 1, 0], back[s, 1, 1], back[s, 1, 2], back[s, 1, 3]
-            c20, c21, c22, c23 = back[s, 2, 0], back[s, 2, 1], back[s, 2, 2], back[s, 2, 3]
+            B = back[s]
             for i in range(m):
                 h2 = f64(v[i])
-                h0 = xs[i] * h2
-                h1 = ys[i] * h2
-                p0 = c00 * h0 + c01 * h1 + c02 * h2 + c03
-                p1 = c10 * h0 + c11 * h1 + c12 * h2 + c13
-                z = c20 * h0 + c21 * h1 + c22 * h2 + c23
+                p0, p1, z = affine(B, xs[i] * h2, ys[i] * h2, h2)
                 dr = f32(z)
                 d_reproj[i] = dr
                 z = zero_z if (has_zero_z and z == 0.0) else z
@@ -263,16 +254,10 @@ def points(
         if level[k] >= L:
             continue
         d = f64(depth[k]) if keep[k] else f64(f32(total[k] + depth[k])) / f64(count[k] + 1)
-        x = f64(k % W)
-        y = f64(k // W)
-        b0 = x * d
-        b1 = y * d
-        c0 = inv_K[0, 0] * b0 + inv_K[0, 1] * b1 + inv_K[0, 2] * d
-        c1 = inv_K[1, 0] * b0 + inv_K[1, 1] * b1 + inv_K[1, 2] * d
-        c2 = inv_K[2, 0] * b0 + inv_K[2, 1] * b1 + inv_K[2, 2] * d
+        c0, c1, c2 = linear(inv_K, f64(k % W) * d, f64(k // W) * d, d)
+        world = affine(world_from_ref, c0, c1, c2)
         for r in range(3):
-            w = world_from_ref[r, 0] * c0 + world_from_ref[r, 1] * c1 + world_from_ref[r, 2] * c2
-            xyz[n, r] = f32(w + world_from_ref[r, 3])
+            xyz[n, r] = f32(world[r])
             rgb[n, r] = image[k, r]
         n += 1
     return n

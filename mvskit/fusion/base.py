@@ -19,6 +19,7 @@ from torch import Tensor
 
 from mvskit.fusion.consistency import (
     ConsistencyLevels,
+    Kernel,
     PairCameras,
     check_consistency,
     uses_fused_kernel,
@@ -56,7 +57,7 @@ class FuserSettings(ComponentConfig):
         ge=1,
         description="CPU threads working on chunks side by side (default: torch's count)",
     )
-    kernel: Literal["auto", "fused", "tensor"] = Field(
+    kernel: Kernel = Field(
         "auto",
         description="fused: the consistency check as one compiled loop (numba; CPU, "
         "float64); tensor: as tensor operations (any device); auto: fused where it applies. "

@@ -77,7 +77,8 @@ def test_fused_equals_tensor_with_many_sources_and_a_pixel_mask() -> None:
     levels = LEVELS["dtu log"]
     a, b = _both(view.depth, src, cams, levels, pixels=pixels, chunk_pixels=1 << 12)
     _assert_same(a, b)
-    assert not b.geo_mask[~pixels].any() and int((b.pass_level[~pixels] != 10).sum()) == 0
+    unchecked = b.pass_level[~pixels]
+    assert not b.geo_mask[~pixels].any() and bool((unchecked == len(levels)).all())
 
 
 def test_fused_equals_tensor_on_adversarial_depths() -> None:
