@@ -49,6 +49,25 @@ def test_accumulate_is_top_plus_the_block_of_the_inner_conv() -> None:
     torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)
 
 
+def test_accumulate_in_channels_last_order_gives_the_same_bits() -> None:
+    """The pyramid runs channels-last in eval mode, where the gates are laid out
+    channels-last too (so the products run along the channels): the sum is the one with
+    the gates in their default layout, to the bit."""
+    ours, _ = _pair(16, 8, 5)
+    gen = torch.Generator().manual_seed(6)
+    inner = nn.Conv2d(6, 16, 1, bias=True)
+    last = torch.channels_last
+    skip = torch.randn(2, 6, 7, 11, generator=gen).contiguous(memory_format=last)
+    top = torch.randn(2, 16, 7, 11, generator=gen).contiguous(memory_format=last)
+    with torch.no_grad():
+        got = ours.accumulate(top.clone(), inner, skip)
+        a_h, a_w = ours.gates(inner(skip.mean(3, keepdim=True)), inner(skip.mean(2, keepdim=True)))
+        assert a_h.is_contiguous() and a_w.is_contiguous()
+        want = top.clone().addcmul_(inner(skip).mul_(a_w), a_h)
+    assert got.is_contiguous(memory_format=last)
+    assert torch.equal(got, want)
+
+
 @pytest.mark.parametrize(
     ("reduction", "minimum", "widths"),
     [(32, 8, [8, 8, 8]), (4, 8, [16, 16, 16]), (64, 3, [3, 3, 3]), (2, 20, [32, 32, 32])],
