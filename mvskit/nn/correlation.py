@@ -129,7 +129,9 @@ def streamed_view_mean(
         cor = group_correlation(ref, warped, groups)
         del warped
         a = softmax_view_weights(cor, temperature, ref.shape[1])[:, 0]
-        term = a.unsqueeze(1) * cor[:, 0]
+        # the weighted correlation in place of the correlation (a product's operands
+        # commute exactly): no fresh volume per source, whose pages would fault in
+        term = cor[:, 0].mul_(a.unsqueeze(1))
         del cor
         if fused is None or weight_sum is None:
             weight_sum, fused = eps + a, term
