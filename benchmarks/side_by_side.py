@@ -15,6 +15,7 @@ from typing import Any
 import torch
 
 from mvskit.cli.common import add_forward_timing
+from mvskit.profiling.flops import nominal_peak
 from mvskit.profiling.forward import BenchResult, cpu_description, format_results, run_isolated
 from mvskit.utils import hugepages
 
@@ -31,6 +32,7 @@ def run_pair(
     repeats: int,
     precisions: tuple[str, ...] = ("fp32",),
     rounds: int = 1,
+    flops: bool = False,
 ) -> list[BenchResult]:
     """Benchmarks ``module:build_reference`` (float32) then ``module:build_mvskit``
     (``config``) at each of ``precisions`` and prints their table, with ratios to the
@@ -52,6 +54,9 @@ def run_pair(
     rows += [("mvskit", "build_mvskit", p, True) for p in precisions]
     h, w = size
     print(f"\n{config} forward, {h}x{w}, V={views}, {threads} thread(s); {cpu_description()}")
+    peak = nominal_peak() if flops else None
+    if peak is not None:
+        print(f"{peak.describe()}; convolutions and matrix products counted")
     per_round: list[list[BenchResult]] = []
     for index in range(rounds):
         results = [
@@ -69,6 +74,7 @@ def run_pair(
                     "pythonpath": [str(REPO)],
                     "precision": precision,
                     "env": hugepages.environment(huge),
+                    "flops": flops,
                 }
             )
             for label, builder, precision, huge in rows
@@ -76,7 +82,7 @@ def run_pair(
         per_round.append(results)
         if rounds > 1:
             print(f"round {index + 1} of {rounds}")
-        print(format_results(results, baseline=0), flush=True)
+        print(format_results(results, baseline=0, peak=peak), flush=True)
     for k in range(2, len(rows)):
         for base, what in ((0, "default allocations"), (1, "huge pages")):
             time_ratios = [r[k].median_s / r[base].median_s for r in per_round]
@@ -116,6 +122,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--check", action="store_true", help="first check on a small input that both agree"
     )
+    parser.add_argument(
+        "--flops",
+        action="store_true",
+        help="also count each row's floating-point operations per forward and print the "
+        "rate and its share of the CPU's nominal peak",
+    )
 
 
 def run_pairs(module: str, configs: Iterable[str], args: argparse.Namespace) -> None:
@@ -132,6 +144,7 @@ def run_pairs(module: str, configs: Iterable[str], args: argparse.Namespace) -> 
                 args.repeats,
                 tuple(args.precision),
                 rounds=args.rounds,
+                flops=args.flops,
             )
 
 

@@ -19,6 +19,7 @@ from mvskit.io.output import atomic_write_text
 from mvskit.kernel.config import load_config
 from mvskit.network.checkpoint import load_checkpoint
 from mvskit.profiling.breakdown import Breakdown, format_breakdown
+from mvskit.profiling.flops import nominal_peak
 from mvskit.profiling.forward import cpu_description, format_results, run_isolated
 from mvskit.utils import hugepages
 
@@ -37,6 +38,12 @@ def _arguments(p: argparse.ArgumentParser) -> None:
         p,
         "--profile",
         "also print where one forward's time goes, per stage and part and per operator",
+    )
+    add_switch(
+        p,
+        "--flops",
+        "also count one forward's floating-point operations and print the rate and its "
+        "share of the CPU's nominal peak",
     )
     p.add_argument("--warmup", type=int, default=1)
     p.add_argument(
@@ -105,6 +112,7 @@ def bench(args: argparse.Namespace) -> int:
                     "precision": precision,
                     "device": args.device,
                     "profile": args.profile,
+                    "flops": args.flops,
                     "env": hugepages.environment(huge == "on"),
                 }
                 spec["checkpoint" if _is_checkpoint(config) else "config"] = config
@@ -115,7 +123,10 @@ def bench(args: argparse.Namespace) -> int:
         "one process each"
     )
     print(f"machine: {cpu_description()}")
-    print(format_results(results, baseline=0 if len(results) > 1 else None))
+    peak = nominal_peak() if args.flops else None
+    if peak is not None:
+        print(f"{peak.describe()}; convolutions and matrix products counted")
+    print(format_results(results, baseline=0 if len(results) > 1 else None, peak=peak))
     for r in results:
         if r.breakdown is not None:
             print(f"\n{r.label}, {r.precision}, {r.threads} thread(s):")

@@ -26,6 +26,7 @@ from mvskit.geometry.camera import invert_rigid
 from mvskit.kernel.records import MVSBatch
 from mvskit.network import CascadeMVSNet, build_network, load_network
 from mvskit.profiling.breakdown import profile_forward
+from mvskit.profiling.flops import CpuPeak, count_flops
 from mvskit.profiling.isolated import run_json_worker
 from mvskit.utils import hugepages
 
@@ -50,6 +51,7 @@ class BenchResult:
     peak_cuda_mib: float | None = None  # CUDA allocator peak during the forwards
     breakdown: dict[str, Any] | None = None  # Breakdown.to_dict() with --profile
     huge_pages: bool = False  # torch's huge-page CPU allocations (mvskit.utils.hugepages)
+    flops: int | None = None  # of one forward, with --flops (mvskit.profiling.flops)
 
     @property
     def median_s(self) -> float:
@@ -180,6 +182,9 @@ def _worker(spec: dict[str, Any]) -> BenchResult:
     result.huge_pages = hugepages.enabled()
     if spec.get("profile"):
         result.breakdown = profile_forward(network, batch).to_dict()
+    if spec.get("flops"):
+        # after the timed forwards, whose time and peak memory it does not change
+        result.flops = count_flops(network, batch)
     return result
 
 
@@ -203,8 +208,13 @@ def cpu_description() -> str:
     return f"{model}, torch CPU kernels {isa}, huge pages {hugepages.kernel_mode() or 'unknown'}"
 
 
-def format_results(results: list[BenchResult], baseline: int | None = None) -> str:
-    """A table; with ``baseline`` (an index), ratios of time and memory to that row."""
+def format_results(
+    results: list[BenchResult], baseline: int | None = None, peak: CpuPeak | None = None
+) -> str:
+    """A table; with ``baseline`` (an index), ratios of time and memory to that row. Where
+    rows counted their FLOPs (``--flops``): GFLOP per forward, the rate over the median
+    time, and with ``peak`` (:func:`~mvskit.profiling.flops.nominal_peak`) that rate's
+    share of the peak of the row's thread count."""
     head = ["network", "precision", "threads", "huge pages", "params", "median s", "cpu s"]
     head.append("import MiB")
     head += ["peak MiB", "forward MiB"]
@@ -212,6 +222,9 @@ def format_results(results: list[BenchResult], baseline: int | None = None) -> s
         head.append("CUDA peak MiB")
     if baseline is not None:
         head += ["time ratio", "peak ratio"]
+    counted = any(r.flops is not None for r in results)
+    if counted:
+        head += ["GFLOP", "GFLOP/s", "of peak"]
     rows = []
     for r in results:
         row = [
@@ -231,6 +244,8 @@ def format_results(results: list[BenchResult], baseline: int | None = None) -> s
         if baseline is not None:
             b = results[baseline]
             row += [f"{r.median_s / b.median_s:.2f}", f"{r.peak_rss_mib / b.peak_rss_mib:.2f}"]
+        if counted:
+            row += _flop_cells(r, peak)
         rows.append(row)
     widths = [max(len(x) for x in col) for col in zip(head, *rows)]
     lines = [
@@ -239,6 +254,14 @@ def format_results(results: list[BenchResult], baseline: int | None = None) -> s
     ]
     lines += ["  ".join(c.ljust(w) for c, w in zip(row, widths)) for row in rows]
     return "\n".join(lines)
+
+
+def _flop_cells(r: BenchResult, peak: CpuPeak | None) -> list[str]:
+    if r.flops is None:
+        return ["-", "-", "-"]
+    rate = r.flops / r.median_s / 1e9
+    share = "-" if peak is None or r.device != "cpu" else f"{rate / (peak.gflops * r.threads):.0%}"
+    return [f"{r.flops / 1e9:.1f}", f"{rate:.1f}", share]
 
 
 if __name__ == "__main__":

@@ -12,8 +12,11 @@ from pathlib import Path
 import pytest
 import yaml
 
+import mvskit
 from mvskit.cli import main
 from mvskit.network.checkpoint import load_checkpoint
+from mvskit.profiling.flops import count_flops
+from mvskit.profiling.forward import bench_batch
 from tests.parity.conftest import fixture_dir
 
 MVSKIT = str(Path(sys.executable).with_name("mvskit"))
@@ -134,6 +137,17 @@ def test_bench_reports_time_memory_parameters(tmp_path: Path) -> None:
     for row in data:
         assert row["parameters"] == 1471054 and row["threads"] == 1
         assert row["peak_rss_mib"] > row["rss_before_mib"] > 0
+
+
+def test_bench_counts_the_flops_of_a_forward(tmp_path: Path) -> None:
+    """``--flops``: the count of one forward (the same as in this process) and its rate."""
+    report = tmp_path / "bench.json"
+    args = ("--size", "64x64", "--views", "3", "--warmup", "0", "--repeats", "1")
+    out = run("bench", "mvster", *args, "--flops", "--json", str(report)).stdout
+    assert "GFLOP/s" in out and "of peak" in out
+    (row,) = json.loads(report.read_text())
+    want = count_flops(mvskit.build_network("mvster"), bench_batch((64, 64), 3))
+    assert row["flops"] == want > 0
 
 
 def test_bench_refuses_what_it_cannot_measure(tmp_path: Path) -> None:
