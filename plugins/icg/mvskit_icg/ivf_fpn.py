@@ -25,9 +25,10 @@ matrix products instead of broadcasting full-size products.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import torch
+import torch.nn.functional as F
 from pydantic import Field
 from torch import Tensor, nn
 
@@ -38,24 +39,49 @@ from mvskit.nn.bands import row_bands
 
 class _GatedSum(torch.autograd.Function):
     """``top + x * a_w * a_h`` with one output allocation; the gradients of the gates are
-    batched matrix-vector products over the rows and columns of ``g * x``."""
+    batched matrix-vector products over the rows and columns of ``g * x``. Given the 1x1
+    convolution that made ``x`` (``skip``, ``weight``, ``bias``), ``x`` is not kept for
+    the backward but recomputed there from ``skip`` (kept by that convolution anyway):
+    the same values, as the convolution is deterministic, and one full-size map less
+    held per pyramid level and view between the forward and the backward."""
 
     @staticmethod
-    def forward(ctx: Any, top: Tensor, x: Tensor, a_h: Tensor, a_w: Tensor) -> Tensor:
+    def forward(
+        ctx: Any,
+        top: Tensor,
+        x: Tensor,
+        a_h: Tensor,
+        a_w: Tensor,
+        skip: Tensor | None,
+        weight: Tensor | None,
+        bias: Tensor | None,
+    ) -> Tensor:
         out = torch.mul(x, a_w)
         out.mul_(a_h).add_(top)
-        ctx.save_for_backward(x, a_h, a_w)
+        ctx.recompute = skip is not None
+        ctx.x_dtype = x.dtype
+        if ctx.recompute:
+            ctx.save_for_backward(skip, weight, bias, a_h, a_w)
+        else:
+            ctx.save_for_backward(x, a_h, a_w)
         return out
 
     @staticmethod
     def backward(ctx: Any, grad: Tensor) -> tuple[Tensor | None, ...]:
-        x, a_h, a_w = ctx.saved_tensors
+        if ctx.recompute:
+            skip, weight, bias, a_h, a_w = ctx.saved_tensors
+            # at x's type, as an enclosing autocast ran the convolution in the forward
+            dt = ctx.x_dtype
+            x = F.conv2d(skip.to(dt), weight.to(dt), None if bias is None else bias.to(dt))
+        else:
+            x, a_h, a_w = ctx.saved_tensors
         N, C, H, W = x.shape
-        need_top, need_x, need_h, need_w = ctx.needs_input_grad
+        need_top, need_x, need_h, need_w = ctx.needs_input_grad[:4]
         grad = grad.contiguous()
         g_h = g_w = g_x = None
         if need_h or need_w:
             t = (grad * x).view(N * C, H, W)
+            del x
             if need_h:
                 g_h = torch.bmm(t, a_w.reshape(N * C, W, 1)).view(N, C, H, 1)
             if need_w:
@@ -63,12 +89,21 @@ class _GatedSum(torch.autograd.Function):
             del t
         if need_x:
             g_x = torch.mul(grad, a_w).mul_(a_h)
-        return (grad if need_top else None), g_x, g_h, g_w
+        return (grad if need_top else None), g_x, g_h, g_w, None, None, None
 
 
-def gated_sum(top: Tensor, x: Tensor, a_h: Tensor, a_w: Tensor) -> Tensor:
+def gated_sum(
+    top: Tensor,
+    x: Tensor,
+    a_h: Tensor,
+    a_w: Tensor,
+    inner: nn.Module | None = None,
+    skip: Tensor | None = None,
+) -> Tensor:
     """``top + x * a_w * a_h`` for maps :math:`(N, C, H, W)`, row gates :math:`(N, C, H, 1)`
-    and column gates :math:`(N, C, 1, W)`, differentiable in all four."""
+    and column gates :math:`(N, C, 1, W)`, differentiable in all four. Where ``x`` is
+    ``inner(skip)`` for a 1x1 :class:`torch.nn.Conv2d` ``inner``, passing both lets the
+    backward recompute ``x`` instead of keeping it (same gradients)."""
     shape = tuple(x.shape)
     if (
         tuple(top.shape) != shape
@@ -85,7 +120,19 @@ def gated_sum(top: Tensor, x: Tensor, a_h: Tensor, a_w: Tensor) -> Tensor:
             f"and a_w (N, C, 1, W); got top {tuple(top.shape)}, a_h {tuple(a_h.shape)}, "
             f"a_w {tuple(a_w.shape)}"
         )
-    return _GatedSum.apply(top, x.contiguous(), a_h.contiguous(), a_w.contiguous())
+    weight = bias = None
+    if inner is not None and skip is not None:
+        if not (isinstance(inner, nn.Conv2d) and inner.kernel_size == (1, 1)):
+            raise ValueError(f"gated_sum recomputes x only for a 1x1 nn.Conv2d, got {inner}")
+        weight, bias = inner.weight, inner.bias
+    else:
+        skip = None
+    return cast(
+        Tensor,
+        _GatedSum.apply(
+            top, x.contiguous(), a_h.contiguous(), a_w.contiguous(), skip, weight, bias
+        ),
+    )
 
 
 class IntraViewFusion(nn.Module):
@@ -136,7 +183,9 @@ class IntraViewFusion(nn.Module):
         if torch.is_grad_enabled():
             x = inner(skip)
             a_h, a_w = self.gates(x.mean(3, keepdim=True), x.mean(2, keepdim=True))
-            return gated_sum(top, x, a_h, a_w)
+            # a 1x1 convolution's x is recomputed in the backward, not kept
+            pointwise = isinstance(inner, nn.Conv2d) and inner.kernel_size == (1, 1)
+            return gated_sum(top, x, a_h, a_w, *((inner, skip) if pointwise else ()))
         a_h, a_w = self.gates(inner(skip.mean(3, keepdim=True)), inner(skip.mean(2, keepdim=True)))
         if top.is_contiguous(memory_format=torch.channels_last):
             # gates in the maps' channels-last order: the products then run vectorised
