@@ -14,7 +14,7 @@ from typing import Any
 
 import torch
 
-from mvskit.cli.common import add_forward_timing
+from mvskit.cli.common import add_forward_timing, add_switch
 from mvskit.profiling.flops import nominal_peak
 from mvskit.profiling.forward import BenchResult, cpu_description, format_results, run_isolated
 from mvskit.utils import hugepages
@@ -119,14 +119,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="measure every row this many times, in alternation, and print the ratios of "
         "each round with their median (default 1)",
     )
-    parser.add_argument(
-        "--check", action="store_true", help="first check on a small input that both agree"
-    )
-    parser.add_argument(
+    add_switch(parser, "--check", "first check on a small input that both agree")
+    add_switch(
+        parser,
         "--flops",
-        action="store_true",
-        help="also count each row's floating-point operations per forward and print the "
-        "rate and its share of the CPU's nominal peak",
+        "also count each row's floating-point operations per forward and print the rate "
+        "and its share of the CPU's nominal peak",
     )
 
 

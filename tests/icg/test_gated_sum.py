@@ -78,9 +78,8 @@ def test_each_wrong_shape_is_refused_with_all_shapes(wrong: dict[str, tuple[int,
 def _ivf_sum_inputs(seed: int) -> tuple[nn.Conv2d, torch.Tensor, torch.Tensor, torch.Tensor]:
     gen = torch.Generator().manual_seed(seed)
     inner = nn.Conv2d(3, 8, 1, bias=True)
-    with torch.no_grad():
-        inner.weight.copy_(torch.randn(inner.weight.shape, generator=gen))
-        inner.bias.copy_(torch.randn(8, generator=gen))
+    for p in inner.parameters():
+        nn.init.normal_(p, generator=gen)
     skip = torch.randn(2, 3, 6, 7, generator=gen)
     top = torch.randn(2, 8, 6, 7, generator=gen)
     a_h, a_w = torch.rand(2, 8, 6, 1, generator=gen), torch.rand(2, 8, 1, 7, generator=gen)

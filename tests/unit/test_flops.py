@@ -38,14 +38,19 @@ def test_a_forward_counts_two_operations_per_multiply_add() -> None:
     assert flops.count_flops(_Convs(), x) == want
 
 
+def _cpuinfo(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, text: str, capability: str) -> Path:
+    """``text`` as a cpuinfo file, with torch reporting ``capability``."""
+    info = tmp_path / "cpuinfo"
+    info.write_text(text)
+    monkeypatch.setattr(torch.backends.cpu, "get_cpu_capability", lambda: capability)
+    return info
+
+
 @pytest.mark.parametrize(("capability", "lanes"), [("AVX2", 8), ("AVX512", 16)])
 def test_nominal_peak_is_lanes_times_fma_units_times_two_times_the_clock(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capability: str, lanes: int
 ) -> None:
-    info = tmp_path / "cpuinfo"
-    info.write_text(CPUINFO)
-    monkeypatch.setattr(torch.backends.cpu, "get_cpu_capability", lambda: capability)
-    peak = flops.nominal_peak(info)
+    peak = flops.nominal_peak(_cpuinfo(tmp_path, monkeypatch, CPUINFO, capability))
     assert peak is not None
     assert peak.lanes == lanes and peak.ghz == pytest.approx(2.445412)  # the first core's
     assert peak.gflops == pytest.approx(lanes * flops.FMA_UNITS * 2 * 2.445412)
@@ -63,10 +68,7 @@ def test_nominal_peak_is_lanes_times_fma_units_times_two_times_the_clock(
 def test_no_nominal_peak_without_fma_clock_or_avx(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, text: str, capability: str
 ) -> None:
-    info = tmp_path / "cpuinfo"
-    info.write_text(text)
-    monkeypatch.setattr(torch.backends.cpu, "get_cpu_capability", lambda: capability)
-    assert flops.nominal_peak(info) is None
+    assert flops.nominal_peak(_cpuinfo(tmp_path, monkeypatch, text, capability)) is None
     assert flops.nominal_peak(tmp_path / "missing") is None
 
 
