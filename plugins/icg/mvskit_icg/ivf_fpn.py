@@ -92,6 +92,18 @@ class _GatedSum(torch.autograd.Function):
         return (grad if need_top else None), g_x, g_h, g_w, None, None, None
 
 
+def _pointwise(inner: nn.Module) -> bool:
+    """Whether ``inner`` is a plain 1x1 convolution, ``F.conv2d(x, weight, bias)``."""
+    return (
+        isinstance(inner, nn.Conv2d)
+        and inner.kernel_size == (1, 1)
+        and inner.stride == (1, 1)
+        and inner.padding == (0, 0)
+        and inner.dilation == (1, 1)
+        and inner.groups == 1
+    )
+
+
 def gated_sum(
     top: Tensor,
     x: Tensor,
@@ -122,8 +134,11 @@ def gated_sum(
         )
     weight = bias = None
     if inner is not None and skip is not None:
-        if not (isinstance(inner, nn.Conv2d) and inner.kernel_size == (1, 1)):
-            raise ValueError(f"gated_sum recomputes x only for a 1x1 nn.Conv2d, got {inner}")
+        if not _pointwise(inner):
+            raise ValueError(
+                f"gated_sum recomputes x only for a 1x1 nn.Conv2d (stride 1, no padding, "
+                f"dilation or groups), got {inner}"
+            )
         weight, bias = inner.weight, inner.bias
     else:
         skip = None
@@ -184,8 +199,7 @@ class IntraViewFusion(nn.Module):
             x = inner(skip)
             a_h, a_w = self.gates(x.mean(3, keepdim=True), x.mean(2, keepdim=True))
             # a 1x1 convolution's x is recomputed in the backward, not kept
-            pointwise = isinstance(inner, nn.Conv2d) and inner.kernel_size == (1, 1)
-            return gated_sum(top, x, a_h, a_w, *((inner, skip) if pointwise else ()))
+            return gated_sum(top, x, a_h, a_w, *((inner, skip) if _pointwise(inner) else ()))
         a_h, a_w = self.gates(inner(skip.mean(3, keepdim=True)), inner(skip.mean(2, keepdim=True)))
         if top.is_contiguous(memory_format=torch.channels_last):
             # gates in the maps' channels-last order: the products then run vectorised
