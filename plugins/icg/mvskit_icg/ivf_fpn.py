@@ -73,6 +73,7 @@ class _GatedSum(torch.autograd.Function):
             # at x's type, as an enclosing autocast ran the convolution in the forward
             dt = ctx.x_dtype
             x = F.conv2d(skip.to(dt), weight.to(dt), None if bias is None else bias.to(dt))
+            x = x.contiguous()  # as the forward's x, which the views below need
         else:
             x, a_h, a_w = ctx.saved_tensors
         N, C, H, W = x.shape
