@@ -35,6 +35,14 @@ peak resident memory over two steps minus its resident memory before them (weigh
 batch and imports excluded), with the ratio to the reference step's. On a shared machine
 only ratios measured in the same run mean something.
 
+``--profile`` also runs each row's step under ``torch.profiler`` in one more process and
+prints the forward and backward seconds of each part (features, and per stage sampling,
+warping, aggregation, regularisation, head; the loss, the optimiser) side by side with the
+reference step's, and each row's costliest autograd nodes
+(:mod:`mvskit.profiling.step_breakdown`: a part's backward is the time of the autograd
+nodes its forward's operators created). The profiler slows every operator down a little:
+its shares, not its seconds, compare with the timed rows.
+
 ``--huge-pages off on`` measures one block of rows per setting of torch's huge-page
 allocations (:mod:`mvskit.utils.hugepages`; off by default, as the official scripts run;
 ``mvskit train`` runs with them on), each block's ratios to its own reference step, and
@@ -156,6 +164,18 @@ def worker(spec: dict) -> list[dict]:
             }
         )
     return out
+
+
+def profile_rows(spec: dict) -> list[dict]:
+    """Each row's step under ``torch.profiler`` (one process, rows one after another):
+    :class:`~mvskit.profiling.step_breakdown.StepBreakdown` of one step after a
+    warm-up."""
+    from mvskit.profiling.step_breakdown import profile_step
+
+    steps = {k: v for k, v in _steps(spec).items() if k in rows_of(spec)}
+    return [
+        {"label": name, "breakdown": profile_step(step).to_dict()} for name, step in steps.items()
+    ]
 
 
 def _rss_bytes() -> int:
@@ -305,6 +325,12 @@ def main() -> int:
         "per setting (default off, as the official scripts run; `mvskit train` runs with "
         "them on)",
     )
+    parser.add_argument(
+        "--profile",
+        action="store_true",
+        help="also each row's step under torch.profiler: forward and backward seconds per "
+        "part, side by side with the reference step's (one more process)",
+    )
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
@@ -313,6 +339,8 @@ def main() -> int:
             result = [end_to_end(spec)]
         elif spec["mode"] == "memory":
             result = [memory(spec)]
+        elif spec["mode"] == "profile":
+            result = profile_rows(spec)
         else:
             result = worker(spec)
         print(json.dumps(result))
@@ -385,6 +413,24 @@ def _block(args: argparse.Namespace, threads: int, huge: str, size: tuple[int, i
             peak = peaks[r["label"]]
             line += f" {peak / 2**20:>9.0f} {peak / peaks['reference-step']:>10.2f}"
         print(line)
+    if args.profile:
+        # lazy: the formatting is needed only with --profile
+        from mvskit.profiling.step_breakdown import (
+            StepBreakdown,
+            format_step_breakdown,
+            format_step_comparison,
+        )
+
+        profiled = {
+            r["label"]: StepBreakdown.from_dict(r["breakdown"])
+            for r in run_isolated({**base, "label": "profile", "mode": "profile"})
+        }
+        print()
+        print(format_step_comparison(profiled, "reference-step"))
+        for label, breakdown in profiled.items():
+            if label != "reference-step":
+                print(f"\n{label}:")
+                print(format_step_breakdown(breakdown))
     by_label = {r["label"]: r for r in rows}
     if "end-to-end" in by_label:
         e2e = by_label["end-to-end"]

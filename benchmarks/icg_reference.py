@@ -24,6 +24,7 @@ import torch
 import torch.nn.functional as F
 from mvskit_icg.ivf_fpn import IntraViewFusion
 from torch import Tensor, nn
+from torch.profiler import record_function
 
 from mvskit.geometry.camera import projection_matrix, scale_intrinsics
 from mvskit.geometry.heads import upsample_confidence, winner_take_all
@@ -135,49 +136,71 @@ class ReferenceStructureICG(nn.Module):
 
     def forward(self, batch: MVSBatch) -> list[StageOutput]:
         net = self.net
-        B, V = batch.images.shape[:2]
-        feats = [fpn_reference(net.feature.fpn, batch.images[:, v]) for v in range(V)]
+        V = batch.images.shape[1]
+        # the scopes of mvskit's forward (mvskit.profiling.step_breakdown reads them)
+        with record_function("features"):
+            feats = [fpn_reference(net.feature.fpn, batch.images[:, v]) for v in range(V)]
         outputs: list[StageOutput] = []
         previous: StageOutput | None = None
         for s in range(net.num_stages):
             ctx = net.stage_context(s, batch, previous)
-            hyp = net.samplers[s](ctx)
+            with record_function(f"stage{s}.sample"):
+                hyp = net.samplers[s](ctx)
             K = scale_intrinsics(batch.intrinsics, 1.0 / net.strides[s])
             proj = projection_matrix(K, batch.cam_from_world)
             agg = net.aggregators[s]
-            ref = feats[0][s]
-            _, C, H, W = ref.shape
-            D = hyp.shape[1]
-            G = agg.groups
-            ref_volume = ref.unsqueeze(2).repeat(1, 1, D, 1, 1)
-            weight_sum: Tensor | float = 1e-8
-            fused: Tensor | float = 0.0
-            for v in range(1, V):
-                warped = homo_warping(feats[v][s], proj[:, v], proj[:, 0], hyp)
-                cor = (warped * ref_volume).view(B, G, C // G, D, H, W).mean(2)
-                w = torch.softmax(cor.sum(1) / agg.temperature, 1) / math.sqrt(C)
-                weight_sum = weight_sum + w
-                fused = fused + w.unsqueeze(1) * cor
-                del warped, cor
-            fused = fused / weight_sum.unsqueeze(1)  # type: ignore[union-attr]
-            volume = fused
-            if getattr(agg, "cross_view", False) and previous is not None:
-                coarse = previous.cost
-                c_up = agg.upsample(coarse.reshape(B, -1, *coarse.shape[-2:]))[..., :H, :W]
-                c2f = agg.coarse(c_up)
-                f2f = (agg.coarse if agg.share_branches else agg.fine)(
-                    fused.reshape(B, G * D, H, W)
-                )
-                stacked = torch.cat((c2f.unsqueeze(1), f2f.unsqueeze(1), fused), dim=1)
-                volume = agg.output(stacked.reshape(B, -1, H, W)).view(B, G + 2, D, H, W)
-            logits = reg2d_3d(net.regularizers[s].net, volume)
-            prob = torch.softmax(logits, 1)
-            depth, conf = winner_take_all(prob, hyp)
-            upsample_confidence(conf, batch.image_size)
+            with record_function(f"stage{s}.aggregate"):
+                fused, volume = self._aggregate(s, agg, feats, proj, hyp, previous)
+            with record_function(f"stage{s}.regularize"):
+                logits = reg2d_3d(net.regularizers[s].net, volume)
+            with record_function(f"stage{s}.head"):
+                prob = torch.softmax(logits, 1)
+                depth, conf = winner_take_all(prob, hyp)
+                upsample_confidence(conf, batch.image_size)
             out = StageOutput(depth=depth, confidence=conf, prob=prob, hypotheses=hyp, cost=fused)
             outputs.append(out)
             previous = out.detached() if self.training else out
         return outputs
+
+    def _aggregate(
+        self,
+        s: int,
+        agg: nn.Module,
+        feats: list[list[Tensor]],
+        proj: Tensor,
+        hyp: Tensor,
+        previous: StageOutput | None,
+    ) -> tuple[Tensor, Tensor]:
+        """Stage ``s``'s per-source warping and group correlation, the softmax-weighted
+        fusion and (ICG-MVSNet) Cross-View Aggregation: ``(fused, volume)``."""
+        ref = feats[0][s]
+        B, C, H, W = ref.shape
+        V = len(feats)
+        D = hyp.shape[1]
+        G = agg.groups
+        ref_volume = ref.unsqueeze(2).repeat(1, 1, D, 1, 1)
+        weight_sum: Tensor | float = 1e-8
+        fused: Tensor | float = 0.0
+        for v in range(1, V):
+            with record_function(f"stage{s}.warp"):
+                warped = homo_warping(feats[v][s], proj[:, v], proj[:, 0], hyp)
+            cor = (warped * ref_volume).view(B, G, C // G, D, H, W).mean(2)
+            w = torch.softmax(cor.sum(1) / agg.temperature, 1) / math.sqrt(C)
+            weight_sum = weight_sum + w
+            fused = fused + w.unsqueeze(1) * cor
+            del warped, cor
+        fused = fused / weight_sum.unsqueeze(1)  # type: ignore[union-attr]
+        assert isinstance(fused, Tensor)
+        volume = fused
+        if getattr(agg, "cross_view", False) and previous is not None:
+            coarse = previous.cost
+            assert coarse is not None
+            c_up = agg.upsample(coarse.reshape(B, -1, *coarse.shape[-2:]))[..., :H, :W]
+            c2f = agg.coarse(c_up)
+            f2f = (agg.coarse if agg.share_branches else agg.fine)(fused.reshape(B, G * D, H, W))
+            stacked = torch.cat((c2f.unsqueeze(1), f2f.unsqueeze(1), fused), dim=1)
+            volume = agg.output(stacked.reshape(B, -1, H, W)).view(B, G + 2, D, H, W)
+        return fused, volume
 
 
 def build_reference(config: str = "icg_mvsnet") -> ReferenceStructureICG:
@@ -217,7 +240,8 @@ class ReferenceTrainStep:
         self.optimizer.zero_grad()
         stages = self.reference(batch)
         output = MVSOutput(stages=stages, depth=stages[-1].depth, confidence=stages[-1].confidence)
-        total = self.loss(output, batch).total
+        with record_function("loss"):
+            total = self.loss(output, batch).total
         total.backward()
         self.optimizer.step()
         return float(total.detach())

@@ -21,6 +21,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 from torch.nn.parallel import DistributedDataParallel
+from torch.profiler import record_function
 
 from mvskit.kernel.config.jobs import TrainConfig
 from mvskit.kernel.interfaces import Loss
@@ -147,7 +148,8 @@ class Trainer:
             with sync:
                 with self._autocast():
                     output = self.model(chunk)
-                    result = self.loss(output, chunk)
+                    with record_function("loss"):
+                        result = self.loss(output, chunk)
                 total = result.total.float()
                 if not torch.isfinite(total):
                     raise FloatingPointError(
