@@ -11,7 +11,7 @@ import torch
 from mvskit_icg.ivf_fpn import gated_sum, intra_view_fusion
 from torch import nn
 
-from mvskit.nn.correlation import group_correlation
+from mvskit.nn.correlation import group_correlation, weighted_view_mean
 from mvskit.nn.layers import grouped_mean
 from tests.icg.test_ivf_is_coord_attn import OfficialIVF, _randomise
 
@@ -113,6 +113,33 @@ def _tiny_step(parts: tuple[str, ...]) -> tuple[dict, dict, float]:
     grads = {k: p.grad.clone() for k, p in net.named_parameters() if p.grad is not None}
     buffers = {k: b.clone() for k, b in net.named_buffers()}
     return grads, buffers, float(total.detach())
+
+
+def test_view_mean_gives_the_bits_of_a_select_per_source() -> None:
+    """The sources are taken by one unbind: values and gradients are those of indexing
+    each source, bit for bit."""
+    gen = _gen(3)
+    B, S, G, D, H, W = 2, 4, 3, 5, 6, 7
+    cor = torch.randn(B, S, G, D, H, W, generator=gen, requires_grad=True)
+    w = torch.rand(B, S, D, H, W, generator=gen, requires_grad=True)
+    grad = torch.randn(B, G, D, H, W, generator=gen)
+
+    def per_source(c: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        weight_sum = 1e-8 + a[:, 0]
+        fused = a[:, 0].unsqueeze(1) * c[:, 0]
+        for i in range(1, S):
+            weight_sum = weight_sum + a[:, i]
+            fused = fused + a[:, i].unsqueeze(1) * c[:, i]
+        return fused / weight_sum.unsqueeze(1)
+
+    mine, theirs = weighted_view_mean(cor, w), per_source(cor, w)
+    assert torch.equal(mine, theirs)
+    for a, b in zip(
+        torch.autograd.grad(mine, (cor, w), grad), torch.autograd.grad(theirs, (cor, w), grad)
+    ):
+        assert torch.equal(a, b)
+    with torch.no_grad():  # the in-place path
+        assert torch.equal(weighted_view_mean(cor, w), theirs)
 
 
 def test_gradient_checkpointing_keeps_gradients_and_batchnorm_buffers() -> None:
