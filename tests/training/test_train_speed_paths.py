@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from mvskit_icg.ivf_fpn import gated_sum, intra_view_fusion
+from mvskit_icg.ivf_fpn import gated_sum, intra_view_fusion, row_col_means
 from torch import nn
 
 from mvskit.nn.correlation import group_correlation, weighted_view_mean
@@ -140,6 +140,24 @@ def test_view_mean_gives_the_bits_of_a_select_per_source() -> None:
         assert torch.equal(a, b)
     with torch.no_grad():  # the in-place path
         assert torch.equal(weighted_view_mean(cor, w), theirs)
+
+
+def test_row_and_column_means_with_one_gradient() -> None:
+    gen = _gen(4)
+    x = torch.randn(2, 3, 4, 5, generator=gen, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda t: row_col_means(t), (x,))
+    x32 = x.detach().float().requires_grad_()
+    rows, cols = row_col_means(x32)
+    assert torch.equal(rows, x32.mean(3, keepdim=True))  # the same operations
+    assert torch.equal(cols, x32.mean(2, keepdim=True))
+    g_r, g_c = torch.randn_like(rows), torch.randn_like(cols)
+    (mine,) = torch.autograd.grad((rows, cols), x32, (g_r, g_c))
+    (plain,) = torch.autograd.grad(
+        (x32.mean(3, keepdim=True), x32.mean(2, keepdim=True)), x32, (g_r, g_c)
+    )
+    torch.testing.assert_close(mine, plain, rtol=1e-6, atol=1e-7)
+    with torch.no_grad():
+        assert not row_col_means(x32)[0].requires_grad
 
 
 def test_gradient_checkpointing_keeps_gradients_and_batchnorm_buffers() -> None:

@@ -19,7 +19,8 @@ Without autograd it works in place and takes the row and column means of ``x`` a
 map is never pooled, and forms the gated sum in bands of rows, so ``inner(skip)`` never
 exists at full size. With autograd the forward is the official block's, bit for bit, and
 the gating and the sum are one function (:func:`gated_sum`) whose backward reduces with
-matrix products instead of broadcasting full-size products.
+matrix products instead of broadcasting full-size products, and the row and column means
+one function (:func:`row_col_means`) whose backward writes one full-size gradient, not two.
 """
 
 from __future__ import annotations
@@ -91,6 +92,31 @@ class _GatedSum(torch.autograd.Function):
         if need_x:
             g_x = torch.mul(grad, a_w).mul_(a_h)
         return (grad if need_top else None), g_x, g_h, g_w, None, None, None
+
+
+class _RowColMeans(torch.autograd.Function):
+    """``(x.mean(3, keepdim=True), x.mean(2, keepdim=True))`` (the same operations, the
+    same values) whose backward is one broadcast sum ``g_rows / W + g_cols / H``: two
+    means differentiated apart would each write a full-size gradient, and autograd would
+    add them."""
+
+    @staticmethod
+    def forward(ctx: Any, x: Tensor) -> tuple[Tensor, Tensor]:
+        ctx.size = x.shape[-2:]
+        return x.mean(3, keepdim=True), x.mean(2, keepdim=True)
+
+    @staticmethod
+    def backward(ctx: Any, g_rows: Tensor, g_cols: Tensor) -> Tensor:
+        H, W = ctx.size
+        return torch.add(g_rows / W, g_cols / H)
+
+
+def row_col_means(x: Tensor) -> tuple[Tensor, Tensor]:
+    """Row means :math:`(N, C, H, 1)` and column means :math:`(N, C, 1, W)` of
+    :math:`(N, C, H, W)` maps, differentiable, with one full-size gradient."""
+    if torch.is_grad_enabled() and x.requires_grad:
+        return cast("tuple[Tensor, Tensor]", _RowColMeans.apply(x))
+    return x.mean(3, keepdim=True), x.mean(2, keepdim=True)
 
 
 def _pointwise(inner: nn.Module) -> bool:
@@ -182,7 +208,7 @@ class IntraViewFusion(nn.Module):
         return self.gate(self.conv_h(y_h)), self.gate(self.conv_w(y_w.transpose(-1, -2)))
 
     def forward(self, x: Tensor) -> Tensor:
-        a_h, a_w = self.gates(x.mean(3, keepdim=True), x.mean(2, keepdim=True))
+        a_h, a_w = self.gates(*row_col_means(x))
         if torch.is_grad_enabled():
             return x * a_w * a_h
         return x.mul_(a_w).mul_(a_h)
@@ -198,7 +224,7 @@ class IntraViewFusion(nn.Module):
         forward's values) and the sum is :func:`gated_sum`."""
         if torch.is_grad_enabled():
             x = inner(skip)
-            a_h, a_w = self.gates(x.mean(3, keepdim=True), x.mean(2, keepdim=True))
+            a_h, a_w = self.gates(*row_col_means(x))
             # a 1x1 convolution's x is recomputed in the backward, not kept
             return gated_sum(top, x, a_h, a_w, *((inner, skip) if _pointwise(inner) else ()))
         a_h, a_w = self.gates(inner(skip.mean(3, keepdim=True)), inner(skip.mean(2, keepdim=True)))
