@@ -20,6 +20,7 @@ from mvskit.nn.layers import (
     to_plane_major,
 )
 from mvskit.nn.reg2d import Reg2d
+from mvskit.nn.upsample import upsample2x
 
 __all__ = [
     "FPN4",
@@ -37,5 +38,6 @@ __all__ = [
     "softmax_view_weights",
     "streamed_view_mean",
     "to_plane_major",
+    "upsample2x",
     "weighted_view_mean",
 ]

@@ -9,7 +9,8 @@ Bottom-up, with ``b`` the base width (CBR = conv-BN-ReLU, convs without bias):
 
 Top-down at 8b channels: ``t = out1``-input ``c3``; then three times
 ``t = up2(t) + lateral_k(inner_k(c))`` for ``c = c2, c1, c0``, where ``up2`` is bilinear x2
-with ``align_corners=True`` and ``inner_k`` a 1x1 conv with bias. ``lateral_k`` is the
+with ``align_corners=True`` (:func:`~mvskit.nn.upsample.upsample2x`: under autograd with a
+separable backward) and ``inner_k`` a 1x1 conv with bias. ``lateral_k`` is the
 identity in the plain pyramid (ICG-MVSNet puts its Intra-View Fusion there). Without
 autograd the sum is formed in place, and with the identity lateral in bands of rows
 (:func:`row_bands`: ``inner`` of a band of ``c`` is that band of ``inner(c)``),
@@ -26,11 +27,11 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor, nn
 
 from mvskit.nn.bands import row_bands
 from mvskit.nn.layers import ConvBnReLU2d
+from mvskit.nn.upsample import upsample2x
 
 
 def add_inner_in_bands(top: Tensor, inner: nn.Module, skip: Tensor) -> Tensor:
@@ -100,7 +101,7 @@ class FPN4(nn.Module):
             (self.out2, self.out3, self.out4),
             (c2, c1, c0),
         ):
-            top = F.interpolate(top, scale_factor=2.0, mode="bilinear", align_corners=True)
+            top = upsample2x(top)
             accumulate = getattr(lateral, "accumulate", None)
             if accumulate is not None:
                 top = accumulate(top, inner, skip)
