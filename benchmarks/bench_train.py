@@ -35,13 +35,15 @@ peak resident memory over two steps minus its resident memory before them (weigh
 batch and imports excluded), with the ratio to the reference step's. On a shared machine
 only ratios measured in the same run mean something.
 
-``--profile`` also runs each row's step under ``torch.profiler`` in one more process and
-prints the forward and backward seconds of each part (features, and per stage sampling,
-warping, aggregation, regularisation, head; the loss, the optimiser) side by side with the
-reference step's, and each row's costliest autograd nodes
-(:mod:`mvskit.profiling.step_breakdown`: a part's backward is the time of the autograd
-nodes its forward's operators created). The profiler slows every operator down a little:
-its shares, not its seconds, compare with the timed rows.
+``--profile`` also runs each row's step under ``torch.profiler`` in one more process
+(two profiled steps per row, interleaved, averaged) and prints the forward and backward
+seconds of each part (features, and per stage sampling, warping, aggregation,
+regularisation, head; the loss, the optimiser) side by side with the reference step's,
+and each row's costliest autograd nodes (:mod:`mvskit.profiling.step_breakdown`: a
+part's backward is the time of the autograd nodes its forward's operators created). The
+profiler adds a fixed cost to every operator, so a step of more, smaller operators slows
+down more under it: compare a part between rows with care, and take speed from the
+timed rows.
 
 ``--huge-pages off on`` measures one block of rows per setting of torch's huge-page
 allocations (:mod:`mvskit.utils.hugepages`; off by default, as the official scripts run;
@@ -167,14 +169,20 @@ def worker(spec: dict) -> list[dict]:
 
 
 def profile_rows(spec: dict) -> list[dict]:
-    """Each row's step under ``torch.profiler`` (one process, rows one after another):
-    :class:`~mvskit.profiling.step_breakdown.StepBreakdown` of one step after a
-    warm-up."""
-    from mvskit.profiling.step_breakdown import profile_step
+    """Each row's step under ``torch.profiler``, all rows in one process: two profiled
+    steps per row (each after a warm-up), the rows in turn and then in reverse order so
+    that each sees the same machine load, and the mean of each row's two
+    :class:`~mvskit.profiling.step_breakdown.StepBreakdown`."""
+    from mvskit.profiling.step_breakdown import mean_breakdown, profile_step
 
     steps = {k: v for k, v in _steps(spec).items() if k in rows_of(spec)}
+    profiled: dict[str, list] = {name: [] for name in steps}
+    for order in (list(steps), list(reversed(steps))):
+        for name in order:
+            profiled[name].append(profile_step(steps[name]))
     return [
-        {"label": name, "breakdown": profile_step(step).to_dict()} for name, step in steps.items()
+        {"label": name, "breakdown": mean_breakdown(runs).to_dict()}
+        for name, runs in profiled.items()
     ]
 
 

@@ -183,6 +183,32 @@ def profile_step(step: Callable[[], object], *, repeats: int = 1) -> StepBreakdo
     return out
 
 
+def mean_breakdown(breakdowns: list[StepBreakdown]) -> StepBreakdown:
+    """The mean of several breakdowns of the same step (each part's mean seconds)."""
+    if not breakdowns:
+        raise ValueError("mean_breakdown needs at least one breakdown")
+    n = len(breakdowns)
+
+    def mean_of(attr: str) -> dict[str, float]:
+        keys = sorted({k for b in breakdowns for k in getattr(b, attr)})
+        return {k: sum(getattr(b, attr).get(k, 0.0) for b in breakdowns) / n for k in keys}
+
+    ops: dict[str, list[float]] = {}
+    for b in breakdowns:
+        for name, sec, calls in b.backward_ops:
+            stat = ops.setdefault(name, [0.0, 0.0])
+            stat[0] += sec / n
+            stat[1] += calls / n
+    return StepBreakdown(
+        forward=mean_of("forward"),
+        backward=mean_of("backward"),
+        other_backward_s=sum(b.other_backward_s for b in breakdowns) / n,
+        optimizer_s=sum(b.optimizer_s for b in breakdowns) / n,
+        total_s=sum(b.total_s for b in breakdowns) / n,
+        backward_ops=sorted(((k, s, c) for k, (s, c) in ops.items()), key=lambda x: -x[1]),
+    )
+
+
 def _stages(b: StepBreakdown) -> list[int]:
     keys = set(b.forward) | set(b.backward)
     return sorted({int(k.split(".")[0][5:]) for k in keys if k.startswith("stage")})
@@ -276,5 +302,6 @@ __all__ = [
     "StepBreakdown",
     "format_step_breakdown",
     "format_step_comparison",
+    "mean_breakdown",
     "profile_step",
 ]

@@ -13,6 +13,7 @@ from mvskit.profiling.step_breakdown import (
     StepBreakdown,
     format_step_breakdown,
     format_step_comparison,
+    mean_breakdown,
     profile_step,
 )
 from mvskit.training.batching import concat_batches
@@ -129,3 +130,14 @@ def test_the_trainer_step_is_charged_to_every_part_of_every_stage() -> None:
         assert b.backward[f"stage{s}.warp"] > 0  # the features' gradient through the warp
     assert b.backward["features"] > 0 and b.forward["loss"] > 0
     assert b.optimizer_s > 0
+
+
+def test_the_mean_of_breakdowns() -> None:
+    a = StepBreakdown({"features": 1.0}, {"features": 2.0}, 0.5, 0.25, 4.0, [("X", 1.0, 2.0)])
+    b = StepBreakdown({"loss": 1.0}, {"features": 4.0}, 1.5, 0.75, 8.0, [("X", 3.0, 2.0)])
+    m = mean_breakdown([a, b])
+    assert m.forward == {"features": 0.5, "loss": 0.5} and m.backward == {"features": 3.0}
+    assert (m.other_backward_s, m.optimizer_s, m.total_s) == (1.0, 0.5, 6.0)
+    assert m.backward_ops == [("X", 2.0, 2.0)]
+    with pytest.raises(ValueError, match="at least one"):
+        mean_breakdown([])
