@@ -152,8 +152,12 @@ def profile_step(step: Callable[[], object], *, repeats: int = 1) -> StepBreakdo
     out = StepBreakdown()
     nodes: dict[str, list[float]] = {}
     us = 1e6 * repeats
+    top_nodes = []  # the engine's evaluations of autograd nodes, outermost only
     for e in events:
-        if e.name.startswith(_NODE) or _inside_node(e):
+        if _inside_node(e):
+            continue
+        if e.name.startswith(_NODE):
+            top_nodes.append(e)
             continue
         if e.sequence_nr >= 0:
             scope = _scope_of(e)
@@ -166,9 +170,7 @@ def profile_step(step: Callable[[], object], *, repeats: int = 1) -> StepBreakdo
             out.optimizer_s += float(e.cpu_time_total) / us
         elif e.name == STEP_SCOPE:
             out.total_s += float(e.cpu_time_total) / us
-    for e in events:
-        if not e.name.startswith(_NODE) or _inside_node(e):
-            continue
+    for e in top_nodes:
         seconds = float(e.cpu_time_total) / us
         node = e.name[len(_NODE) :]
         stat = nodes.setdefault(node, [0.0, 0.0])
@@ -209,6 +211,11 @@ def mean_breakdown(breakdowns: list[StepBreakdown]) -> StepBreakdown:
     )
 
 
+def _lumps(b: StepBreakdown) -> dict[str, float]:
+    """The step's time outside the parts, by the row names the tables print."""
+    return {"other backward": b.other_backward_s, "optimizer": b.optimizer_s, "other": b.other_s}
+
+
 def _stages(b: StepBreakdown) -> list[int]:
     keys = set(b.forward) | set(b.backward)
     return sorted({int(k.split(".")[0][5:]) for k in keys if k.startswith("stage")})
@@ -230,11 +237,7 @@ def format_step_breakdown(b: StepBreakdown, *, top_ops: int = 12) -> str:
         cells = [f"{v:.3f}" for v in per_stage] if name in STAGE_PARTS else ["" for _ in stages]
         share = f"{(fwd + bwd) / total:.0%}"
         rows.append([name, f"{fwd:.3f}", f"{bwd:.3f}", f"{fwd + bwd:.3f}", share, *cells])
-    for name, value in (
-        ("other backward", b.other_backward_s),
-        ("optimizer", b.optimizer_s),
-        ("other", b.other_s),
-    ):
+    for name, value in _lumps(b).items():
         rows.append([name, "", "", f"{value:.3f}", f"{value / total:.0%}", *("" for _ in stages)])
     lines = [f"time per training step by part, seconds (cpu; profiled step {b.total_s:.3f} s)"]
     lines += _table(head, rows)
@@ -261,21 +264,15 @@ def format_step_comparison(breakdowns: dict[str, StepBreakdown], reference: str)
     head += [f"{label} /{reference}" for label in labels[1:]]
 
     def both(b: StepBreakdown, name: str) -> float:
-        if name == "optimizer":
-            return b.optimizer_s
-        if name == "other backward":
-            return b.other_backward_s
-        if name == "other":
-            return b.other_s
-        if name == "step":
-            return b.total_s
-        return sum(b.part(name))
+        lumps = _lumps(b)
+        return lumps[name] if name in lumps else sum(b.part(name))
 
+    lump_names = tuple(_lumps(ref))
     rows = []
-    for name in ("features", *STAGE_PARTS, "loss", "other backward", "optimizer", "other"):
+    for name in ("features", *STAGE_PARTS, "loss", *lump_names):
         row = [name]
         for label in labels:
-            if name in ("other backward", "optimizer", "other"):
+            if name in lump_names:
                 row += ["", f"{both(breakdowns[label], name):.3f}"]
             else:
                 fwd, bwd = breakdowns[label].part(name)
