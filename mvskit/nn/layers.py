@@ -7,7 +7,9 @@ convolution producing the three depth taps at once, followed by two shifted addi
 Weights are stored with the 3-D shapes of :class:`torch.nn.Conv3d` /
 :class:`torch.nn.ConvTranspose3d`, so checkpoints of 3-D implementations load unchanged.
 BatchNorm over the plane-major layout is :class:`torch.nn.BatchNorm2d`, whose statistics
-(over B, D, h, w) equal those of ``BatchNorm3d`` over :math:`(B, C, D, h, w)`.
+(over B, D, h, w) equal those of ``BatchNorm3d`` over :math:`(B, C, D, h, w)`; in training,
+at widths that are not a multiple of eight, it runs on a wider view of the channels-last
+memory (:func:`mvskit.nn.batchnorm.batch_norm`).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from torch import Tensor, nn
 
 from mvskit.nn import bands
 from mvskit.nn.bands import row_bands
+from mvskit.nn.batchnorm import batch_norm
 
 
 def to_plane_major(volume: Tensor) -> Tensor:
@@ -83,7 +86,9 @@ class _ConvBnReLU(nn.Module):
     def forward(self, x: Tensor, *extra: Any) -> Tensor:
         weight = cast(Tensor, self.conv.weight)
         if self.bn.training:
-            return F.relu(self.bn(self.convolve(x, weight, None, *extra)), inplace=True)
+            # mvskit.nn.batchnorm: the module's BatchNorm, on a wider view of channels-last
+            # maps whose width is not a multiple of eight
+            return F.relu(batch_norm(self.convolve(x, weight, None, *extra), self.bn), inplace=True)
         weight, bias = fold_batchnorm(weight, None, self.bn, out_dim=self.OUT_DIM)
         return F.relu(self.convolve(x, weight, bias, *extra), inplace=True)
 
