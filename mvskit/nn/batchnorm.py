@@ -3,8 +3,9 @@
 torch's CPU BatchNorm of a channels-last :math:`(N, C, H, W)` map vectorises along the
 channels. At a width that is not a multiple of the vector width (eight floats with AVX2),
 such as the cost-volume widths 10 and 20 of the cascade regularizers, it runs 2-4x slower
-than at a multiple of eight: 61 against 18 ms for the forward and backward of a
-``(8, 10, 128, 192)`` map.
+than on the same map in the default order. On the wide view below, the forward and
+backward of a ``(8, 10, 128, 192)`` map take 14 against torch's 39 ms here
+(``benchmarks/bench_train_ops.py``).
 
 :func:`batch_norm` works on a wider view of the same memory. The memory of a
 channels-last map is the matrix :math:`(N H W, C)`. Read as :math:`(N H W / g, g C)`, one
