@@ -17,6 +17,9 @@ interleaved in one process so that each sees the same machine load:
 - ``plain-loop``: mvskit's network, loss and optimiser in the bare loop of the official
   training scripts (zero_grad, forward, loss, backward, step, schedule step), to show what
   the trainer adds;
+- ``trainer-torch-bn`` (only when ``--rows`` names it): the trainer with torch's own
+  BatchNorm kernel for every map (:data:`mvskit.nn.batchnorm.WIDE_VIEW` off during its
+  steps), what the BatchNorm of the cost volumes on the wide view saves;
 - ``--checkpointing features,regularizers``: also ``trainer-ckpt``, the trainer with
   gradient checkpointing of those parts
   (:meth:`mvskit.network.CascadeMVSNet.set_gradient_checkpointing`);
@@ -118,6 +121,22 @@ def _steps(spec: dict, only: str | None = None) -> dict:
             steps["trainer"] = lambda: trainer.train_step(batch)
         if only in (None, "plain-loop"):
             steps["plain-loop"] = plain
+    if "trainer-torch-bn" in (spec.get("rows") or []) and only in (None, "trainer-torch-bn"):
+        from mvskit.nn import batchnorm
+
+        torch.manual_seed(0)
+        tb_net = CascadeMVSNet(cfg)
+        tb_loss = build_loss(cfg, tb_net.num_stages)
+        tb = Trainer(tb_net, tb_loss, cfg.train, steps_per_epoch=10**6, total_steps=10**6)
+
+        def torch_bn() -> None:
+            batchnorm.WIDE_VIEW = False
+            try:
+                tb.train_step(batch)
+            finally:
+                batchnorm.WIDE_VIEW = True
+
+        steps["trainer-torch-bn"] = torch_bn
     if spec.get("checkpointing") and only in (None, "trainer-ckpt"):
         torch.manual_seed(0)
         ck_net = CascadeMVSNet(cfg).set_gradient_checkpointing(spec["checkpointing"])
@@ -132,7 +151,7 @@ def rows_of(spec: dict) -> list[str]:
         ["trainer-ckpt"] if spec.get("checkpointing") else []
     )
     chosen = spec.get("rows") or rows
-    return [r for r in rows if r in chosen or r == "reference-step"]
+    return [r for r in [*rows, "trainer-torch-bn"] if r in chosen or r == "reference-step"]
 
 
 def worker(spec: dict) -> list[dict]:
@@ -322,7 +341,7 @@ def main() -> int:
         "--rows",
         default="",
         help="only these rows besides reference-step (comma-separated: trainer, plain-loop, "
-        "trainer-ckpt)",
+        "trainer-ckpt, trainer-torch-bn; the last only when named)",
     )
     parser.add_argument(
         "--huge-pages",
@@ -398,8 +417,9 @@ def _block(args: argparse.Namespace, threads: int, huge: str, size: tuple[int, i
         f"{threads} thread(s), huge pages {huge}, median of {args.steps} steps after "
         f"{args.warmup} warm-up"
     )
+    width = max(15, *(len(r["label"]) for r in rows))
     header = (
-        f"{'row':<15} {'threads':>7} {'step s':>8} {'samples/s':>10} {'/reference':>10} "
+        f"{'row':<{width}} {'threads':>7} {'step s':>8} {'samples/s':>10} {'/reference':>10} "
         f"{'cpu s':>8} {'/reference':>10}"
     )
     if peaks:
@@ -410,7 +430,7 @@ def _block(args: argparse.Namespace, threads: int, huge: str, size: tuple[int, i
     for r in rows:
         rate = r["samples_per_s"]
         line = (
-            f"{r['label']:<15} {r['threads']:>7} {r['median_step_s']:>8.3f} {rate:>10.3f} "
+            f"{r['label']:<{width}} {r['threads']:>7} {r['median_step_s']:>8.3f} {rate:>10.3f} "
             f"{rate / reference:>10.2f}"
         )
         if "median_cpu_s" in r:

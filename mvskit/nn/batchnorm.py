@@ -34,7 +34,8 @@ the outputs are within a relative L2 error of 2.4e-6 of a float64 BatchNorm, aga
 Other maps take the module's own forward: default-order or half-type maps, maps whose
 width is already a multiple of eight, small maps (fewer than :data:`MIN_PIXELS` pixels per
 channel), maps that are not on the CPU, eval mode, modules
-without affine parameters or running statistics, and graphs being compiled or exported.
+without affine parameters or running statistics, and graphs being compiled or exported;
+and every map while :data:`WIDE_VIEW` is ``False``.
 """
 
 from __future__ import annotations
@@ -53,6 +54,9 @@ VECTOR_WIDTH = 8
 #: ``benchmarks/bench_train_ops.py``: 1.08-1.48x torch's time at 6144-12288 pixels,
 #: 0.38-0.74x at 24576 and more)
 MIN_PIXELS = 1 << 14
+#: ``False``: every map takes the module's own forward (to compare; ``benchmarks/
+#: bench_train.py``'s ``trainer-torch-bn`` row)
+WIDE_VIEW = True
 
 
 def wide_groups(x: Tensor) -> int | None:
@@ -178,7 +182,7 @@ def batch_norm(x: Tensor, bn: nn.Module) -> Tensor:
     CPU map whose width is not a multiple of eight, computed on the wide view of the map
     (see the module's text): the same statistics, running-statistic updates, output and
     gradients up to rounding."""
-    g = wide_groups(x) if _served(bn) else None
+    g = wide_groups(x) if WIDE_VIEW and _served(bn) else None
     if g is None:
         return cast(Tensor, bn(x))
     b = cast(nn.BatchNorm2d, bn)
@@ -190,4 +194,4 @@ def batch_norm(x: Tensor, bn: nn.Module) -> Tensor:
     return cast(Tensor, out)
 
 
-__all__ = ["MIN_PIXELS", "VECTOR_WIDTH", "batch_norm", "wide_groups"]
+__all__ = ["MIN_PIXELS", "VECTOR_WIDTH", "WIDE_VIEW", "batch_norm", "wide_groups"]

@@ -97,9 +97,11 @@ def test_a_map_without_gradient_still_trains_the_affine_parameters() -> None:
 
 
 @pytest.mark.parametrize(
-    "case", ["default order", "width 16", "eval", "no running stats", "odd pixel count"]
+    "case", ["default order", "width 16", "eval", "no running stats", "odd pixel count", "off"]
 )
-def test_the_module_forward_wherever_the_wide_view_is_not_taken(case: str) -> None:
+def test_the_module_forward_wherever_the_wide_view_is_not_taken(
+    case: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
     C = 16 if case == "width 16" else 10
     ours, theirs = _pair(C, 0.1)
     shape = (1, C, 3, 3) if case == "odd pixel count" else (2, C, 4, 4)
@@ -110,6 +112,9 @@ def test_the_module_forward_wherever_the_wide_view_is_not_taken(case: str) -> No
         ours.eval(), theirs.eval()
     if case == "no running stats":
         ours.track_running_stats = theirs.track_running_stats = False
+    if case == "off":
+        assert wide_groups(x) == 4
+        monkeypatch.setattr(batchnorm, "WIDE_VIEW", False)
     assert torch.equal(batch_norm(x, ours), theirs(x))
     assert torch.equal(ours.running_mean, theirs.running_mean)
 
