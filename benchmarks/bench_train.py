@@ -102,11 +102,17 @@ def _steps(spec: dict, only: str | None = None) -> dict:
     if only in (None, "reference-step"):
         reference = ReferenceTrainStep(spec["config"], lr=cfg.train.scaled_lr())
         steps["reference-step"] = lambda: reference(batch)
-    if only in (None, "trainer", "plain-loop"):
+
+    def fresh_trainer(checkpointing: tuple[str, ...] = ()) -> Trainer:
+        # every trainer row starts from the same initial weights
         torch.manual_seed(0)
-        net = CascadeMVSNet(cfg)
+        net = CascadeMVSNet(cfg).set_gradient_checkpointing(checkpointing)
         loss = build_loss(cfg, net.num_stages)
-        trainer = Trainer(net, loss, cfg.train, steps_per_epoch=10**6, total_steps=10**6)
+        return Trainer(net, loss, cfg.train, steps_per_epoch=10**6, total_steps=10**6)
+
+    if only in (None, "trainer", "plain-loop"):
+        trainer = fresh_trainer()
+        net, loss = trainer.network, trainer.loss
         opt, sched = trainer.optimizer, trainer.scheduler
 
         def plain() -> None:
@@ -124,10 +130,7 @@ def _steps(spec: dict, only: str | None = None) -> dict:
     if "trainer-torch-bn" in (spec.get("rows") or []) and only in (None, "trainer-torch-bn"):
         from mvskit.nn import batchnorm
 
-        torch.manual_seed(0)
-        tb_net = CascadeMVSNet(cfg)
-        tb_loss = build_loss(cfg, tb_net.num_stages)
-        tb = Trainer(tb_net, tb_loss, cfg.train, steps_per_epoch=10**6, total_steps=10**6)
+        tb = fresh_trainer()
 
         def torch_bn() -> None:
             batchnorm.WIDE_VIEW = False
@@ -138,10 +141,7 @@ def _steps(spec: dict, only: str | None = None) -> dict:
 
         steps["trainer-torch-bn"] = torch_bn
     if spec.get("checkpointing") and only in (None, "trainer-ckpt"):
-        torch.manual_seed(0)
-        ck_net = CascadeMVSNet(cfg).set_gradient_checkpointing(spec["checkpointing"])
-        ck_loss = build_loss(cfg, ck_net.num_stages)
-        ck = Trainer(ck_net, ck_loss, cfg.train, steps_per_epoch=10**6, total_steps=10**6)
+        ck = fresh_trainer(tuple(spec["checkpointing"]))
         steps["trainer-ckpt"] = lambda: ck.train_step(batch)
     return steps
 
