@@ -43,7 +43,11 @@ only ratios measured in the same run mean something.
 seconds of each part (features, and per stage sampling, warping, aggregation,
 regularisation, head; the loss, the optimiser) side by side with the reference step's,
 and each row's costliest autograd nodes (:mod:`mvskit.profiling.step_breakdown`: a
-part's backward is the time of the autograd nodes its forward's operators created). The
+part's backward is the time of the autograd nodes its forward's operators created). It
+then prints each row's convolution kernels (forward and backward, all parts) against the
+rest of its step, the reference step over a row's convolutions alone (the most the row's
+samples/s could be the reference's if everything else took no time), what the rest
+would have to fall to for 1.5x, and the costliest other operators side by side. The
 profiler adds a fixed cost to every operator, so a step of more, smaller operators slows
 down more under it: compare a part between rows with care, and take speed from the
 timed rows.
@@ -445,6 +449,7 @@ def _block(args: argparse.Namespace, threads: int, huge: str, size: tuple[int, i
         # lazy: the formatting is needed only with --profile
         from mvskit.profiling.step_breakdown import (
             StepBreakdown,
+            format_convolution_bound,
             format_step_breakdown,
             format_step_comparison,
         )
@@ -455,6 +460,8 @@ def _block(args: argparse.Namespace, threads: int, huge: str, size: tuple[int, i
         }
         print()
         print(format_step_comparison(profiled, "reference-step"))
+        print()
+        print(format_convolution_bound(profiled, "reference-step"))
         for label, breakdown in profiled.items():
             if label != "reference-step":
                 print(f"\n{label}:")

@@ -17,12 +17,25 @@ mvskit's on the same tensors, the two alternating, the median over ``--repeats``
 Prints per shape the calls per training step, both times in ms, mvskit's time over
 torch's, and the largest relative difference of the outputs and input gradients; then per
 operator the times summed over one step's calls.
+
+``--ops`` also takes ``convolution``: not an operator mvskit computes differently, but the
+rate its convolutions run at. Every 2-D convolution and transposed convolution of one
+training forward (recorded with a ``TorchFunctionMode``: shapes, strides, padding, calls)
+runs forward plus backward (the input gradient where the step needs one, and the weight
+gradient) against the three matrix products of the same sizes (``torch.mm`` of the
+im2col matrix, ``M = N H_out W_out`` by ``K = C_in k_h k_w`` by ``C_out``; for a
+transposed convolution ``N H_in W_in`` by ``C_in`` by ``C_out k_h k_w``), the two
+alternating; it prints the GFLOP/s of both and the convolution's time over the products'.
+A ratio at or below 1 says a convolution runs at least at the machine's matrix-product
+rate for its sizes. The last line gives the step's convolutions at the fastest product
+rate of the run: what they would take if every one of them ran at it.
 """
 
 from __future__ import annotations
 
 import argparse
 import functools
+import math
 import statistics
 import time
 from collections import Counter
@@ -143,6 +156,125 @@ def bench_upsample(size: tuple[int, int], batch: int, views: int, repeats: int) 
     return rows
 
 
+def convolution_shapes(config: str, size: tuple[int, int], views: int, batch: int) -> Counter:
+    """``(kind, input shape, weight shape, stride, padding, output padding, channels
+    last)`` of every convolution in one training forward of ``config``'s network, with
+    its calls."""
+    from torch.overrides import TorchFunctionMode
+
+    from mvskit import CascadeMVSNet, load_config
+    from mvskit.profiling.forward import bench_batch
+
+    net = CascadeMVSNet(load_config(config, [])).train()
+    shapes: Counter = Counter()
+
+    def pair(v: object) -> tuple[int, int]:
+        return (v, v) if isinstance(v, int) else tuple(v)  # type: ignore[return-value]
+
+    class Record(TorchFunctionMode):
+        def __torch_function__(self, func, types, args=(), kwargs=None):  # type: ignore[no-untyped-def]
+            kwargs = kwargs or {}
+            if func in (F.conv2d, F.conv_transpose2d):
+                names = ["stride", "padding", "output_padding", "groups"]
+                given = dict(zip(names, args[3:]))
+                given.update({k: v for k, v in kwargs.items() if k in names})
+                if int(given.get("groups", 1)) == 1:
+                    kind = "conv" if func is F.conv2d else "deconv"
+                    stride = pair(given.get("stride", 1))
+                    pad = pair(given.get("padding", 0))
+                    out_pad = pair(given.get("output_padding", 0)) if kind == "deconv" else (0, 0)
+                    x = args[0]
+                    cl = (
+                        x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous()
+                    )
+                    key = (kind, tuple(x.shape), tuple(args[1].shape), stride, pad, out_pad, cl)
+                    shapes[key] += 1
+            return func(*args, **kwargs)
+
+    with Record():
+        net(bench_batch(size, views, batch))
+    return shapes
+
+
+def _product_sizes(key: tuple) -> tuple[int, int, int]:
+    """``(M, K, N)`` of the matrix product a convolution of ``key`` amounts to."""
+    kind, (n, cin, h, w), wshape, stride, pad, _out_pad, _cl = key
+    if kind == "conv":
+        cout, _, kh, kw = wshape
+        ho = (h + 2 * pad[0] - kh) // stride[0] + 1
+        wo = (w + 2 * pad[1] - kw) // stride[1] + 1
+        return n * ho * wo, cin * kh * kw, cout
+    _, cout, kh, kw = wshape
+    return n * h * w, cin, cout * kh * kw
+
+
+def _time_convolution(key: tuple, repeats: int) -> dict:
+    """Forward plus backward of the convolution ``key`` and of its three matrix products,
+    alternating: the median ms of each and the GFLOP of one call."""
+    kind, xshape, wshape, stride, pad, out_pad, cl = key
+    gen = torch.Generator().manual_seed(0)
+    # the images need no gradient; every other input does
+    needs_input = xshape[1] != 3
+    fmt = torch.channels_last if cl else torch.contiguous_format
+    x = torch.randn(xshape, generator=gen).contiguous(memory_format=fmt)
+    x.requires_grad_(needs_input)
+    wt = torch.randn(wshape, generator=gen).requires_grad_()
+
+    def forward() -> Tensor:
+        if kind == "conv":
+            return F.conv2d(x, wt, None, stride, pad)
+        return F.conv_transpose2d(x, wt, None, stride, pad, out_pad)
+
+    g = torch.randn(forward().shape, generator=gen).contiguous(memory_format=fmt)
+    M, K, N = _product_sizes(key)
+    a = torch.randn(M, K, generator=gen).requires_grad_(needs_input)
+    b = torch.randn(K, N, generator=gen).requires_grad_()
+    gm = torch.randn(M, N, generator=gen)
+
+    def conv() -> None:
+        forward().backward(g)
+        x.grad = wt.grad = None
+
+    def product() -> None:
+        (a @ b).backward(gm)
+        a.grad = b.grad = None
+
+    ms = _median_ms({"conv": conv, "product": product}, repeats)
+    return {"gflop": 2 * M * K * N * (3 if needs_input else 2) / 1e9, **ms}
+
+
+def bench_convolutions(shapes: Counter, repeats: int) -> list[dict]:
+    by_work = sorted(shapes.items(), key=lambda kv: -kv[1] * math.prod(_product_sizes(kv[0])))
+    return [
+        {"key": key, "calls": calls, **_time_convolution(key, repeats)} for key, calls in by_work
+    ]
+
+
+def print_convolutions(rows: list[dict]) -> None:
+    print(
+        f"\n{'convolution':48s} {'calls':>5s} {'GFLOP':>6s} {'conv ms':>8s} {'GF/s':>5s} "
+        f"{'mm ms':>7s} {'GF/s':>5s} {'/mm':>6s}"
+    )
+    for r in rows:
+        kind, xshape, wshape, stride, _pad, _op, cl = r["key"]
+        label = f"{kind} {xshape} w{tuple(wshape)} s{stride[0]}{' cl' if cl else ''}"
+        print(
+            f"{label:48s} {r['calls']:5d} {r['gflop']:6.3f} {r['conv']:8.2f} "
+            f"{r['gflop'] / r['conv'] * 1e3:5.1f} {r['product']:7.2f} "
+            f"{r['gflop'] / r['product'] * 1e3:5.1f} {r['conv'] / r['product']:5.2f}x"
+        )
+    c = sum(r["conv"] * r["calls"] for r in rows)
+    flop = sum(r["gflop"] * r["calls"] for r in rows)
+    best = max(rows, key=lambda r: r["gflop"] / r["product"])
+    rate = best["gflop"] / best["product"] * 1e3
+    print(
+        f"per training step (times the calls): {flop:.2f} GFLOP in {c:.1f} ms of "
+        f"convolutions ({flop / c * 1e3:.1f} GFLOP/s); the fastest of these matrix products "
+        f"ran at {rate:.1f} GFLOP/s, at which the step's convolutions would take "
+        f"{flop / rate * 1e3:.1f} ms ({flop / rate * 1e3 / c:.2f}x their time)"
+    )
+
+
 def print_rows(rows: list[dict]) -> None:
     print(
         f"{'operator':11s} {'shape':22s} {'calls':>5s} {'torch ms':>9s} {'mvskit ms':>9s} "
@@ -169,17 +301,36 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--batch", type=int, default=2)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--repeats", type=int, default=9)
+    parser.add_argument(
+        "--ops",
+        default="batchnorm,upsample2x",
+        help="comma-separated: batchnorm, upsample2x, convolution (the convolutions' rate "
+        "against matrix products of their sizes)",
+    )
     args = parser.parse_args(argv)
+    ops = [o.strip() for o in args.ops.split(",") if o.strip()]
+    unknown = sorted(set(ops) - {"batchnorm", "upsample2x", "convolution"})
+    if unknown:
+        parser.error(
+            f"--ops: unknown {', '.join(unknown)}; expected batchnorm, upsample2x, convolution"
+        )
     torch.set_num_threads(args.threads)
     h, w = (int(v) for v in args.size.split("x"))
     print(
         f"training operators, {args.config}, {h}x{w}, V={args.views}, batch {args.batch}, "
         f"{torch.get_num_threads()} thread(s), median of {args.repeats} forward+backward"
     )
-    shapes = batchnorm_shapes(args.config, (h, w), args.views, args.batch)
-    rows = bench_batchnorm(shapes, args.repeats)
-    rows += bench_upsample((h, w), args.batch, args.views, args.repeats)
-    print_rows(rows)
+    rows = []
+    if "batchnorm" in ops:
+        shapes = batchnorm_shapes(args.config, (h, w), args.views, args.batch)
+        rows += bench_batchnorm(shapes, args.repeats)
+    if "upsample2x" in ops:
+        rows += bench_upsample((h, w), args.batch, args.views, args.repeats)
+    if rows:
+        print_rows(rows)
+    if "convolution" in ops:
+        conv_shapes = convolution_shapes(args.config, (h, w), args.views, args.batch)
+        print_convolutions(bench_convolutions(conv_shapes, args.repeats))
 
 
 if __name__ == "__main__":

@@ -18,7 +18,12 @@ The forward of :class:`~mvskit.network.CascadeMVSNet` runs every part inside a
   number the profiler does not tie to a forward operator (``CopySlices``, made by
   in-place writes into views).
 
-The step's remaining profiled time (Python glue, bookkeeping) is ``other``. The
+The step's remaining profiled time (Python glue, bookkeeping) is ``other``. Across the
+parts, ``convolution_s`` is the own time of the convolution kernels (forward and
+backward, 2-D and 3-D, plain and transposed: the profiler's self time of every
+``aten::`` operator named for a convolution), the share of the step that a change of op
+structure cannot take off where both structures run the same convolutions
+(:func:`format_convolution_bound`). The
 profiler adds its own overhead per operator, so the profiled step is slower than an
 unprofiled one: read the shares, and time steps without the profiler
 (``benchmarks/bench_train.py``) for speed.
@@ -40,6 +45,9 @@ _SCOPE = re.compile(r"^(features|loss|stage\d+\.(sample|warp|aggregate|regulariz
 _NODE = "autograd::engine::evaluate_function: "
 _ACCUMULATE = "torch::autograd::AccumulateGrad"
 _OPTIMIZER = re.compile(r"^Optimizer\.(step|zero_grad)#")
+#: the convolution operators: conv2d, _convolution, mkldnn_convolution,
+#: convolution_backward, _slow_conv2d_forward, slow_conv_transpose3d, _conv_depthwise2d, ...
+_CONVOLUTION = re.compile(r"^aten::\w*(conv\dd|convolution|conv_transpose|conv_depthwise)")
 #: the name of the scope around each profiled step
 STEP_SCOPE = "training_step"
 #: the parts of a stage, in the order they run
@@ -58,6 +66,8 @@ class StepBreakdown:
         optimizer_s: the optimiser's ``zero_grad`` and ``step``.
         total_s: the whole profiled step.
         backward_ops: ``(autograd node, seconds, calls per step)``, largest first.
+        convolution_s: the own time of the convolution kernels, forward and backward.
+        operator_s: ``aten::`` operator -> its own (self) seconds, over the whole step.
     """
 
     forward: dict[str, float] = field(default_factory=dict)
@@ -66,6 +76,8 @@ class StepBreakdown:
     optimizer_s: float = 0.0
     total_s: float = 0.0
     backward_ops: list[tuple[str, float, float]] = field(default_factory=list)
+    convolution_s: float = 0.0
+    operator_s: dict[str, float] = field(default_factory=dict)
 
     @property
     def other_s(self) -> float:
@@ -92,6 +104,8 @@ class StepBreakdown:
             "optimizer_s": self.optimizer_s,
             "total_s": self.total_s,
             "backward_ops": [list(op) for op in self.backward_ops],
+            "convolution_s": self.convolution_s,
+            "operator_s": self.operator_s,
         }
 
     @classmethod
@@ -103,6 +117,8 @@ class StepBreakdown:
             optimizer_s=float(data["optimizer_s"]),
             total_s=float(data["total_s"]),
             backward_ops=[(str(n), float(s), float(c)) for n, s, c in data["backward_ops"]],
+            convolution_s=float(data.get("convolution_s", 0.0)),
+            operator_s={str(k): float(v) for k, v in data.get("operator_s", {}).items()},
         )
 
 
@@ -154,6 +170,11 @@ def profile_step(step: Callable[[], object], *, repeats: int = 1) -> StepBreakdo
     us = 1e6 * repeats
     top_nodes = []  # the engine's evaluations of autograd nodes, outermost only
     for e in events:
+        if e.name.startswith("aten::"):
+            own = float(e.self_cpu_time_total) / us
+            out.operator_s[e.name] = out.operator_s.get(e.name, 0.0) + own
+            if _CONVOLUTION.match(e.name):
+                out.convolution_s += own
         if _inside_node(e):
             continue
         if e.name.startswith(_NODE):
@@ -208,6 +229,8 @@ def mean_breakdown(breakdowns: list[StepBreakdown]) -> StepBreakdown:
         optimizer_s=sum(b.optimizer_s for b in breakdowns) / n,
         total_s=sum(b.total_s for b in breakdowns) / n,
         backward_ops=sorted(((k, s, c) for k, (s, c) in ops.items()), key=lambda x: -x[1]),
+        convolution_s=sum(b.convolution_s for b in breakdowns) / n,
+        operator_s=mean_of("operator_s"),
     )
 
 
@@ -241,6 +264,10 @@ def format_step_breakdown(b: StepBreakdown, *, top_ops: int = 12) -> str:
         rows.append([name, "", "", f"{value:.3f}", f"{value / total:.0%}", *("" for _ in stages)])
     lines = [f"time per training step by part, seconds (cpu; profiled step {b.total_s:.3f} s)"]
     lines += _table(head, rows)
+    lines.append(
+        f"convolution kernels (forward and backward, in every part): {b.convolution_s:.3f} s, "
+        f"{b.convolution_s / total:.0%}"
+    )
     lines.append("")
     lines.append("costliest autograd nodes (backward)")
     op_rows = [
@@ -293,10 +320,71 @@ def format_step_comparison(breakdowns: dict[str, StepBreakdown], reference: str)
     return "\n".join(lines)
 
 
+def format_convolution_bound(
+    breakdowns: dict[str, StepBreakdown], reference: str, *, target: float = 1.5, top_ops: int = 10
+) -> str:
+    """Per row of ``breakdowns``, its convolution kernels' seconds and the rest of its
+    step; per row besides ``reference``, the ``reference`` row's step over that row's
+    convolutions alone: the most its samples/s could be the reference's if every other
+    operator of its step took no time at all (an upper bound for rows that run the same
+    convolutions as the reference), and what the rest of its step would have to fall to
+    for the samples/s ratio ``target``; then the ``top_ops`` costliest other operators
+    (own seconds) of the rows side by side."""
+    if reference not in breakdowns:
+        raise ValueError(f"no breakdown labelled {reference!r} among {sorted(breakdowns)}")
+    ref = breakdowns[reference]
+    labels = [reference, *(k for k in breakdowns if k != reference)]
+    rows = [
+        [
+            label,
+            f"{b.convolution_s:.3f}",
+            f"{b.total_s - b.convolution_s:.3f}",
+            f"{b.total_s:.3f}",
+            f"{b.convolution_s / b.total_s:.0%}" if b.total_s > 0 else "",
+        ]
+        for label, b in ((k, breakdowns[k]) for k in labels)
+    ]
+    lines = ["convolution kernels and the rest of each step, seconds (cpu, profiled)"]
+    lines += _table(["row", "convolutions", "rest", "step", "share"], rows)
+    for label in labels[1:]:
+        b = breakdowns[label]
+        if b.convolution_s <= 0:
+            lines.append(f"{label}: no convolution kernels in the profiled step")
+            continue
+        bound = ref.total_s / b.convolution_s
+        rest_at = ref.total_s / target - b.convolution_s
+        need = (
+            f"{rest_at:.3f} s ({rest_at / (b.total_s - b.convolution_s):.0%} of its rest now)"
+            if rest_at > 0
+            else "below zero: its convolutions alone take longer"
+        )
+        lines.append(
+            f"{label}: {reference}'s step over {label}'s convolutions = {bound:.2f}x, "
+            f"the most its samples/s could be {reference}'s with everything else free; "
+            f"for {target:g}x, its rest would have to fall to {need}"
+        )
+    other: dict[str, float] = {}
+    for b in breakdowns.values():
+        for name, sec in b.operator_s.items():
+            if not _CONVOLUTION.match(name):
+                other[name] = max(other.get(name, 0.0), sec)
+    names = sorted(other, key=lambda k: -other[k])[:top_ops]
+    if names:
+        lines.append("")
+        lines.append("the costliest other operators, own seconds per profiled step")
+        op_rows = [
+            [name, *(f"{breakdowns[k].operator_s.get(name, 0.0):.3f}" for k in labels)]
+            for name in names
+        ]
+        lines += _table(["operator", *labels], op_rows)
+    return "\n".join(lines)
+
+
 __all__ = [
     "STAGE_PARTS",
     "STEP_SCOPE",
     "StepBreakdown",
+    "format_convolution_bound",
     "format_step_breakdown",
     "format_step_comparison",
     "mean_breakdown",

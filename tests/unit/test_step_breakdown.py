@@ -11,6 +11,7 @@ from mvskit import CascadeMVSNet, load_config
 from mvskit.profiling.step_breakdown import (
     STAGE_PARTS,
     StepBreakdown,
+    format_convolution_bound,
     format_step_breakdown,
     format_step_comparison,
     mean_breakdown,
@@ -132,6 +133,52 @@ def test_the_trainer_step_is_charged_to_every_part_of_every_stage() -> None:
     assert b.optimizer_s > 0
 
 
+def test_convolution_kernels_are_timed_across_the_parts() -> None:
+    _, step = _toy_step()
+    b = profile_step(step, repeats=2)
+    # two convolutions forward and backward, in the features and regularize scopes
+    assert 0 < b.convolution_s < b.total_s
+    assert b.convolution_s < sum(b.part("features")) + sum(b.part("regularize"))
+    assert "convolution kernels" in format_step_breakdown(b)
+    assert b.operator_s["aten::convolution_backward"] > 0 and b.operator_s["aten::mm"] > 0
+    text = format_convolution_bound({"a": b, "b": b}, "a")
+    ops = text.split("the costliest other operators")[1]
+    assert "aten::mm" in ops and "convolution" not in ops
+
+    # a step without convolutions has none, even with a product as large
+    mix = nn.Parameter(torch.randn(256, 256))
+    opt = torch.optim.SGD([mix], lr=0.1)
+
+    def plain() -> None:
+        opt.zero_grad()
+        with record_function("features"):
+            y = (mix @ mix).square().mean()
+        y.backward()
+        opt.step()
+
+    assert profile_step(plain).convolution_s == 0.0
+
+
+def test_the_convolution_bound() -> None:
+    ref = StepBreakdown(total_s=6.0, convolution_s=3.0)
+    row = StepBreakdown(total_s=5.0, convolution_s=2.0)
+    text = format_convolution_bound({"ref": ref, "mine": row}, "ref")
+    line = next(ln for ln in text.splitlines() if ln.startswith("mine "))
+    assert line.split()[1:] == ["2.000", "3.000", "5.000", "40%"]
+    # 6 / 2 = 3x with nothing but the convolutions; 1.5x needs 6 / 1.5 - 2 = 2 s of rest
+    assert "= 3.00x" in text and "fall to 2.000 s (67% of its rest now)" in text
+    tight = format_convolution_bound({"ref": ref, "mine": row}, "ref", target=4.0)
+    assert "below zero" in tight
+    none = format_convolution_bound({"ref": ref, "row": StepBreakdown(total_s=1.0)}, "ref")
+    assert "no convolution kernels" in none
+    assert StepBreakdown.from_dict(row.to_dict()) == row
+    old = row.to_dict()
+    del old["convolution_s"]  # a breakdown saved before the field existed
+    assert StepBreakdown.from_dict(old).convolution_s == 0.0
+    with pytest.raises(ValueError, match="no breakdown labelled 'x'"):
+        format_convolution_bound({"ref": ref}, "x")
+
+
 def test_the_mean_of_breakdowns() -> None:
     a = StepBreakdown({"features": 1.0}, {"features": 2.0}, 0.5, 0.25, 4.0, [("X", 1.0, 2.0)])
     b = StepBreakdown({"loss": 1.0}, {"features": 4.0}, 1.5, 0.75, 8.0, [("X", 3.0, 2.0)])
@@ -139,5 +186,7 @@ def test_the_mean_of_breakdowns() -> None:
     assert m.forward == {"features": 0.5, "loss": 0.5} and m.backward == {"features": 3.0}
     assert (m.other_backward_s, m.optimizer_s, m.total_s) == (1.0, 0.5, 6.0)
     assert m.backward_ops == [("X", 2.0, 2.0)]
+    c = mean_breakdown([StepBreakdown(convolution_s=1.0), StepBreakdown(convolution_s=2.0)])
+    assert c.convolution_s == 1.5
     with pytest.raises(ValueError, match="at least one"):
         mean_breakdown([])
