@@ -20,6 +20,9 @@ interleaved in one process so that each sees the same machine load:
 - ``trainer-torch-bn`` (only when ``--rows`` names it): the trainer with torch's own
   BatchNorm kernel for every map (:data:`mvskit.nn.batchnorm.WIDE_VIEW` off during its
   steps), what the BatchNorm of the cost volumes on the wide view saves;
+- ``trainer-torch-sample`` (only when named): the trainer with torch's own ``grid_sample``
+  backward in the warps (:data:`mvskit.geometry.warping.SCATTER_BACKWARD` off during its
+  steps), what the compiled scatter of the sampling gradient saves;
 - ``--checkpointing features,regularizers``: also ``trainer-ckpt``, the trainer with
   gradient checkpointing of those parts
   (:meth:`mvskit.network.CascadeMVSNet.set_gradient_checkpointing`);
@@ -144,6 +147,22 @@ def _steps(spec: dict, only: str | None = None) -> dict:
                 batchnorm.WIDE_VIEW = True
 
         steps["trainer-torch-bn"] = torch_bn
+    if "trainer-torch-sample" in (spec.get("rows") or []) and only in (
+        None,
+        "trainer-torch-sample",
+    ):
+        from mvskit.geometry import warping
+
+        ts = fresh_trainer()
+
+        def torch_sample() -> None:
+            warping.SCATTER_BACKWARD = False
+            try:
+                ts.train_step(batch)
+            finally:
+                warping.SCATTER_BACKWARD = True
+
+        steps["trainer-torch-sample"] = torch_sample
     if spec.get("checkpointing") and only in (None, "trainer-ckpt"):
         ck = fresh_trainer(tuple(spec["checkpointing"]))
         steps["trainer-ckpt"] = lambda: ck.train_step(batch)
@@ -155,7 +174,8 @@ def rows_of(spec: dict) -> list[str]:
         ["trainer-ckpt"] if spec.get("checkpointing") else []
     )
     chosen = spec.get("rows") or rows
-    return [r for r in [*rows, "trainer-torch-bn"] if r in chosen or r == "reference-step"]
+    optional = ["trainer-torch-bn", "trainer-torch-sample"]
+    return [r for r in [*rows, *optional] if r in chosen or r == "reference-step"]
 
 
 def worker(spec: dict) -> list[dict]:
@@ -345,7 +365,7 @@ def main() -> int:
         "--rows",
         default="",
         help="only these rows besides reference-step (comma-separated: trainer, plain-loop, "
-        "trainer-ckpt, trainer-torch-bn; the last only when named)",
+        "trainer-ckpt, trainer-torch-bn, trainer-torch-sample; the last two only when named)",
     )
     parser.add_argument(
         "--huge-pages",

@@ -12,7 +12,10 @@ mvskit's on the same tensors, the two alternating, the median over ``--repeats``
   shapes a forward hook records in one training forward of the network, for the shapes
   the wide view serves;
 - ``upsample2x``: the feature pyramid's bilinear x2 upsampling
-  (:func:`mvskit.nn.upsample.upsample2x` against ``F.interpolate``) at its three levels.
+  (:func:`mvskit.nn.upsample.upsample2x` against ``F.interpolate``) at its three levels;
+- ``sample``: the plane sweep's bilinear sampling (:func:`mvskit.geometry.warping.sample`,
+  whose backward is a compiled scatter, against ``F.grid_sample``) at each warp of one
+  training forward, with the sampling grids that forward computed.
 
 Prints per shape the calls per training step, both times in ms, mvskit's time over
 torch's, and the largest relative difference of the outputs and input gradients; then per
@@ -275,6 +278,52 @@ def print_convolutions(rows: list[dict]) -> None:
     )
 
 
+def sample_calls(config: str, size: tuple[int, int], views: int, batch: int) -> list[tuple]:
+    """``(input shape, grid)`` of every ``grid_sample`` call in one training forward of
+    ``config``'s network (the grids as computed there), in call order."""
+    from torch.overrides import TorchFunctionMode
+
+    from mvskit import CascadeMVSNet, load_config
+    from mvskit.profiling.forward import bench_batch
+
+    net = CascadeMVSNet(load_config(config, [])).train()
+    calls: list[tuple] = []
+
+    class Record(TorchFunctionMode):
+        def __torch_function__(self, func, types, args=(), kwargs=None):  # type: ignore[no-untyped-def]
+            if func is F.grid_sample:
+                calls.append((tuple(args[0].shape), args[1].detach().clone()))
+            return func(*args, **(kwargs or {}))
+
+    with Record():
+        net(bench_batch(size, views, batch))
+    return calls
+
+
+def _torch_sample(grid: Tensor, x: Tensor) -> Tensor:
+    return F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+
+
+def _mvskit_sample(grid: Tensor, x: Tensor) -> Tensor:
+    from mvskit.geometry.warping import sample
+
+    return sample(x, grid)
+
+
+def bench_sample(calls: list[tuple], repeats: int) -> list[dict]:
+    rows = []
+    for shape, grid in calls:
+        gen = torch.Generator().manual_seed(0)
+        x = torch.randn(shape, generator=gen)
+        g = torch.randn(shape[0], shape[1], *grid.shape[1:3], generator=gen)
+        apply: dict[str, Callable[[Tensor], Tensor]] = {
+            "torch": functools.partial(_torch_sample, grid),
+            "mvskit": functools.partial(_mvskit_sample, grid),
+        }
+        rows.append({"op": "sample", "shape": shape, "calls": 1, **_compare(apply, x, g, repeats)})
+    return rows
+
+
 def print_rows(rows: list[dict]) -> None:
     print(
         f"{'operator':11s} {'shape':22s} {'calls':>5s} {'torch ms':>9s} {'mvskit ms':>9s} "
@@ -303,17 +352,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=9)
     parser.add_argument(
         "--ops",
-        default="batchnorm,upsample2x",
-        help="comma-separated: batchnorm, upsample2x, convolution (the convolutions' rate "
-        "against matrix products of their sizes)",
+        default="batchnorm,upsample2x,sample",
+        help="comma-separated: batchnorm, upsample2x, sample, convolution (the "
+        "convolutions' rate against matrix products of their sizes)",
     )
     args = parser.parse_args(argv)
     ops = [o.strip() for o in args.ops.split(",") if o.strip()]
-    unknown = sorted(set(ops) - {"batchnorm", "upsample2x", "convolution"})
+    known = ("batchnorm", "upsample2x", "sample", "convolution")
+    unknown = sorted(set(ops) - set(known))
     if unknown:
-        parser.error(
-            f"--ops: unknown {', '.join(unknown)}; expected batchnorm, upsample2x, convolution"
-        )
+        parser.error(f"--ops: unknown {', '.join(unknown)}; expected {', '.join(known)}")
     torch.set_num_threads(args.threads)
     h, w = (int(v) for v in args.size.split("x"))
     print(
@@ -326,6 +374,10 @@ def main(argv: list[str] | None = None) -> None:
         rows += bench_batchnorm(shapes, args.repeats)
     if "upsample2x" in ops:
         rows += bench_upsample((h, w), args.batch, args.views, args.repeats)
+    if "sample" in ops:
+        rows += bench_sample(
+            sample_calls(args.config, (h, w), args.views, args.batch), args.repeats
+        )
     if rows:
         print_rows(rows)
     if "convolution" in ops:

@@ -8,9 +8,20 @@ are replaced by ``1e-9``; points behind the source are not masked (the official 
 implementations behave the same way). Coordinates are normalised with the
 ``align_corners=True`` convention, ``u_n = u / ((W - 1) / 2) - 1``, and ``grid_sample`` is
 called with ``align_corners=True``, bilinear, zero padding: samples outside the source are 0.
+
+Under autograd the sampling is torch's ``grid_sample`` forward with a backward of its own
+(:func:`sample_grad_input`): the grid carries no gradient, so only the input's is
+formed, by a compiled loop that works out each output sample's corners and weights once
+and scatters every channel's gradient into its plane, one block of samples at a time
+(the planes stay in cache). It is the transposed bilinear sampling with torch's weights;
+the sums run in another order, so the gradient differs from torch's in rounding only.
 """
 
 from __future__ import annotations
+
+import itertools
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, cast
 
 import torch
 import torch.nn.functional as F
@@ -95,14 +106,81 @@ def plane_sweep(src_features: Tensor, proj_src_from_ref: Tensor, hypotheses: Ten
     # only, and narrower items run faster
     k = 1 if torch.is_grad_enabled() else channel_split(B * S, C, torch.get_num_threads())
     N = B * S
-    warped = F.grid_sample(
+    warped = sample(
         src_features.reshape(N * k, C // k, Hs, Ws),
         grid.reshape(N, 1, D * H, W, 2).expand(N, k, D * H, W, 2).reshape(N * k, D * H, W, 2),
-        mode="bilinear",
-        padding_mode="zeros",
-        align_corners=True,
     )
     return warped.reshape(B, S, C, D, H, W)
+
+
+#: whether :func:`sample` differentiates with :func:`sample_grad_input` (``False``:
+#: torch's own ``grid_sample`` backward, for comparisons)
+SCATTER_BACKWARD = True
+
+
+def sample_grad_input(grad: Tensor, grid: Tensor, size: tuple[int, ...]) -> Tensor:
+    """The gradient of ``F.grid_sample(x, grid, "bilinear", "zeros", align_corners=True)``
+    with respect to ``x`` of shape ``size`` :math:`(N, C, H_{src}, W_{src})`, from that of
+    its output ``grad`` :math:`(N, C, H, W)` (``grid`` :math:`(N, H, W, 2)`): a compiled
+    loop, parallel over the batch items on torch's thread count. CPU, float32 and float64."""
+    from mvskit.geometry import _sample_kernel  # lazy: numba, where a backward runs
+
+    N, C = size[0], size[1]
+    if grad.dtype not in (torch.float32, torch.float64) or grad.device.type != "cpu":
+        raise ValueError(
+            f"sample_grad_input runs on CPU float32 or float64 gradients, got {grad.dtype} "
+            f"on {grad.device}"
+        )
+    out = torch.zeros(size, dtype=grad.dtype)
+    g = grad.detach().contiguous().view(N, C, -1).numpy()
+    pts = grid.detach().to(grad.dtype).contiguous().view(N, -1, 2).numpy()
+    dst = out.numpy()
+    threads = max(1, min(torch.get_num_threads(), N))
+    if threads == 1:
+        _sample_kernel.scatter_grad_input(g, pts, dst, 0, N)
+    else:
+        edges = [N * i // threads for i in range(threads + 1)]
+        with ThreadPoolExecutor(threads) as pool:
+            list(
+                pool.map(
+                    lambda ab: _sample_kernel.scatter_grad_input(g, pts, dst, *ab),
+                    list(itertools.pairwise(edges)),
+                )
+            )
+    return out
+
+
+class _Sample(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx: Any, x: Tensor, grid: Tensor) -> Tensor:
+        ctx.save_for_backward(grid)
+        ctx.size = tuple(x.shape)
+        return F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+
+    @staticmethod
+    def backward(ctx: Any, grad: Tensor) -> tuple[Tensor, None]:
+        (grid,) = ctx.saved_tensors
+        return sample_grad_input(grad, grid, ctx.size), None
+
+
+def sample(x: Tensor, grid: Tensor) -> Tensor:
+    """``F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros",
+    align_corners=True)`` of maps :math:`(N, C, H_{src}, W_{src})` at a grid
+    :math:`(N, H, W, 2)` that carries no gradient; under autograd, on CPU float32 and
+    float64 maps, differentiated by :func:`sample_grad_input`."""
+    if (
+        SCATTER_BACKWARD
+        and torch.is_grad_enabled()
+        and x.requires_grad
+        and not grid.requires_grad
+        and x.device.type == "cpu"
+        and x.dtype in (torch.float32, torch.float64)
+        and grid.dtype == x.dtype
+        and not torch.compiler.is_compiling()
+        and not torch.jit.is_scripting()
+    ):
+        return cast(Tensor, _Sample.apply(x, grid))
+    return F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
 
 
 #: channels per sampled item below which :func:`channel_split` does not split further
