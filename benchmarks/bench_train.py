@@ -41,6 +41,13 @@ peak resident memory over two steps minus its resident memory before them (weigh
 batch and imports excluded), with the ratio to the reference step's. On a shared machine
 only ratios measured in the same run mean something.
 
+After the table, each row's steps are paired with the reference step's of the same round
+(the rows' steps of a round run one after the other, in alternating order): the
+geometric mean of the per-round CPU-time ratios, with its 95 % Student-t interval on the
+log scale, and ``no difference detectable`` where the interval holds 1; the optional
+``trainer-*`` rows are also paired with ``trainer``. On a machine whose speed drifts
+between minutes, the pairs cancel the drift that medians of whole rows keep.
+
 ``--profile`` also runs each row's step under ``torch.profiler`` in one more process
 (two profiled steps per row, interleaved, averaged) and prints the forward and backward
 seconds of each part (features, and per stage sampling, warping, aggregation,
@@ -206,6 +213,7 @@ def worker(spec: dict) -> list[dict]:
                 "median_step_s": median,
                 "median_cpu_s": statistics.median(cpu[name]),
                 "samples_per_s": spec["batch"] / median,
+                "cpu_steps": cpu[name],
             }
         )
     return out
@@ -410,6 +418,51 @@ def main() -> int:
     return 0
 
 
+def paired_ratio(reference: list[float], row: list[float]) -> tuple[float, float, float]:
+    """The geometric mean of ``reference[i] / row[i]`` over the rounds (a row's speed
+    against the reference's, step by step) with its 95 % Student-t interval on the log
+    scale: ``(estimate, low, high)``, NaN bounds with fewer than two rounds."""
+    import math
+
+    from mvskit.compare.stats import t_interval
+
+    if len(reference) != len(row):
+        raise ValueError(f"paired rounds differ in number: {len(reference)} and {len(row)}")
+    logs = [math.log(a / b) for a, b in zip(reference, row, strict=True) if a > 0 and b > 0]
+    iv = t_interval(logs)
+    return math.exp(iv.estimate), math.exp(iv.low), math.exp(iv.high)
+
+
+def paired_lines(rows: list[dict]) -> list[str]:
+    """Each row's CPU time per step against the reference step's, round by round (the
+    two steps of a round ran next to each other), and the optional ``trainer-*`` rows
+    against ``trainer``: the ratio with its interval, and whether a difference is
+    detectable at all."""
+    steps = {r["label"]: r["cpu_steps"] for r in rows if r.get("cpu_steps")}
+    if "reference-step" not in steps:
+        return []
+    pairs = [("reference-step", k) for k in steps if k != "reference-step"]
+    if "trainer" in steps:
+        pairs += [("trainer", k) for k in steps if k.startswith("trainer-")]
+    lines = []
+    for base, other in pairs:
+        est, low, high = paired_ratio(steps[base], steps[other])
+        n = len(steps[base])
+        if low != low:  # NaN: one round
+            lines.append(f"{other} against {base}, paired over {n} round: {est:.2f}x")
+            continue
+        verdict = (
+            "no difference detectable"
+            if low <= 1.0 <= high
+            else ("faster" if low > 1.0 else "slower")
+        )
+        lines.append(
+            f"{other} against {base}, paired over {n} rounds (cpu s of adjacent steps): "
+            f"{est:.2f}x its samples/s, 95 % interval {low:.2f}-{high:.2f}x: {verdict}"
+        )
+    return lines
+
+
 def _block(args: argparse.Namespace, threads: int, huge: str, size: tuple[int, int]) -> list[dict]:
     """Measures and prints the rows at one thread count and huge-page setting; returns
     them, the reference step first."""
@@ -464,6 +517,8 @@ def _block(args: argparse.Namespace, threads: int, huge: str, size: tuple[int, i
         if r["label"] in peaks:
             peak = peaks[r["label"]]
             line += f" {peak / 2**20:>9.0f} {peak / peaks['reference-step']:>10.2f}"
+        print(line)
+    for line in paired_lines(rows):
         print(line)
     if args.profile:
         # lazy: the formatting is needed only with --profile
