@@ -72,13 +72,16 @@ less robust to load than the interleaved rows of one block).
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import statistics
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from mvskit.profiling.isolated import run_json_worker
 from mvskit.utils import hugepages
@@ -97,6 +100,27 @@ def _batch(size: tuple[int, int], views: int, batch: int):
     b.depth = 600.0 + 50.0 * torch.rand(batch, H, W, generator=gen)
     b.mask = torch.ones(batch, H, W, dtype=torch.bool)
     return b
+
+
+#: rows run only when named: the trainer with one of mvskit's own paths switched off,
+#: ``row -> (module, switch)`` (a module-level flag, ``False`` during the row's steps)
+SWITCHED_ROWS = {
+    "trainer-torch-bn": ("mvskit.nn.batchnorm", "WIDE_VIEW"),
+    "trainer-torch-sample": ("mvskit.geometry.warping", "SCATTER_BACKWARD"),
+}
+
+
+def _switched_off(trainer: Any, batch: Any, module: Any, switch: str) -> Callable[[], None]:
+    """A training step of ``trainer`` with ``module.switch`` off while it runs."""
+
+    def step() -> None:
+        setattr(module, switch, False)
+        try:
+            trainer.train_step(batch)
+        finally:
+            setattr(module, switch, True)
+
+    return step
 
 
 def _steps(spec: dict, only: str | None = None) -> dict:
@@ -141,35 +165,11 @@ def _steps(spec: dict, only: str | None = None) -> dict:
             steps["trainer"] = lambda: trainer.train_step(batch)
         if only in (None, "plain-loop"):
             steps["plain-loop"] = plain
-    if "trainer-torch-bn" in (spec.get("rows") or []) and only in (None, "trainer-torch-bn"):
-        from mvskit.nn import batchnorm
-
-        tb = fresh_trainer()
-
-        def torch_bn() -> None:
-            batchnorm.WIDE_VIEW = False
-            try:
-                tb.train_step(batch)
-            finally:
-                batchnorm.WIDE_VIEW = True
-
-        steps["trainer-torch-bn"] = torch_bn
-    if "trainer-torch-sample" in (spec.get("rows") or []) and only in (
-        None,
-        "trainer-torch-sample",
-    ):
-        from mvskit.geometry import warping
-
-        ts = fresh_trainer()
-
-        def torch_sample() -> None:
-            warping.SCATTER_BACKWARD = False
-            try:
-                ts.train_step(batch)
-            finally:
-                warping.SCATTER_BACKWARD = True
-
-        steps["trainer-torch-sample"] = torch_sample
+    for row, (module, switch) in SWITCHED_ROWS.items():
+        if row in (spec.get("rows") or []) and only in (None, row):
+            steps[row] = _switched_off(
+                fresh_trainer(), batch, importlib.import_module(module), switch
+            )
     if spec.get("checkpointing") and only in (None, "trainer-ckpt"):
         ck = fresh_trainer(tuple(spec["checkpointing"]))
         steps["trainer-ckpt"] = lambda: ck.train_step(batch)
@@ -181,8 +181,7 @@ def rows_of(spec: dict) -> list[str]:
         ["trainer-ckpt"] if spec.get("checkpointing") else []
     )
     chosen = spec.get("rows") or rows
-    optional = ["trainer-torch-bn", "trainer-torch-sample"]
-    return [r for r in [*rows, *optional] if r in chosen or r == "reference-step"]
+    return [r for r in [*rows, *SWITCHED_ROWS] if r in chosen or r == "reference-step"]
 
 
 def worker(spec: dict) -> list[dict]:
