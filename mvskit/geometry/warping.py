@@ -26,6 +26,7 @@ from typing import Any, cast
 import torch
 import torch.nn.functional as F
 from torch import Tensor
+from torch.autograd.function import once_differentiable
 
 from mvskit.geometry.camera import pixel_grid
 from mvskit.utils.shapes import ShapeChecker
@@ -158,6 +159,7 @@ class _Sample(torch.autograd.Function):
         return F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
 
     @staticmethod
+    @once_differentiable  # a gradient of the gradient raises instead of reading as zero
     def backward(ctx: Any, grad: Tensor) -> tuple[Tensor, None]:
         (grid,) = ctx.saved_tensors
         return sample_grad_input(grad, grid, ctx.size), None

@@ -94,6 +94,14 @@ def test_sample_differentiates_with_the_scatter_on_any_thread_count() -> None:
         torch.set_num_threads(threads)
 
 
+def test_a_gradient_of_the_gradient_is_refused() -> None:
+    x = torch.randn(1, 2, 5, 6, requires_grad=True)
+    y = sample(x, _grid(1, 3, 4, torch.float32, seed=7))
+    (g,) = torch.autograd.grad(y.square().sum(), x, create_graph=True)
+    with pytest.raises(RuntimeError, match="once_differentiable|double backward|twice"):
+        g.sum().backward()
+
+
 def test_torchs_backward_where_the_scatter_does_not_apply(monkeypatch) -> None:
     x = torch.randn(2, 3, 6, 7, requires_grad=True)
     grid = _grid(2, 4, 5, torch.float32, seed=5)
