@@ -160,12 +160,15 @@ def scratch(root: str | os.PathLike[str]) -> Iterator[Path]:
     if key in _ACTIVE:
         yield _ACTIVE[key]
         return
-    _make_root(key)
-    sweep_stale(key)
     folder = key / SCRATCH / f"{os.getpid()}-{secrets.token_hex(4)}"
-    folder.mkdir(parents=True)
-    _ACTIVE[key] = folder
+    # everything from the root's creation on is inside the try, and the folder is
+    # registered before it exists: a signal at any point (SIGTERM raises under the CLI)
+    # still removes what this call made
     try:
+        _make_root(key)
+        sweep_stale(key)
+        _ACTIVE[key] = folder
+        folder.mkdir(parents=True)
         yield folder
     finally:
         _release(key)
