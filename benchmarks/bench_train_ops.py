@@ -159,43 +159,54 @@ def bench_upsample(size: tuple[int, int], batch: int, views: int, repeats: int) 
     return rows
 
 
-def convolution_shapes(config: str, size: tuple[int, int], views: int, batch: int) -> Counter:
-    """``(kind, input shape, weight shape, stride, padding, output padding, channels
-    last)`` of every convolution in one training forward of ``config``'s network, with
-    its calls."""
+def _record_forward(
+    config: str, size: tuple[int, int], views: int, batch: int, on_call: Callable[..., None]
+) -> None:
+    """Runs one training forward of ``config``'s network and calls ``on_call(func, args,
+    kwargs)`` for every torch function it calls (a ``TorchFunctionMode``)."""
     from torch.overrides import TorchFunctionMode
 
     from mvskit import CascadeMVSNet, load_config
     from mvskit.profiling.forward import bench_batch
 
     net = CascadeMVSNet(load_config(config, [])).train()
+
+    class Record(TorchFunctionMode):
+        def __torch_function__(self, func, types, args=(), kwargs=None):  # type: ignore[no-untyped-def]
+            kwargs = kwargs or {}
+            on_call(func, args, kwargs)
+            return func(*args, **kwargs)
+
+    with Record():
+        net(bench_batch(size, views, batch))
+
+
+def convolution_shapes(config: str, size: tuple[int, int], views: int, batch: int) -> Counter:
+    """``(kind, input shape, weight shape, stride, padding, output padding, channels
+    last)`` of every convolution in one training forward of ``config``'s network, with
+    its calls."""
     shapes: Counter = Counter()
 
     def pair(v: object) -> tuple[int, int]:
         return (v, v) if isinstance(v, int) else tuple(v)  # type: ignore[return-value]
 
-    class Record(TorchFunctionMode):
-        def __torch_function__(self, func, types, args=(), kwargs=None):  # type: ignore[no-untyped-def]
-            kwargs = kwargs or {}
-            if func in (F.conv2d, F.conv_transpose2d):
-                names = ["stride", "padding", "output_padding", "groups"]
-                given = dict(zip(names, args[3:]))
-                given.update({k: v for k, v in kwargs.items() if k in names})
-                if int(given.get("groups", 1)) == 1:
-                    kind = "conv" if func is F.conv2d else "deconv"
-                    stride = pair(given.get("stride", 1))
-                    pad = pair(given.get("padding", 0))
-                    out_pad = pair(given.get("output_padding", 0)) if kind == "deconv" else (0, 0)
-                    x = args[0]
-                    cl = (
-                        x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous()
-                    )
-                    key = (kind, tuple(x.shape), tuple(args[1].shape), stride, pad, out_pad, cl)
-                    shapes[key] += 1
-            return func(*args, **kwargs)
+    def on_call(func: object, args: tuple, kwargs: dict) -> None:
+        if func not in (F.conv2d, F.conv_transpose2d):
+            return
+        names = ["stride", "padding", "output_padding", "groups"]
+        given = dict(zip(names, args[3:]))
+        given.update({k: v for k, v in kwargs.items() if k in names})
+        if int(given.get("groups", 1)) != 1:
+            return
+        kind = "conv" if func is F.conv2d else "deconv"
+        stride = pair(given.get("stride", 1))
+        pad = pair(given.get("padding", 0))
+        out_pad = pair(given.get("output_padding", 0)) if kind == "deconv" else (0, 0)
+        x = args[0]
+        cl = x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous()
+        shapes[(kind, tuple(x.shape), tuple(args[1].shape), stride, pad, out_pad, cl)] += 1
 
-    with Record():
-        net(bench_batch(size, views, batch))
+    _record_forward(config, size, views, batch, on_call)
     return shapes
 
 
@@ -281,22 +292,13 @@ def print_convolutions(rows: list[dict]) -> None:
 def sample_calls(config: str, size: tuple[int, int], views: int, batch: int) -> list[tuple]:
     """``(input shape, grid)`` of every ``grid_sample`` call in one training forward of
     ``config``'s network (the grids as computed there), in call order."""
-    from torch.overrides import TorchFunctionMode
-
-    from mvskit import CascadeMVSNet, load_config
-    from mvskit.profiling.forward import bench_batch
-
-    net = CascadeMVSNet(load_config(config, [])).train()
     calls: list[tuple] = []
 
-    class Record(TorchFunctionMode):
-        def __torch_function__(self, func, types, args=(), kwargs=None):  # type: ignore[no-untyped-def]
-            if func is F.grid_sample:
-                calls.append((tuple(args[0].shape), args[1].detach().clone()))
-            return func(*args, **(kwargs or {}))
+    def on_call(func: object, args: tuple, kwargs: dict) -> None:
+        if func is F.grid_sample:
+            calls.append((tuple(args[0].shape), args[1].detach().clone()))
 
-    with Record():
-        net(bench_batch(size, views, batch))
+    _record_forward(config, size, views, batch, on_call)
     return calls
 
 
