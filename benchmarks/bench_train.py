@@ -23,6 +23,15 @@ interleaved in one process so that each sees the same machine load:
 - ``trainer-torch-sample`` (only when named): the trainer with torch's own ``grid_sample``
   backward in the warps (:data:`mvskit.geometry.warping.SCATTER_BACKWARD` off during its
   steps), what the compiled scatter of the sampling gradient saves;
+- ``convolutions`` (only when named): the trainer's convolutions alone, every 2-D
+  convolution and transposed convolution of one training forward of its network (the
+  regularizers' 3-D convolutions are 2-D ones over planes), forward plus backward as many
+  times as its step calls them, on tensors of their shapes and memory order made once
+  (``benchmarks/bench_train_ops.py`` ``convolution_replay``). The reference step over this
+  row is the most the trainer's samples/s could be the reference's if nothing but its
+  convolutions took time; with ``trainer`` in the same run, the paired rounds also give
+  what the rest of the trainer's step (its step less this row) would have to fall to
+  for 1.5x;
 - ``--checkpointing features,regularizers``: also ``trainer-ckpt``, the trainer with
   gradient checkpointing of those parts
   (:meth:`mvskit.network.CascadeMVSNet.set_gradient_checkpointing`);
@@ -79,6 +88,7 @@ import statistics
 import sys
 import tempfile
 import time
+from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -170,6 +180,21 @@ def _steps(spec: dict, only: str | None = None) -> dict:
             steps[row] = _switched_off(
                 fresh_trainer(), batch, importlib.import_module(module), switch
             )
+    if "convolutions" in (spec.get("rows") or []) and only in (None, "convolutions"):
+        # lazy: the recording needs the operator benchmark only for this row
+        from benchmarks.bench_train_ops import convolution_replay, convolution_shapes
+
+        micro, accumulation = cfg.train.micro_batches(1)
+        shapes = convolution_shapes(
+            spec["config"],
+            tuple(spec["size"]),
+            spec["views"],
+            micro,
+            [f"train.batch_size={spec['batch']}", *spec["overrides"]],
+        )
+        steps["convolutions"] = convolution_replay(
+            Counter({key: calls * accumulation for key, calls in shapes.items()})
+        )
     if spec.get("checkpointing") and only in (None, "trainer-ckpt"):
         ck = fresh_trainer(tuple(spec["checkpointing"]))
         steps["trainer-ckpt"] = lambda: ck.train_step(batch)
@@ -181,7 +206,8 @@ def rows_of(spec: dict) -> list[str]:
         ["trainer-ckpt"] if spec.get("checkpointing") else []
     )
     chosen = spec.get("rows") or rows
-    return [r for r in [*rows, *SWITCHED_ROWS] if r in chosen or r == "reference-step"]
+    named = [*rows, *SWITCHED_ROWS, "convolutions"]
+    return [r for r in named if r in chosen or r == "reference-step"]
 
 
 def worker(spec: dict) -> list[dict]:
@@ -372,7 +398,8 @@ def main() -> int:
         "--rows",
         default="",
         help="only these rows besides reference-step (comma-separated: trainer, plain-loop, "
-        "trainer-ckpt, trainer-torch-bn, trainer-torch-sample; the last two only when named)",
+        "trainer-ckpt, trainer-torch-bn, trainer-torch-sample, convolutions; the last three "
+        "only when named)",
     )
     parser.add_argument(
         "--huge-pages",
@@ -459,7 +486,39 @@ def paired_lines(rows: list[dict]) -> list[str]:
             f"{other} against {base}, paired over {n} rounds (cpu s of adjacent steps): "
             f"{est:.2f}x its samples/s, 95 % interval {low:.2f}-{high:.2f}x: {verdict}"
         )
+    if {"trainer", "convolutions"} <= steps.keys():
+        lines.append(rest_line(steps["reference-step"], steps["trainer"], steps["convolutions"]))
     return lines
+
+
+def rest_line(reference: list[float], trainer: list[float], convolutions: list[float]) -> str:
+    """What the trainer's step less its convolutions would have to fall to, as a share of
+    its time now, for 1.5x the reference step's samples/s: per round
+    ``(reference / 1.5 - convolutions) / (trainer - convolutions)``, the three steps of the
+    round run next to each other, with the mean's 95 % Student-t interval over the
+    rounds."""
+    from mvskit.compare.stats import t_interval
+
+    shares = [
+        (r / 1.5 - c) / (t - c)
+        for r, t, c in zip(reference, trainer, convolutions, strict=True)
+        if t > c
+    ]
+    n = len(shares)
+    if n == 0:
+        return "the trainer's step took no longer than its convolutions alone in any round"
+    iv = t_interval(shares)
+    text = (
+        f"for 1.5x reference-step's samples/s, the trainer's step less its convolutions "
+        f"would have to fall to {100 * iv.estimate:.0f}% of its time now"
+    )
+    if iv.low != iv.low:  # NaN: one round
+        return f"{text} (one round)"
+    verdict = " (below zero: not reachable by the rest alone)" if iv.high < 0 else ""
+    return (
+        f"{text}, 95 % interval {100 * iv.low:.0f}% to {100 * iv.high:.0f}% over {n} rounds"
+        f"{verdict}"
+    )
 
 
 def _block(args: argparse.Namespace, threads: int, huge: str, size: tuple[int, int]) -> list[dict]:

@@ -42,7 +42,7 @@ import math
 import statistics
 import time
 from collections import Counter
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 
 import torch
 import torch.nn.functional as F
@@ -160,16 +160,22 @@ def bench_upsample(size: tuple[int, int], batch: int, views: int, repeats: int) 
 
 
 def _record_forward(
-    config: str, size: tuple[int, int], views: int, batch: int, on_call: Callable[..., None]
+    config: str,
+    size: tuple[int, int],
+    views: int,
+    batch: int,
+    on_call: Callable[..., None],
+    overrides: Sequence[str] = (),
 ) -> None:
-    """Runs one training forward of ``config``'s network and calls ``on_call(func, args,
-    kwargs)`` for every torch function it calls (a ``TorchFunctionMode``)."""
+    """Runs one training forward of ``config``'s network (with ``overrides``, ``key=value``
+    as ``--set`` takes them) and calls ``on_call(func, args, kwargs)`` for every torch
+    function it calls (a ``TorchFunctionMode``)."""
     from torch.overrides import TorchFunctionMode
 
     from mvskit import CascadeMVSNet, load_config
     from mvskit.profiling.forward import bench_batch
 
-    net = CascadeMVSNet(load_config(config, [])).train()
+    net = CascadeMVSNet(load_config(config, list(overrides))).train()
 
     class Record(TorchFunctionMode):
         def __torch_function__(self, func, types, args=(), kwargs=None):  # type: ignore[no-untyped-def]
@@ -181,7 +187,9 @@ def _record_forward(
         net(bench_batch(size, views, batch))
 
 
-def convolution_shapes(config: str, size: tuple[int, int], views: int, batch: int) -> Counter:
+def convolution_shapes(
+    config: str, size: tuple[int, int], views: int, batch: int, overrides: Sequence[str] = ()
+) -> Counter:
     """``(kind, input shape, weight shape, stride, padding, output padding, channels
     last)`` of every convolution in one training forward of ``config``'s network, with
     its calls."""
@@ -206,7 +214,7 @@ def convolution_shapes(config: str, size: tuple[int, int], views: int, batch: in
         cl = x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous()
         shapes[(kind, tuple(x.shape), tuple(args[1].shape), stride, pad, out_pad, cl)] += 1
 
-    _record_forward(config, size, views, batch, on_call)
+    _record_forward(config, size, views, batch, on_call, overrides)
     return shapes
 
 
@@ -222,12 +230,12 @@ def _product_sizes(key: tuple) -> tuple[int, int, int]:
     return n * h * w, cin, cout * kh * kw
 
 
-def _time_convolution(key: tuple, repeats: int) -> dict:
-    """Forward plus backward of the convolution ``key`` and of its three matrix products,
-    alternating: the median ms of each and the GFLOP of one call."""
+def _convolution_case(key: tuple, seed: int = 0) -> tuple[Callable[[], None], bool]:
+    """One forward plus backward of the convolution ``key`` on random tensors of its shapes
+    and memory order (the input gradient where a training step needs one: every input
+    but the images), as a function, and whether it forms the input gradient."""
     kind, xshape, wshape, stride, pad, out_pad, cl = key
-    gen = torch.Generator().manual_seed(0)
-    # the images need no gradient; every other input does
+    gen = torch.Generator().manual_seed(seed)
     needs_input = xshape[1] != 3
     fmt = torch.channels_last if cl else torch.contiguous_format
     x = torch.randn(xshape, generator=gen).contiguous(memory_format=fmt)
@@ -240,14 +248,23 @@ def _time_convolution(key: tuple, repeats: int) -> dict:
         return F.conv_transpose2d(x, wt, None, stride, pad, out_pad)
 
     g = torch.randn(forward().shape, generator=gen).contiguous(memory_format=fmt)
-    M, K, N = _product_sizes(key)
-    a = torch.randn(M, K, generator=gen).requires_grad_(needs_input)
-    b = torch.randn(K, N, generator=gen).requires_grad_()
-    gm = torch.randn(M, N, generator=gen)
 
     def conv() -> None:
         forward().backward(g)
         x.grad = wt.grad = None
+
+    return conv, needs_input
+
+
+def _time_convolution(key: tuple, repeats: int) -> dict:
+    """Forward plus backward of the convolution ``key`` and of its three matrix products,
+    alternating: the median ms of each and the GFLOP of one call."""
+    conv, needs_input = _convolution_case(key)
+    gen = torch.Generator().manual_seed(1)
+    M, K, N = _product_sizes(key)
+    a = torch.randn(M, K, generator=gen).requires_grad_(needs_input)
+    b = torch.randn(K, N, generator=gen).requires_grad_()
+    gm = torch.randn(M, N, generator=gen)
 
     def product() -> None:
         (a @ b).backward(gm)
@@ -255,6 +272,22 @@ def _time_convolution(key: tuple, repeats: int) -> dict:
 
     ms = _median_ms({"conv": conv, "product": product}, repeats)
     return {"gflop": 2 * M * K * N * (3 if needs_input else 2) / 1e9, **ms}
+
+
+def convolution_replay(shapes: Counter) -> Callable[[], None]:
+    """A training step's convolutions alone: every convolution of ``shapes``
+    (:func:`convolution_shapes`) forward plus backward as many times as the step calls it,
+    on tensors of its shapes and memory order made once. Each call finds its operands in
+    the cache more often than inside a step, so this is if anything faster than the
+    step's own convolutions."""
+    cases = [(_convolution_case(key)[0], calls) for key, calls in shapes.items()]
+
+    def replay() -> None:
+        for conv, calls in cases:
+            for _ in range(calls):
+                conv()
+
+    return replay
 
 
 def bench_convolutions(shapes: Counter, repeats: int) -> list[dict]:

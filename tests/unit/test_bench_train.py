@@ -5,8 +5,11 @@ from __future__ import annotations
 import math
 
 import pytest
+import torch
+import torch.nn.functional as F
 
-from benchmarks.bench_train import paired_lines, paired_ratio
+from benchmarks.bench_train import paired_lines, paired_ratio, rest_line
+from benchmarks.bench_train_ops import convolution_shapes
 
 
 def test_the_paired_ratio_is_the_geometric_mean_with_its_interval() -> None:
@@ -36,3 +39,51 @@ def test_the_lines_say_when_no_difference_is_detectable() -> None:
     assert lines[2].startswith("trainer-torch-bn against trainer")
     assert lines[2].endswith("no difference detectable")
     assert paired_lines([{"label": "trainer", "cpu_steps": [1.0]}]) == []
+
+
+def test_the_rest_line_gives_the_share_the_rest_would_have_to_fall_to() -> None:
+    # reference 3.0 s, trainer 2.4 s, its convolutions 1.5 s: for 1.5x the trainer needs
+    # 2.0 s, its rest 0.5 of 0.9 s now
+    line = rest_line([3.0, 3.0], [2.4, 2.4], [1.5, 1.5])
+    assert "would have to fall to 56% of its time now" in line
+    assert "95 % interval 56% to 56% over 2 rounds" in line
+    # convolutions alone slower than the reference over 1.5: not reachable at all
+    line = rest_line([3.0, 3.0, 3.0], [3.0, 3.0, 3.0], [2.5, 2.5, 2.6])
+    assert line.endswith("not reachable by the rest alone)")
+    assert rest_line([3.0], [2.0], [2.5]).startswith("the trainer's step took no longer")
+    rows = [
+        {"label": "reference-step", "cpu_steps": [3.0, 3.2]},
+        {"label": "trainer", "cpu_steps": [2.4, 2.5]},
+        {"label": "convolutions", "cpu_steps": [1.5, 1.6]},
+    ]
+    lines = paired_lines(rows)
+    assert lines[1].startswith("convolutions against reference-step, paired over 2 rounds")
+    assert lines[-1].startswith("for 1.5x reference-step's samples/s")
+
+
+def test_the_convolutions_row_replays_the_trainers_convolutions() -> None:
+    from benchmarks.bench_train import _steps, rows_of
+
+    spec = {
+        "threads": 1,
+        "size": [32, 64],
+        "views": 3,
+        "batch": 1,
+        "config": "icg_mvsnet",
+        "overrides": [],
+        "rows": ["convolutions"],
+    }
+    assert rows_of(spec) == ["reference-step", "convolutions"]
+    calls: list[str] = []
+
+    class Count(torch.overrides.TorchFunctionMode):
+        def __torch_function__(self, func, types, args=(), kwargs=None):  # type: ignore[no-untyped-def]
+            if func in (F.conv2d, F.conv_transpose2d):
+                calls.append(func.__name__)
+            return func(*args, **(kwargs or {}))
+
+    shapes = convolution_shapes("icg_mvsnet", (32, 64), 3, 1)
+    replay = _steps(spec, only="convolutions")["convolutions"]
+    with Count():
+        replay()
+    assert len(calls) == sum(shapes.values())
