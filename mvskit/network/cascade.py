@@ -304,8 +304,14 @@ class CascadeMVSNet(nn.Module):
         aggregator = self.aggregators[stage]
         _release_heap(device)
         warped: Tensor | _SourceStream
-        if aggregator.streams_sources and not torch.is_grad_enabled():
-            # inference: each source is warped as the aggregator reaches it
+        if (
+            aggregator.streams_sources
+            and not torch.is_grad_enabled()
+            and not torch.compiler.is_compiling()
+        ):
+            # inference: each source is warped as the aggregator reaches it (not in a
+            # compiled or exported graph, which plans its own memory: there a loop over the
+            # sources only multiplies the graph's operators)
             warped = _SourceStream(name, features[:, 1:], ctx.proj_src_from_ref, hypotheses)
         else:
             with record_function(f"{name}.warp"), _full_precision(device):

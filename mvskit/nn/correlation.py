@@ -45,9 +45,15 @@ def group_correlation(ref: Tensor, warped: Tensor, groups: int) -> Tensor:
 
 
 def _correlate(ref: Tensor, warped: Tensor, groups: int) -> Tensor:
-    """One group at a time: the temporary is 1/G of the warped volume."""
+    """One group at a time: the temporary is 1/G of the warped volume. While torch
+    compiles or exports a graph, one product and one mean over all groups (the same
+    values; a graph plans its own memory, and the loop's slices would multiply its
+    operators)."""
     C = ref.shape[1]
     k = C // groups
+    if torch.compiler.is_compiling():
+        B, S, _, D, H, W = warped.shape
+        return (warped * ref[:, None, :, None]).view(B, S, groups, k, D, H, W).mean(3)
     out = warped.new_empty(warped.shape[0], warped.shape[1], groups, *warped.shape[3:])
     for g in range(groups):
         part = warped[:, :, g * k : (g + 1) * k] * ref[:, None, g * k : (g + 1) * k, None]

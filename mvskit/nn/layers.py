@@ -220,6 +220,8 @@ class PlaneConv3d(nn.Conv3d):
             return out
         BD, C = x.shape[:2]
         B = BD // depth
+        if torch.compiler.is_compiling():
+            return out + self._outer_taps(x, depth, w, stride, padding)
         channels_last = x.is_contiguous(memory_format=torch.channels_last)
         planes = x.view(B, depth, C, *x.shape[2:])
         acc = out.view(B, depth, *out.shape[1:])
@@ -234,6 +236,24 @@ class PlaneConv3d(nn.Conv3d):
             acc[:, dst] += y.view(B, depth - 1, *y.shape[1:])
             del part, y
         return out
+
+    @staticmethod
+    def _outer_taps(
+        x: Tensor, depth: int, w: Tensor, stride: tuple[int, ...], padding: Any
+    ) -> Tensor:
+        """Depth taps 0 and 2 as functions of whole tensors, for a compiled or exported
+        graph: each tap convolves every plane, and its planes are shifted by one along D
+        with a zero plane at the end (the in-place sums into slices of the eager path
+        would become a scatter each, with the shape arithmetic of dynamic sizes)."""
+        y0 = F.conv2d(x, w[:, :, 0], None, stride, padding)
+        y2 = F.conv2d(x, w[:, :, 2], None, stride, padding)
+        B = x.shape[0] // depth
+        y0 = y0.view(B, depth, *y0.shape[1:])
+        y2 = y2.view(B, depth, *y2.shape[1:])
+        zero = torch.zeros_like(y0[:, :1])
+        # plane d gets tap 0 of plane d - 1 and tap 2 of plane d + 1
+        shifted = torch.cat((zero, y0[:, :-1]), 1) + torch.cat((y2[:, 1:], zero), 1)
+        return shifted.view(B * depth, *shifted.shape[2:])
 
 
 def fold_batchnorm(
@@ -341,6 +361,8 @@ class PlaneDeconvBnReLU3d(_DeconvBnReLU):
     def _bandable(self, skip: Tensor, x: Tensor) -> bool:
         """Whether :meth:`add_to` can form the sum in place in bands."""
         if torch.is_grad_enabled() or self.bn.training or x.dim() != 4 or skip.dim() != 4:
+            return False
+        if torch.compiler.is_compiling():  # a graph plans its own memory (row_bands)
             return False
         (k, kw), (s, sw), (p, pw), (op, opw) = self._plane_sizes()
         H, W = x.shape[-2:]
