@@ -14,4 +14,6 @@ export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
 echo "[test] property tests, randomised profile"
 HYPOTHESIS_PROFILE=random .venv/bin/python -m pytest -p no:xdist -q \
   tests/property tests/unit/test_warping_oracle.py tests/oracles/test_sphere_oracle.py
-exec .venv/bin/python -m pytest -n "${MVSKIT_TEST_WORKERS:-2}" "$@"
+# loadgroup: tests that share an expensive module fixture (the ONNX exports) stay on one
+# worker, which builds it once
+exec .venv/bin/python -m pytest -n "${MVSKIT_TEST_WORKERS:-2}" --dist loadgroup "$@"

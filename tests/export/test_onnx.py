@@ -93,7 +93,12 @@ class Exported:
         self.runtime = OnnxRuntimeNetwork(self.onnx)
 
 
-@pytest.fixture(scope="module", params=list(FIXTURES))
+@pytest.fixture(
+    scope="module",
+    # one worker per preset (scripts/test.sh runs pytest-xdist with --dist loadgroup):
+    # every worker that ran a preset's tests would export that preset again
+    params=[pytest.param(name, marks=pytest.mark.xdist_group(f"onnx-{name}")) for name in FIXTURES],
+)
 def exported(request, tmp_path_factory) -> Exported:
     return Exported(request.param, tmp_path_factory.mktemp(request.param))
 
