@@ -242,18 +242,22 @@ class PlaneConv3d(nn.Conv3d):
         x: Tensor, depth: int, w: Tensor, stride: tuple[int, ...], padding: Any
     ) -> Tensor:
         """Depth taps 0 and 2 as functions of whole tensors, for a compiled or exported
-        graph: each tap convolves every plane, and its planes are shifted by one along D
-        with a zero plane at the end (the in-place sums into slices of the eager path
-        would become a scatter each, with the shape arithmetic of dynamic sizes)."""
-        y0 = F.conv2d(x, w[:, :, 0], None, stride, padding)
-        y2 = F.conv2d(x, w[:, :, 2], None, stride, padding)
-        B = x.shape[0] // depth
-        y0 = y0.view(B, depth, *y0.shape[1:])
-        y2 = y2.view(B, depth, *y2.shape[1:])
-        zero = torch.zeros_like(y0[:, :1])
+        graph: tap 0 convolves planes 0 .. D - 2 and tap 2 planes 1 .. D - 1, as in the
+        eager path, and each result is shifted by one plane with a zero plane where the
+        shift leaves one (the eager path's in-place sums into slices would become a
+        scatter each, with the shape arithmetic of dynamic sizes)."""
+        BD, C = x.shape[:2]
+        B = BD // depth
+        planes = x.view(B, depth, C, *x.shape[2:])
+        taps = []
+        for tap, src in ((0, slice(None, -1)), (2, slice(1, None))):
+            part = planes[:, src].reshape(B * (depth - 1), C, *x.shape[2:])
+            y = F.conv2d(part, w[:, :, tap], None, stride, padding)
+            taps.append(y.view(B, depth - 1, *y.shape[1:]))
+        zero = torch.zeros_like(taps[0][:, :1])
         # plane d gets tap 0 of plane d - 1 and tap 2 of plane d + 1
-        shifted = torch.cat((zero, y0[:, :-1]), 1) + torch.cat((y2[:, 1:], zero), 1)
-        return shifted.view(B * depth, *shifted.shape[2:])
+        shifted = torch.cat((zero, taps[0]), 1) + torch.cat((taps[1], zero), 1)
+        return shifted.view(BD, *shifted.shape[2:])
 
 
 def fold_batchnorm(
