@@ -10,6 +10,11 @@ at ``--size``, seeded random images) alternates the two backends ``--repeats`` t
 mode) and onnxruntime (``OnnxRuntimeNetwork``, the CPU execution provider, the same
 thread count, the graph optimisations onnxruntime applies by default). Prints the median
 time of each, the ratio onnxruntime / PyTorch, and how closely the depths agree.
+
+``--also FILE.onnx`` (repeatable) times other exported files of a network with the same
+views in the same alternation, on the same input: the graph another mvskit revision or
+another opset exported from the same seeded weights, say. Each gets a row and its depths'
+agreement with the fresh export's.
 """
 
 from __future__ import annotations
@@ -34,7 +39,17 @@ def main() -> int:
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--warmup", type=int, default=1)
     p.add_argument("--repeats", type=int, default=5)
+    p.add_argument(
+        "--also",
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="another exported .onnx file to time alongside (repeatable)",
+    )
     args = p.parse_args()
+    for extra in args.also:
+        if not Path(extra).is_file():
+            p.error(f"--also {extra}: no such file")
 
     import numpy as np
     import torch
@@ -58,6 +73,9 @@ def main() -> int:
         times: dict[str, list[float]] = {"pytorch": [], "onnxruntime": []}
         outputs = {}
         runners: dict[str, Any] = {"pytorch": network, "onnxruntime": ort_net}
+        for extra in args.also:
+            runners[extra] = OnnxRuntimeNetwork(extra, threads=args.threads)
+            times[extra] = []
         for n in range(args.warmup + args.repeats):
             for name, runner in runners.items():
                 with torch.inference_mode():
@@ -81,12 +99,22 @@ def main() -> int:
     print("|---|---|---|")
     print(f"| PyTorch (eval, inference_mode) | {t_pt:.3f} | 1.00 |")
     print(f"| onnxruntime (CPU provider) | {t_ort:.3f} | {t_ort / t_pt:.2f} |")
+    for extra in args.also:
+        t = statistics.median(times[extra])
+        print(f"| onnxruntime, {extra} | {t:.3f} | {t / t_pt:.2f} |")
     print(
         f"depth: max |difference| {diff.max():.3g} (relative {rel.max():.2g}), "
         f"{100 * (diff == 0).mean():.1f} % equal, {100 * (rel <= 1e-5).mean():.2f} % within "
         f"1e-5 relative; {args.repeats} repeats after {args.warmup} warm-up run(s), "
         f"alternating"
     )
+    for extra in args.also:
+        d = np.abs(outputs[extra] - got)
+        print(
+            f"{extra} against the fresh export: depth max |difference| {d.max():.3g}, "
+            f"{100 * (d == 0).mean():.1f} % equal, "
+            f"{100 * (d <= 1e-5 * np.abs(got)).mean():.2f} % within 1e-5 relative"
+        )
     return 0
 
 
