@@ -28,6 +28,7 @@ from typing import Any, cast
 import torch
 from torch import Tensor
 
+from mvskit.nn.layers import grouped_mean
 from mvskit.utils.shapes import ShapeChecker
 
 
@@ -52,8 +53,7 @@ def _correlate(ref: Tensor, warped: Tensor, groups: int) -> Tensor:
     C = ref.shape[1]
     k = C // groups
     if torch.compiler.is_compiling():
-        B, S, _, D, H, W = warped.shape
-        return (warped * ref[:, None, :, None]).view(B, S, groups, k, D, H, W).mean(3)
+        return grouped_mean(warped * ref[:, None, :, None], 2, groups)
     out = warped.new_empty(warped.shape[0], warped.shape[1], groups, *warped.shape[3:])
     for g in range(groups):
         part = warped[:, :, g * k : (g + 1) * k] * ref[:, None, g * k : (g + 1) * k, None]

@@ -218,46 +218,44 @@ class PlaneConv3d(nn.Conv3d):
         out = F.conv2d(x, w[:, :, 1], b, stride, padding)
         if depth == 1:
             return out
-        BD, C = x.shape[:2]
-        B = BD // depth
+        B = x.shape[0] // depth
+        planes = x.view(B, depth, *x.shape[1:])
+        cl = x.is_contiguous(memory_format=torch.channels_last)
+        # tap 0 of planes 0 .. D - 2 goes to planes 1 .. D - 1, tap 2 of planes 1 .. D - 1
+        # to planes 0 .. D - 2
+        low = _outer_tap(planes, w[:, :, 0], slice(None, -1), stride, padding, cl)
         if torch.compiler.is_compiling():
-            return out + self._outer_taps(x, depth, w, stride, padding)
-        channels_last = x.is_contiguous(memory_format=torch.channels_last)
-        planes = x.view(B, depth, C, *x.shape[2:])
+            # whole tensors for a compiled or exported graph: the in-place sums into
+            # slices below would become a scatter each, with the shape arithmetic of
+            # dynamic sizes; the shifts put a zero plane where they leave one
+            high = _outer_tap(planes, w[:, :, 2], slice(1, None), stride, padding, cl)
+            zero = torch.zeros_like(low[:, :1])
+            shifted = torch.cat((zero, low), 1) + torch.cat((high, zero), 1)
+            return out + shifted.view(out.shape)
         acc = out.view(B, depth, *out.shape[1:])
-        for tap, src, dst in (
-            (0, slice(None, -1), slice(1, None)),
-            (2, slice(1, None), slice(None, -1)),
-        ):
-            part = planes[:, src].reshape(B * (depth - 1), C, *x.shape[2:])
-            if channels_last and not part.is_contiguous(memory_format=torch.channels_last):
-                part = part.contiguous(memory_format=torch.channels_last)
-            y = F.conv2d(part, w[:, :, tap], None, stride, padding)
-            acc[:, dst] += y.view(B, depth - 1, *y.shape[1:])
-            del part, y
+        acc[:, 1:] += low
+        del low
+        acc[:, :-1] += _outer_tap(planes, w[:, :, 2], slice(1, None), stride, padding, cl)
         return out
 
-    @staticmethod
-    def _outer_taps(
-        x: Tensor, depth: int, w: Tensor, stride: tuple[int, ...], padding: Any
-    ) -> Tensor:
-        """Depth taps 0 and 2 as functions of whole tensors, for a compiled or exported
-        graph: tap 0 convolves planes 0 .. D - 2 and tap 2 planes 1 .. D - 1, as in the
-        eager path, and each result is shifted by one plane with a zero plane where the
-        shift leaves one (the eager path's in-place sums into slices would become a
-        scatter each, with the shape arithmetic of dynamic sizes)."""
-        BD, C = x.shape[:2]
-        B = BD // depth
-        planes = x.view(B, depth, C, *x.shape[2:])
-        taps = []
-        for tap, src in ((0, slice(None, -1)), (2, slice(1, None))):
-            part = planes[:, src].reshape(B * (depth - 1), C, *x.shape[2:])
-            y = F.conv2d(part, w[:, :, tap], None, stride, padding)
-            taps.append(y.view(B, depth - 1, *y.shape[1:]))
-        zero = torch.zeros_like(taps[0][:, :1])
-        # plane d gets tap 0 of plane d - 1 and tap 2 of plane d + 1
-        shifted = torch.cat((zero, taps[0]), 1) + torch.cat((taps[1], zero), 1)
-        return shifted.view(BD, *shifted.shape[2:])
+
+def _outer_tap(
+    planes: Tensor,
+    weight: Tensor,
+    src: slice,
+    stride: tuple[int, ...],
+    padding: Any,
+    channels_last: bool,
+) -> Tensor:
+    """The 2-D convolution of the planes ``src`` of ``planes`` :math:`(B, D, C, h, w)`
+    with one depth tap's ``weight``, as :math:`(B, D - 1, C_{out}, h', w')`; with
+    ``channels_last`` the planes are convolved in that memory order (oneDNN's for them)."""
+    B, D = planes.shape[:2]
+    part = planes[:, src].reshape(B * (D - 1), *planes.shape[2:])
+    if channels_last and not part.is_contiguous(memory_format=torch.channels_last):
+        part = part.contiguous(memory_format=torch.channels_last)
+    y = F.conv2d(part, weight, None, stride, padding)
+    return y.view(B, D - 1, *y.shape[1:])
 
 
 def fold_batchnorm(
