@@ -23,6 +23,9 @@ interleaved in one process so that each sees the same machine load:
 - ``trainer-torch-sample`` (only when named): the trainer with torch's own ``grid_sample``
   backward in the warps (:data:`mvskit.geometry.warping.SCATTER_BACKWARD` off during its
   steps), what the compiled scatter of the sampling gradient saves;
+- ``trainer-torch-gates`` (only when named): the trainer with torch's operations for the
+  pyramid's gated sums (:data:`mvskit_icg.ivf_fpn.COMPILED_GATES` off during its steps),
+  what their compiled loops save;
 - ``convolutions`` (only when named): the trainer's convolutions alone, every 2-D
   convolution and transposed convolution of one training forward of its network (the
   regularizers' 3-D convolutions are 2-D ones over planes), forward plus backward as many
@@ -117,6 +120,7 @@ def _batch(size: tuple[int, int], views: int, batch: int):
 SWITCHED_ROWS = {
     "trainer-torch-bn": ("mvskit.nn.batchnorm", "WIDE_VIEW"),
     "trainer-torch-sample": ("mvskit.geometry.warping", "SCATTER_BACKWARD"),
+    "trainer-torch-gates": ("mvskit_icg.ivf_fpn", "COMPILED_GATES"),
 }
 
 
@@ -398,8 +402,8 @@ def main() -> int:
         "--rows",
         default="",
         help="only these rows besides reference-step (comma-separated: trainer, plain-loop, "
-        "trainer-ckpt, trainer-torch-bn, trainer-torch-sample, convolutions; the last three "
-        "only when named)",
+        "trainer-ckpt, trainer-torch-bn, trainer-torch-sample, trainer-torch-gates, "
+        "convolutions; the last four only when named)",
     )
     parser.add_argument(
         "--huge-pages",

@@ -13,6 +13,10 @@ mvskit's on the same tensors, the two alternating, the median over ``--repeats``
   the wide view serves;
 - ``upsample2x``: the feature pyramid's bilinear x2 upsampling
   (:func:`mvskit.nn.upsample.upsample2x` against ``F.interpolate``) at its three levels;
+- ``gates``: Intra-View Fusion's gated sum ``top + x a_w a_h`` at the pyramid's three
+  lateral levels (:func:`mvskit_icg.ivf_fpn.gated_sum` with its compiled loops, against
+  the same function with :data:`mvskit_icg.ivf_fpn.COMPILED_GATES` off: torch's
+  operations), the gradients of the map and of both gates;
 - ``sample``: the plane sweep's bilinear sampling (:func:`mvskit.geometry.warping.sample`,
   whose backward is a compiled scatter, against ``F.grid_sample``) at each warp of one
   training forward, with the sampling grids that forward computed.
@@ -156,6 +160,45 @@ def bench_upsample(size: tuple[int, int], batch: int, views: int, repeats: int) 
         rows.append(
             {"op": "upsample2x", "shape": shape, "calls": views, **_compare(apply, x, g, repeats)}
         )
+    return rows
+
+
+def _gated_step(leaves: list[Tensor], g: Tensor, compiled: bool) -> list[Tensor]:
+    """Forward and backward of the gated sum on fresh leaves, with its compiled loops or
+    torch's operations; the output and the gradients of the four inputs."""
+    import mvskit_icg.ivf_fpn as ivf
+
+    ivf.COMPILED_GATES = compiled
+    try:
+        args = [t.detach().requires_grad_() for t in leaves]
+        out = ivf.gated_sum(*args)
+        out.backward(g)
+        return [out.detach()] + [a.grad for a in args if a.grad is not None]
+    finally:
+        ivf.COMPILED_GATES = True
+
+
+def bench_gates(size: tuple[int, int], batch: int, views: int, repeats: int) -> list[dict]:
+    rows = []
+    H, W = size
+    for stride in (4, 2, 1):
+        shape = (batch, 64, H // stride, W // stride)
+        gen = torch.Generator().manual_seed(stride)
+        N, C, h, w = shape
+        leaves = [
+            torch.randn(shape, generator=gen),
+            torch.randn(shape, generator=gen),
+            torch.rand(N, C, h, 1, generator=gen),
+            torch.rand(N, C, 1, w, generator=gen),
+        ]
+        g = torch.randn(shape, generator=gen)
+        step = functools.partial(_gated_step, leaves, g)
+        ms = _median_ms(
+            {"torch": functools.partial(step, False), "mvskit": functools.partial(step, True)},
+            repeats,
+        )
+        diff = max(_rel(a, b) for a, b in zip(step(True), step(False), strict=True))
+        rows.append({"op": "gates", "shape": shape, "calls": views, **ms, "diff": diff})
     return rows
 
 
@@ -387,13 +430,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=9)
     parser.add_argument(
         "--ops",
-        default="batchnorm,upsample2x,sample",
-        help="comma-separated: batchnorm, upsample2x, sample, convolution (the "
+        default="batchnorm,upsample2x,gates,sample",
+        help="comma-separated: batchnorm, upsample2x, gates, sample, convolution (the "
         "convolutions' rate against matrix products of their sizes)",
     )
     args = parser.parse_args(argv)
     ops = [o.strip() for o in args.ops.split(",") if o.strip()]
-    known = ("batchnorm", "upsample2x", "sample", "convolution")
+    known = ("batchnorm", "upsample2x", "gates", "sample", "convolution")
     unknown = sorted(set(ops) - set(known))
     if unknown:
         parser.error(f"--ops: unknown {', '.join(unknown)}; expected {', '.join(known)}")
@@ -409,6 +452,8 @@ def main(argv: list[str] | None = None) -> None:
         rows += bench_batchnorm(shapes, args.repeats)
     if "upsample2x" in ops:
         rows += bench_upsample((h, w), args.batch, args.views, args.repeats)
+    if "gates" in ops:
+        rows += bench_gates((h, w), args.batch, args.views, args.repeats)
     if "sample" in ops:
         rows += bench_sample(
             sample_calls(args.config, (h, w), args.views, args.batch), args.repeats

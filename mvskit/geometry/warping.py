@@ -19,8 +19,6 @@ the sums run in another order, so the gradient differs from torch's in rounding 
 
 from __future__ import annotations
 
-import itertools
-from concurrent.futures import ThreadPoolExecutor
 from typing import Any, cast
 
 import torch
@@ -30,6 +28,7 @@ from torch.autograd.function import once_differentiable
 
 from mvskit.geometry.camera import pixel_grid
 from mvskit.utils.shapes import ShapeChecker
+from mvskit.utils.threads import split_range
 
 
 def source_pixels(proj_src_from_ref: Tensor, hypotheses: Tensor) -> Tensor:
@@ -136,18 +135,7 @@ def sample_grad_input(grad: Tensor, grid: Tensor, size: tuple[int, ...]) -> Tens
     g = grad.detach().contiguous().view(N, C, -1).numpy()
     pts = grid.detach().to(grad.dtype).contiguous().view(N, -1, 2).numpy()
     dst = out.numpy()
-    threads = max(1, min(torch.get_num_threads(), N))
-    if threads == 1:
-        _sample_kernel.scatter_grad_input(g, pts, dst, 0, N)
-    else:
-        edges = [N * i // threads for i in range(threads + 1)]
-        with ThreadPoolExecutor(threads) as pool:
-            list(
-                pool.map(
-                    lambda ab: _sample_kernel.scatter_grad_input(g, pts, dst, *ab),
-                    list(itertools.pairwise(edges)),
-                )
-            )
+    split_range(lambda n0, n1: _sample_kernel.scatter_grad_input(g, pts, dst, n0, n1), N)
     return out
 
 

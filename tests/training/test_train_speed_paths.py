@@ -13,6 +13,7 @@ from torch import nn
 
 from mvskit.nn.correlation import group_correlation, weighted_view_mean
 from mvskit.nn.layers import grouped_mean
+from mvskit.utils.threads import split_range
 from tests.icg.test_ivf_is_coord_attn import OfficialIVF, _randomise
 
 
@@ -178,3 +179,74 @@ def test_gradient_checkpointing_names_unknown_parts() -> None:
     net = CascadeMVSNet(load_config("icg_mvsnet", ["model.feature.base_channels=4"]))
     with pytest.raises(ValueError, match="features, regularizers.*'warp'"):
         net.set_gradient_checkpointing(("features", "warp"))
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_compiled_gates_match_torchs_operations(monkeypatch, threads: int) -> None:
+    """The compiled loops of the gated sum against torch's operations (the flag off): the
+    sum and the map's gradient bit for bit (the same products in the same order), the
+    gates' gradients to rounding; on two threads the maps are split between two calls."""
+    import mvskit_icg.ivf_fpn as ivf
+
+    gen = _gen(11)
+    N, C, H, W = 3, 5, 7, 9  # 15 maps: 7 and 8 on two threads
+    base = (
+        torch.randn(N, C, H, W, generator=gen).contiguous(memory_format=torch.channels_last),
+        torch.randn(N, C, H, W, generator=gen),
+        torch.rand(N, C, H, 1, generator=gen),
+        torch.rand(N, C, 1, W, generator=gen),
+    )
+    weight = torch.randn(N, C, H, W, generator=gen)
+
+    parts: list[tuple[int, int]] = []
+
+    def counted(fn, total, threads=None):  # type: ignore[no-untyped-def]
+        def part(m0: int, m1: int) -> None:
+            parts.append((m0, m1))
+            fn(m0, m1)
+
+        split_range(part, total, threads)
+
+    monkeypatch.setattr(ivf, "split_range", counted)
+
+    def run(compiled: bool) -> list[torch.Tensor]:
+        monkeypatch.setattr(ivf, "COMPILED_GATES", compiled)
+        args = [t.detach().clone().requires_grad_() for t in base]
+        out = gated_sum(*args)
+        (out * weight).sum().backward()
+        return [out.detach()] + [a.grad for a in args]  # type: ignore[misc]
+
+    previous = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        want, got = run(False), run(True)
+    finally:
+        torch.set_num_threads(previous)
+    # the loops ran, forward and backward, each over all 15 maps in `threads` parts
+    cover = [(0, 15)] if threads == 1 else [(0, 7), (7, 15)]
+    assert sorted(parts) == sorted(cover * 2)
+    assert torch.equal(got[0], want[0])
+    assert torch.equal(got[1], want[1])  # top's gradient is the incoming one
+    assert torch.equal(got[2], want[2])
+    torch.testing.assert_close(got[3], want[3], rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(got[4], want[4], rtol=1e-5, atol=1e-6)
+
+
+def test_compiled_gates_leave_half_types_and_double_backward_to_torch() -> None:
+    """bfloat16 maps take torch's operations (the loops are for float32 and float64), and
+    a backward that is itself differentiated (``create_graph``) too."""
+    gen = _gen(12)
+    N, C, H, W = 1, 2, 3, 4
+    args = [
+        torch.randn(N, C, H, W, generator=gen, dtype=torch.float64),
+        torch.randn(N, C, H, W, generator=gen, dtype=torch.float64),
+        torch.rand(N, C, H, 1, generator=gen, dtype=torch.float64),
+        torch.rand(N, C, 1, W, generator=gen, dtype=torch.float64),
+    ]
+    args = [a.requires_grad_() for a in args]
+    assert torch.autograd.gradgradcheck(gated_sum, args)
+    half = [a.detach().to(torch.bfloat16).requires_grad_() for a in args]
+    out = gated_sum(*half)
+    out.sum().backward()
+    top, x, a_h, a_w = (a.detach() for a in half)
+    assert torch.equal(out.detach(), torch.mul(x, a_w).mul_(a_h).add_(top))

@@ -1,5 +1,5 @@
-"""The convolution-rate section of ``benchmarks/bench_train_ops.py``: what it records
-and the matrix-product sizes it compares with."""
+"""``benchmarks/bench_train_ops.py``: the convolution-rate section (what it records
+and the matrix-product sizes it compares with) and the gated sums."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import torch.nn.functional as F
 from benchmarks.bench_train_ops import (
     _product_sizes,
     _time_convolution,
+    bench_gates,
     convolution_shapes,
     print_convolutions,
 )
@@ -44,3 +45,14 @@ def test_a_convolution_is_timed_against_its_products(capsys) -> None:
     print_convolutions([{"key": key, "calls": 2, **row}])
     out = capsys.readouterr().out
     assert "deconv (2, 8, 6, 8) w(8, 4, 3, 3) s2 cl" in out and "per training step" in out
+
+
+def test_the_gates_are_timed_both_ways_at_the_three_lateral_levels() -> None:
+    import mvskit_icg.ivf_fpn as ivf
+
+    rows = bench_gates((16, 24), batch=1, views=3, repeats=1)
+    assert [r["shape"] for r in rows] == [(1, 64, 4, 6), (1, 64, 8, 12), (1, 64, 16, 24)]
+    assert all(r["calls"] == 3 and r["torch"] > 0 and r["mvskit"] > 0 for r in rows)
+    # the output and all four gradients of the two paths agree
+    assert max(r["diff"] for r in rows) < 1e-5
+    assert ivf.COMPILED_GATES

@@ -36,11 +36,79 @@ from torch import Tensor, nn
 from mvskit.components import FPN
 from mvskit.kernel.config import ComponentConfig
 from mvskit.nn.bands import row_bands
+from mvskit.utils.threads import split_range
+
+#: whether :func:`gated_sum` runs its compiled loops (``mvskit_icg._gate_kernel``) where
+#: they apply (CPU, float32 or float64, under autograd); ``False``: torch's operations,
+#: for comparisons
+COMPILED_GATES = True
+
+
+def _compiled(*maps: Tensor) -> bool:
+    first = maps[0]
+    return (
+        COMPILED_GATES
+        and first.device.type == "cpu"
+        and first.dtype in (torch.float32, torch.float64)
+        and all(m.dtype == first.dtype and m.device == first.device for m in maps)
+        # not in a graph, and not where the backward itself is differentiated
+        and not torch.compiler.is_compiling()
+        and not torch.is_grad_enabled()
+    )
+
+
+def _compiled_forward(top: Tensor, x: Tensor, a_h: Tensor, a_w: Tensor) -> Tensor | None:
+    """``x * a_w * a_h + top`` by the compiled loop (the same values as torch's three
+    operations, in one pass), or ``None`` where it does not apply."""
+    if not _compiled(top, x, a_h, a_w) or top.shape != x.shape:
+        return None
+    from mvskit_icg import _gate_kernel  # lazy: numba, where a training forward runs
+
+    N, C, H, W = x.shape
+    out = torch.empty_like(x, memory_format=torch.contiguous_format)
+    args = (
+        top.contiguous().detach().view(N * C, H, W).numpy(),
+        x.detach().view(N * C, H, W).numpy(),
+        a_h.detach().view(N * C, H).numpy(),
+        a_w.detach().view(N * C, W).numpy(),
+        out.detach().view(N * C, H, W).numpy(),
+    )
+    split_range(lambda m0, m1: _gate_kernel.gated_sum_forward(*args, m0, m1), N * C)
+    return out
+
+
+def _compiled_backward(
+    grad: Tensor, x: Tensor, a_h: Tensor, a_w: Tensor
+) -> tuple[Tensor, Tensor, Tensor] | None:
+    """``(g_x, g_h, g_w)`` of the gated sum by the compiled loop (one pass over ``grad``
+    and ``x``), or ``None`` where it does not apply."""
+    if not _compiled(grad, x, a_h, a_w):
+        return None
+    from mvskit_icg import _gate_kernel  # lazy: numba, where a training backward runs
+
+    N, C, H, W = x.shape
+    g_x = torch.empty_like(x, memory_format=torch.contiguous_format)
+    g_h = a_h.new_empty(N, C, H, 1)
+    g_w = a_w.new_empty(N, C, 1, W)
+    args = (
+        grad.detach().view(N * C, H, W).numpy(),
+        x.contiguous().detach().view(N * C, H, W).numpy(),
+        a_h.contiguous().detach().view(N * C, H).numpy(),
+        a_w.contiguous().detach().view(N * C, W).numpy(),
+        g_x.detach().view(N * C, H, W).numpy(),
+        g_h.detach().view(N * C, H).numpy(),
+        g_w.detach().view(N * C, W).numpy(),
+    )
+    split_range(lambda m0, m1: _gate_kernel.gated_sum_backward(*args, m0, m1), N * C)
+    return g_x, g_h, g_w
 
 
 class _GatedSum(torch.autograd.Function):
     """``top + x * a_w * a_h`` with one output allocation; the gradients of the gates are
-    batched matrix-vector products over the rows and columns of ``g * x``. Given the 1x1
+    batched matrix-vector products over the rows and columns of ``g * x``. On CPU float
+    maps both directions are compiled loops (``mvskit_icg._gate_kernel``): the forward in
+    one pass with torch's values, the backward's three gradients in one pass over ``g``
+    and ``x`` (the gates' sums in another order than the products'). Given the 1x1
     convolution that made ``x`` (``skip``, ``weight``, ``bias``), ``x`` is not kept for
     the backward but recomputed there from ``skip`` (kept by that convolution anyway):
     the same values, as the convolution is deterministic, and one full-size map less
@@ -57,8 +125,10 @@ class _GatedSum(torch.autograd.Function):
         weight: Tensor | None,
         bias: Tensor | None,
     ) -> Tensor:
-        out = torch.mul(x, a_w)
-        out.mul_(a_h).add_(top)
+        out = _compiled_forward(top, x, a_h, a_w)
+        if out is None:
+            out = torch.mul(x, a_w)
+            out.mul_(a_h).add_(top)
         ctx.recompute = skip is not None
         ctx.x_dtype = x.dtype
         if ctx.recompute:
@@ -81,6 +151,10 @@ class _GatedSum(torch.autograd.Function):
         need_top, need_x, need_h, need_w = ctx.needs_input_grad[:4]
         grad = grad.contiguous()
         g_h = g_w = g_x = None
+        grads = _compiled_backward(grad, x, a_h, a_w) if need_h and need_w else None
+        if grads is not None:
+            g_x = grads[0] if need_x else None
+            return (grad if need_top else None), g_x, grads[1], grads[2], None, None, None
         if need_h or need_w:
             t = (grad * x).view(N * C, H, W)
             del x
