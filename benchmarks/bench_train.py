@@ -26,6 +26,9 @@ interleaved in one process so that each sees the same machine load:
 - ``trainer-torch-gates`` (only when named): the trainer with torch's operations for the
   pyramid's gated sums (:data:`mvskit_icg.ivf_fpn.COMPILED_GATES` off during its steps),
   what their compiled loops save;
+- ``trainer-copied-taps`` (only when named): the trainer with the regularizers' depth taps
+  on copies of the planes they read (:data:`mvskit.nn.layers.DEPTH_TAP_VIEWS` off during
+  its steps), what convolving views of the planes saves;
 - ``convolutions`` (only when named): the trainer's convolutions alone, every 2-D
   convolution and transposed convolution of one training forward of its network (the
   regularizers' 3-D convolutions are 2-D ones over planes), forward plus backward as many
@@ -121,6 +124,7 @@ SWITCHED_ROWS = {
     "trainer-torch-bn": ("mvskit.nn.batchnorm", "WIDE_VIEW"),
     "trainer-torch-sample": ("mvskit.geometry.warping", "SCATTER_BACKWARD"),
     "trainer-torch-gates": ("mvskit_icg.ivf_fpn", "COMPILED_GATES"),
+    "trainer-copied-taps": ("mvskit.nn.layers", "DEPTH_TAP_VIEWS"),
 }
 
 
@@ -403,7 +407,7 @@ def main() -> int:
         default="",
         help="only these rows besides reference-step (comma-separated: trainer, plain-loop, "
         "trainer-ckpt, trainer-torch-bn, trainer-torch-sample, trainer-torch-gates, "
-        "convolutions; the last four only when named)",
+        "trainer-copied-taps, convolutions; the last five only when named)",
     )
     parser.add_argument(
         "--huge-pages",

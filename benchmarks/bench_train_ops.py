@@ -17,6 +17,12 @@ mvskit's on the same tensors, the two alternating, the median over ``--repeats``
   lateral levels (:func:`mvskit_icg.ivf_fpn.gated_sum` with its compiled loops, against
   the same function with :data:`mvskit_icg.ivf_fpn.COMPILED_GATES` off: torch's
   operations), the gradients of the map and of both gates;
+- ``taps``: the regularizers' 3x3x3 plane convolutions (:class:`mvskit.nn.PlaneConv3d`
+  with a depth-3 kernel) at the shapes one training forward gives them, recorded with
+  forward hooks: the outer depth taps convolving views of each batch item's planes
+  (its own backward), against copies of the planes summed into slices of the output
+  (:data:`mvskit.nn.layers.DEPTH_TAP_VIEWS` off); the gradients of the input and the
+  weight;
 - ``sample``: the plane sweep's bilinear sampling (:func:`mvskit.geometry.warping.sample`,
   whose backward is a compiled scatter, against ``F.grid_sample``) at each warp of one
   training forward, with the sampling grids that forward computed.
@@ -47,6 +53,7 @@ import statistics
 import time
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
+from typing import cast
 
 import torch
 import torch.nn.functional as F
@@ -199,6 +206,70 @@ def bench_gates(size: tuple[int, int], batch: int, views: int, repeats: int) -> 
         )
         diff = max(_rel(a, b) for a, b in zip(step(True), step(False), strict=True))
         rows.append({"op": "gates", "shape": shape, "calls": views, **ms, "diff": diff})
+    return rows
+
+
+def depth_tap_shapes(config: str, size: tuple[int, int], views: int, batch: int) -> Counter:
+    """``(input shape, channels-last, weight shape, depth) -> calls`` of the depth-3
+    :class:`~mvskit.nn.PlaneConv3d` convolutions in one training forward of ``config``."""
+    from mvskit import CascadeMVSNet, load_config
+    from mvskit.nn import PlaneConv3d
+    from mvskit.profiling.forward import bench_batch
+
+    net = CascadeMVSNet(load_config(config, [])).train()
+    shapes: Counter = Counter()
+
+    def hook(m: nn.Module, args: tuple, _out: Tensor) -> None:
+        x, depth = args[0], args[1]
+        cl = x.is_contiguous(memory_format=torch.channels_last)
+        shapes[(tuple(x.shape), cl, tuple(m.weight.shape), int(depth))] += 1
+
+    convs = [m for m in net.modules() if isinstance(m, PlaneConv3d) and m.kernel_size[0] == 3]
+    hooks = [m.register_forward_hook(hook) for m in convs]
+    try:
+        with torch.no_grad():
+            net(bench_batch(size, views, batch))
+    finally:
+        for h in hooks:
+            h.remove()
+    return shapes
+
+
+def _tap_step(conv: nn.Module, x: Tensor, g: Tensor, depth: int, views: bool) -> list[Tensor]:
+    from mvskit.nn import layers
+
+    layers.DEPTH_TAP_VIEWS = views
+    try:
+        conv.zero_grad(set_to_none=True)
+        inp = x.detach().requires_grad_()
+        out = conv(inp, depth)
+        out.backward(g)
+        return [out.detach(), cast(Tensor, inp.grad), cast(Tensor, conv.weight.grad)]
+    finally:
+        layers.DEPTH_TAP_VIEWS = True
+
+
+def bench_taps(shapes: Counter, repeats: int) -> list[dict]:
+    from mvskit.nn import PlaneConv3d
+
+    rows = []
+    for (shape, cl, wshape, depth), calls in sorted(
+        shapes.items(), key=lambda kv: -math.prod(kv[0][0])
+    ):
+        gen = torch.Generator().manual_seed(0)
+        conv = PlaneConv3d(wshape[1], wshape[0], 3, 1, 1)
+        fmt = torch.channels_last if cl else torch.contiguous_format
+        x = torch.randn(shape, generator=gen).contiguous(memory_format=fmt)
+        g = torch.randn(shape[0], wshape[0], *shape[2:], generator=gen).contiguous(
+            memory_format=fmt
+        )
+        step = functools.partial(_tap_step, conv, x, g, depth)
+        ms = _median_ms(
+            {"torch": functools.partial(step, False), "mvskit": functools.partial(step, True)},
+            repeats,
+        )
+        diff = max(_rel(a, b) for a, b in zip(step(True), step(False), strict=True))
+        rows.append({"op": "taps", "shape": shape, "calls": calls, **ms, "diff": diff})
     return rows
 
 
@@ -430,13 +501,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=9)
     parser.add_argument(
         "--ops",
-        default="batchnorm,upsample2x,gates,sample",
-        help="comma-separated: batchnorm, upsample2x, gates, sample, convolution (the "
+        default="batchnorm,upsample2x,gates,taps,sample",
+        help="comma-separated: batchnorm, upsample2x, gates, taps, sample, convolution (the "
         "convolutions' rate against matrix products of their sizes)",
     )
     args = parser.parse_args(argv)
     ops = [o.strip() for o in args.ops.split(",") if o.strip()]
-    known = ("batchnorm", "upsample2x", "gates", "sample", "convolution")
+    known = ("batchnorm", "upsample2x", "gates", "taps", "sample", "convolution")
     unknown = sorted(set(ops) - set(known))
     if unknown:
         parser.error(f"--ops: unknown {', '.join(unknown)}; expected {', '.join(known)}")
@@ -454,6 +525,10 @@ def main(argv: list[str] | None = None) -> None:
         rows += bench_upsample((h, w), args.batch, args.views, args.repeats)
     if "gates" in ops:
         rows += bench_gates((h, w), args.batch, args.views, args.repeats)
+    if "taps" in ops:
+        rows += bench_taps(
+            depth_tap_shapes(args.config, (h, w), args.views, args.batch), args.repeats
+        )
     if "sample" in ops:
         rows += bench_sample(
             sample_calls(args.config, (h, w), args.views, args.batch), args.repeats

@@ -21,6 +21,7 @@ from typing import Any, ClassVar, cast
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+from torch.autograd.function import once_differentiable
 
 from mvskit.nn import bands
 from mvskit.nn.bands import row_bands
@@ -215,28 +216,144 @@ class PlaneConv3d(nn.Conv3d):
                 return y.view(N, 1, H, W)
             return F.conv2d(x, w[:, :, 0], b, stride, padding)
         # depth taps 0, 1, 2 read planes d - 1, d, d + 1 (zeros beyond the ends)
-        out = F.conv2d(x, w[:, :, 1], b, stride, padding)
         if depth == 1:
-            return out
-        B = x.shape[0] // depth
-        planes = x.view(B, depth, *x.shape[1:])
-        cl = x.is_contiguous(memory_format=torch.channels_last)
-        # tap 0 of planes 0 .. D - 2 goes to planes 1 .. D - 1, tap 2 of planes 1 .. D - 1
-        # to planes 0 .. D - 2
-        low = _outer_tap(planes, w[:, :, 0], slice(None, -1), stride, padding, cl)
+            return F.conv2d(x, w[:, :, 1], b, stride, padding)
         if torch.compiler.is_compiling():
             # whole tensors for a compiled or exported graph: the in-place sums into
             # slices below would become a scatter each, with the shape arithmetic of
             # dynamic sizes; the shifts put a zero plane where they leave one
+            out = F.conv2d(x, w[:, :, 1], b, stride, padding)
+            B = x.shape[0] // depth
+            planes = x.view(B, depth, *x.shape[1:])
+            cl = x.is_contiguous(memory_format=torch.channels_last)
+            low = _outer_tap(planes, w[:, :, 0], slice(None, -1), stride, padding, cl)
             high = _outer_tap(planes, w[:, :, 2], slice(1, None), stride, padding, cl)
             zero = torch.zeros_like(low[:, :1])
             shifted = torch.cat((zero, low), 1) + torch.cat((high, zero), 1)
             return out + shifted.view(out.shape)
-        acc = out.view(B, depth, *out.shape[1:])
-        acc[:, 1:] += low
-        del low
-        acc[:, :-1] += _outer_tap(planes, w[:, :, 2], slice(1, None), stride, padding, cl)
-        return out
+        if not (DEPTH_TAP_VIEWS and (x.shape[0] == depth or x[0].numel() >= TAP_VIEW_ELEMENTS)):
+            # the outer taps on copies of the planes they read, summed into slices of
+            # the output under autograd (for comparisons)
+            out = F.conv2d(x, w[:, :, 1], b, stride, padding)
+            B = x.shape[0] // depth
+            planes = x.view(B, depth, *x.shape[1:])
+            cl = x.is_contiguous(memory_format=torch.channels_last)
+            acc = out.view(B, depth, *out.shape[1:])
+            acc[:, 1:] += _outer_tap(planes, w[:, :, 0], slice(None, -1), stride, padding, cl)
+            acc[:, :-1] += _outer_tap(planes, w[:, :, 2], slice(1, None), stride, padding, cl)
+            return out
+        if torch.is_grad_enabled() and (
+            x.requires_grad or w.requires_grad or (b is not None and b.requires_grad)
+        ):
+            return cast(Tensor, _DepthTaps.apply(x, w, b, depth, stride, padding))
+        return _depth_taps(x, w, b, depth, stride, padding)
+
+
+#: whether :class:`PlaneConv3d`'s depth taps convolve views of one batch item's planes
+#: (:func:`_depth_taps`, with its own backward under autograd); ``False``: each outer tap
+#: on a copy of the planes it reads, summed into slices of the output, for comparisons
+DEPTH_TAP_VIEWS = True
+#: with several batch items, the views are taken for planes of at least this many
+#: elements (``C h w``); below, the two more convolution calls per extra item cost more
+#: than the copies they save (``benchmarks/bench_train_ops.py --ops taps``)
+TAP_VIEW_ELEMENTS = 16384
+
+
+def _depth_taps(
+    x: Tensor,
+    weight: Tensor,
+    bias: Tensor | None,
+    depth: int,
+    stride: tuple[int, ...],
+    padding: Any,
+) -> Tensor:
+    """The depth-3 plane convolution of :class:`PlaneConv3d`, ``x`` :math:`(B D, C, h, w)`:
+    the middle tap over all planes, then, per batch item, tap 0 of planes ``0 .. D - 2``
+    added into planes ``1 .. D - 1`` and tap 2 of planes ``1 .. D - 1`` into ``0 .. D - 2``.
+    One item's planes are consecutive in memory (either memory order), so the outer taps
+    convolve views, not copies of the planes they read."""
+    out = F.conv2d(x, weight[:, :, 1], bias, stride, padding)
+    for b in range(x.shape[0] // depth):
+        planes = x[b * depth : (b + 1) * depth]
+        acc = out[b * depth : (b + 1) * depth]
+        acc[1:] += F.conv2d(planes[:-1], weight[:, :, 0], None, stride, padding)
+        acc[:-1] += F.conv2d(planes[1:], weight[:, :, 2], None, stride, padding)
+    return out
+
+
+class _DepthTaps(torch.autograd.Function):
+    """:func:`_depth_taps` under autograd. The backward runs each tap's convolution
+    backward on the same views of the output gradient and of ``x`` (kept as it is, no
+    copies of its planes) and adds the input gradients into one buffer; tap ``k``'s weight
+    gradient is the sum of its calls'."""
+
+    @staticmethod
+    def forward(
+        ctx: Any,
+        x: Tensor,
+        weight: Tensor,
+        bias: Tensor | None,
+        depth: int,
+        stride: tuple[int, ...],
+        padding: Any,
+    ) -> Tensor:
+        ctx.save_for_backward(x, weight)
+        ctx.depth, ctx.stride, ctx.padding = depth, list(stride), list(padding)
+        ctx.has_bias = bias is not None
+        return _depth_taps(x, weight, bias, depth, stride, padding)
+
+    @staticmethod
+    @once_differentiable  # a gradient of the gradient raises instead of reading as zero
+    def backward(ctx: Any, grad: Tensor) -> tuple[Tensor | None, ...]:
+        x, weight = ctx.saved_tensors
+        D, stride, padding = ctx.depth, ctx.stride, ctx.padding
+        need_x, need_w, need_b = ctx.needs_input_grad[:3]
+        fmt = (
+            torch.channels_last
+            if x.is_contiguous(memory_format=torch.channels_last)
+            else torch.contiguous_format
+        )
+        grad = grad.contiguous(memory_format=fmt)
+        taps = [weight[:, :, k].contiguous() for k in range(3)]
+        Co = weight.shape[0]
+
+        def backward(g: Tensor, inp: Tensor, tap: int, with_bias: bool) -> tuple:
+            return torch.ops.aten.convolution_backward(
+                g,
+                inp,
+                taps[tap],
+                [Co] if with_bias else None,
+                stride,
+                padding,
+                [1, 1],
+                False,
+                [0, 0],
+                1,
+                [need_x, need_w, with_bias],
+            )
+
+        g_x, g_mid, g_bias = backward(grad, x, 1, bool(need_b and ctx.has_bias))
+        g_low = torch.zeros_like(taps[0]) if need_w else None
+        g_high = torch.zeros_like(taps[2]) if need_w else None
+        for b in range(x.shape[0] // D):
+            item = slice(b * D, (b + 1) * D)
+            planes, g = x[item], grad[item]
+            # tap 0: output planes 1 .. D - 1 read input planes 0 .. D - 2
+            gi, gw, _ = backward(g[1:], planes[:-1], 0, False)
+            if need_x:
+                g_x[b * D : (b + 1) * D - 1] += gi
+            if need_w:
+                g_low += gw
+            # tap 2: output planes 0 .. D - 2 read input planes 1 .. D - 1
+            gi, gw, _ = backward(g[:-1], planes[1:], 2, False)
+            if need_x:
+                g_x[b * D + 1 : (b + 1) * D] += gi
+            if need_w:
+                g_high += gw
+        g_weight = None
+        if g_low is not None and g_high is not None:
+            g_weight = torch.stack((g_low, g_mid, g_high), 2)
+        return g_x, g_weight, g_bias, None, None, None
 
 
 def _outer_tap(

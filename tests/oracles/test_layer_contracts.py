@@ -21,6 +21,7 @@ from mvskit.nn import (
     cat_channels,
     fold_batchnorm,
     from_plane_major,
+    layers,
     to_plane_major,
 )
 
@@ -50,6 +51,46 @@ def test_plane_conv_equals_conv3d_on_its_special_cases(
     got = from_plane_major(conv(to_plane_major(x), depth), depth)
     assert got.shape == want.shape
     torch.testing.assert_close(got, want, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("depth", [2, 3, 5])
+@pytest.mark.parametrize("channels_last", [False, True])
+@pytest.mark.parametrize("stride", [(1, 1, 1), (1, 2, 1)])
+@pytest.mark.parametrize("views", [True, False])
+def test_plane_conv_depth_taps_have_conv3ds_gradients(
+    monkeypatch, depth: int, channels_last: bool, stride, views: bool
+) -> None:
+    """The depth-3 path under autograd against ``F.conv3d``: the values and the gradients
+    of the input, the weight and the bias, for three batch items (each item's planes
+    apart). With ``DEPTH_TAP_VIEWS`` its own backward (each tap's convolution backward on
+    views of the planes); without, autograd through copies of the planes."""
+    monkeypatch.setattr(layers, "DEPTH_TAP_VIEWS", views)
+    monkeypatch.setattr(layers, "TAP_VIEW_ELEMENTS", 0)  # the views even for small planes
+    gen = torch.Generator().manual_seed(depth)
+    conv = PlaneConv3d(2, 3, 3, stride, 1, bias=True).double()
+    with torch.no_grad():
+        conv.weight.copy_(torch.randn(conv.weight.shape, dtype=F64, generator=gen))
+        conv.bias.copy_(torch.randn(3, dtype=F64, generator=gen))  # type: ignore[union-attr]
+    x = torch.randn(3, 2, depth, 6, 7, dtype=F64, generator=gen)
+    want_x = x.clone().requires_grad_()
+    want = F.conv3d(want_x, conv.weight, conv.bias, stride, 1)
+    g = torch.randn(want.shape, dtype=F64, generator=gen)
+    want_grads = torch.autograd.grad(want, (want_x, conv.weight, conv.bias), g)
+    planes = to_plane_major(x)
+    if not channels_last:
+        planes = planes.contiguous()
+    planes.requires_grad_()
+    got = from_plane_major(conv(planes, depth), depth)
+    got_grads = torch.autograd.grad(got, (planes, conv.weight, conv.bias), g)
+    torch.testing.assert_close(got, want, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(from_plane_major(got_grads[0], depth), want_grads[0])
+    torch.testing.assert_close(got_grads[1], want_grads[1])
+    torch.testing.assert_close(got_grads[2], want_grads[2])
+    small = PlaneConv3d(1, 2, 3, 1, 1, bias=True).double()
+    inputs = torch.randn(2 * depth, 1, 3, 4, dtype=F64, generator=gen, requires_grad=True)
+    assert torch.autograd.gradcheck(
+        lambda t, w, b: small(t, depth, w, b), (inputs, small.weight, small.bias)
+    )
 
 
 def test_plane_conv_defaults_are_stride_one_and_no_padding() -> None:
@@ -203,3 +244,23 @@ def test_grouped_mean_refuses_unequal_groups_with_the_numbers() -> None:
 
     with pytest.raises(ValueError, match=r"^6 channels cannot be split into 4 equal groups$"):
         grouped_mean(torch.zeros(1, 6, 2), 1, 4)
+
+
+def test_plane_conv_takes_views_for_one_item_or_large_planes(monkeypatch) -> None:
+    """With several batch items the outer taps convolve views only for planes of at least
+    ``TAP_VIEW_ELEMENTS`` elements; one item's planes are always a view."""
+    calls: list[bool] = []
+    real = layers._DepthTaps.apply
+
+    def spy(*args):  # type: ignore[no-untyped-def]
+        calls.append(True)
+        return real(*args)
+
+    monkeypatch.setattr(layers._DepthTaps, "apply", spy)
+    conv = PlaneConv3d(2, 2, 3, 1, 1)
+    for items, limit, want in ((2, 10**9, False), (2, 2 * 4 * 5, True), (1, 10**9, True)):
+        monkeypatch.setattr(layers, "TAP_VIEW_ELEMENTS", limit)
+        calls.clear()
+        x = torch.randn(items * 3, 2, 4, 5, requires_grad=True)
+        conv(x, 3).sum().backward()
+        assert bool(calls) == want, (items, limit)
