@@ -9,7 +9,10 @@ the even samples ``2i`` and ``2i + 2`` and the odd samples ``2i + 1`` and ``2i -
 products with per-index weights. :func:`upsample2x` applies that along the rows, on the
 even and odd rows of the gradient as strided views, then along the columns, on the
 half-size result split into its even and odd columns: eight vectorised multiply-adds and
-one half-size copy, 0.40-0.48x the time of torch's backward here. The weights are read
+one half-size copy, 0.40-0.48x the time of torch's backward here. On CPU the same sums
+are a compiled loop (numba) that forms one source row at a time in a buffer that stays in
+cache and transposes its columns there, one pass over the gradient: 0.22-0.41x the time
+of the tensor operations on the pyramid's sizes. The weights are read
 off torch's own 1-D interpolation of a basis at the gradient's type, so they are the
 forward's; the gradient differs from torch's only in the order of its sums (relative
 differences about 1e-7). Half-type gradients take torch's backward.
@@ -23,6 +26,8 @@ from typing import Any, cast
 import torch
 import torch.nn.functional as F
 from torch import Tensor
+
+from mvskit.utils.threads import split_range
 
 
 @functools.lru_cache(maxsize=64)
@@ -70,12 +75,30 @@ def upsample2x_backward(grad: Tensor) -> Tensor:
         return torch.ops.aten.upsample_bilinear2d_backward(
             grad, [H2, W2], [N, C, h, w], True, 2.0, 2.0
         )
+    if grad.device.type == "cpu" and COMPILED_BACKWARD:
+        from mvskit.nn import _upsample_kernel  # lazy: numba, where a backward runs
+
+        out = grad.new_empty(N, C, h, w)
+        args = (
+            grad.detach().view(N * C, H2, W2).numpy(),
+            *(t.numpy() for t in _taps(h, grad.dtype, grad.device)),
+            *(t.numpy() for t in _taps(w, grad.dtype, grad.device)),
+            out.view(N * C, h, w).numpy(),
+        )
+        split_range(lambda m0, m1: _upsample_kernel.transpose_x2(*args, m0, m1), N * C)
+        return out
     rows = grad.view(N, C, h, 2, W2)
     half = _transpose_along(
         rows[:, :, :, 0], rows[:, :, :, 1], _taps(h, grad.dtype, grad.device), dim=-2
     )
     cols = half.view(N, C, h, w, 2).permute(4, 0, 1, 2, 3).contiguous()  # (2, N, C, h, w)
     return _transpose_along(cols[0], cols[1], _taps(w, grad.dtype, grad.device), dim=-1)
+
+
+#: whether :func:`upsample2x_backward` runs the compiled loop on CPU
+#: (``mvskit.nn._upsample_kernel``); ``False``: the separable tensor operations, which
+#: also serve other devices
+COMPILED_BACKWARD = True
 
 
 class _Upsample2x(torch.autograd.Function):

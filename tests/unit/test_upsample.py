@@ -1,4 +1,6 @@
-"""Bilinear x2 upsampling with the separable backward: torch's values, torch's gradient."""
+"""Bilinear x2 upsampling with the separable backward: torch's values, torch's gradient,
+both by the compiled loop (CPU) and by the tensor operations (``COMPILED_BACKWARD`` off,
+as on other devices)."""
 
 from __future__ import annotations
 
@@ -6,6 +8,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from mvskit.nn import upsample
 from mvskit.nn.upsample import upsample2x, upsample2x_backward
 
 
@@ -14,7 +17,20 @@ def _torch_up(x: torch.Tensor) -> torch.Tensor:
 
 
 @pytest.mark.parametrize("size", [(1, 1), (1, 5), (4, 1), (3, 7), (16, 24), (9, 2)])
-def test_values_bit_for_bit_and_the_gradient_of_torch(size: tuple[int, int]) -> None:
+@pytest.mark.parametrize(("compiled", "threads"), [(True, 1), (True, 2), (False, 1)])
+def test_values_bit_for_bit_and_the_gradient_of_torch(
+    monkeypatch, size: tuple[int, int], compiled: bool, threads: int
+) -> None:
+    monkeypatch.setattr(upsample, "COMPILED_BACKWARD", compiled)
+    previous = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        _check_against_torch(size)
+    finally:
+        torch.set_num_threads(previous)
+
+
+def _check_against_torch(size: tuple[int, int]) -> None:
     gen = torch.Generator().manual_seed(sum(size))
     x = torch.randn(2, 3, *size, generator=gen, requires_grad=True)
     ours, theirs = upsample2x(x), _torch_up(x)
@@ -25,12 +41,16 @@ def test_values_bit_for_bit_and_the_gradient_of_torch(size: tuple[int, int]) -> 
     torch.testing.assert_close(mine, want, rtol=1e-5, atol=1e-6)
 
 
-def test_gradcheck_in_float64() -> None:
+@pytest.mark.parametrize("compiled", [True, False])
+def test_gradcheck_in_float64(monkeypatch, compiled: bool) -> None:
+    monkeypatch.setattr(upsample, "COMPILED_BACKWARD", compiled)
     x = torch.randn(1, 2, 5, 6, dtype=torch.float64, requires_grad=True)
     assert torch.autograd.gradcheck(upsample2x, (x,))
 
 
-def test_a_non_contiguous_gradient_and_no_autograd() -> None:
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_non_contiguous_gradient_and_no_autograd(monkeypatch, compiled: bool) -> None:
+    monkeypatch.setattr(upsample, "COMPILED_BACKWARD", compiled)
     gen = torch.Generator().manual_seed(1)
     g = torch.randn(2, 10, 12, 3, generator=gen).permute(0, 3, 1, 2)  # (2, 3, 10, 12)
     x = torch.randn(2, 3, 5, 6, generator=gen, requires_grad=True)
