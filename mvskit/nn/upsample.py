@@ -11,8 +11,9 @@ even and odd rows of the gradient as strided views, then along the columns, on t
 half-size result split into its even and odd columns: eight vectorised multiply-adds and
 one half-size copy, 0.40-0.48x the time of torch's backward here. On CPU the same sums
 are a compiled loop (numba) that forms one source row at a time in a buffer that stays in
-cache and transposes its columns there, one pass over the gradient: 0.22-0.41x the time
-of the tensor operations on the pyramid's sizes. The weights are read
+cache and transposes its columns there, one pass over the gradient (forward plus
+backward 0.30-0.61x torch's time on the pyramid's sizes, against 0.50-0.76x with the
+tensor operations; ``benchmarks/bench_train_ops.py``). The weights are read
 off torch's own 1-D interpolation of a basis at the gradient's type, so they are the
 forward's; the gradient differs from torch's only in the order of its sums (relative
 differences about 1e-7). Half-type gradients take torch's backward.
