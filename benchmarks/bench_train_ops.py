@@ -95,14 +95,34 @@ def _compare(
     return {**ms, "diff": diff}
 
 
-def batchnorm_shapes(config: str, size: tuple[int, int], views: int, batch: int) -> Counter:
-    """Input shapes (and calls per step) of the training-mode BatchNorms that the wide
-    view serves, recorded in one training forward of ``config``'s network."""
+def _hooked_forward(
+    config: str,
+    size: tuple[int, int],
+    views: int,
+    batch: int,
+    select: Callable[[nn.Module], bool],
+    hook: Callable[..., None],
+) -> None:
+    """One forward of ``config``'s network in training mode (batch statistics, no
+    autograd) with the forward ``hook`` on each module that ``select`` picks."""
     from mvskit import CascadeMVSNet, load_config
-    from mvskit.nn.batchnorm import wide_groups
     from mvskit.profiling.forward import bench_batch
 
     net = CascadeMVSNet(load_config(config, [])).train()
+    hooks = [m.register_forward_hook(hook) for m in net.modules() if select(m)]
+    try:
+        with torch.no_grad():
+            net(bench_batch(size, views, batch))
+    finally:
+        for h in hooks:
+            h.remove()
+
+
+def batchnorm_shapes(config: str, size: tuple[int, int], views: int, batch: int) -> Counter:
+    """Input shapes (and calls per step) of the training-mode BatchNorms that the wide
+    view serves, recorded in one training forward of ``config``'s network."""
+    from mvskit.nn.batchnorm import wide_groups
+
     shapes: Counter = Counter()
 
     def hook(_m: nn.Module, _args: object, out: Tensor) -> None:
@@ -110,14 +130,10 @@ def batchnorm_shapes(config: str, size: tuple[int, int], views: int, batch: int)
         if wide_groups(out) is not None:
             shapes[tuple(out.shape)] += 1
 
-    blocks = [m for m in net.modules() if isinstance(getattr(m, "bn", None), nn.BatchNorm2d)]
-    hooks = [m.register_forward_hook(hook) for m in blocks]
-    try:
-        with torch.no_grad():
-            net(bench_batch(size, views, batch))
-    finally:
-        for h in hooks:
-            h.remove()
+    def select(m: nn.Module) -> bool:
+        return isinstance(getattr(m, "bn", None), nn.BatchNorm2d)
+
+    _hooked_forward(config, size, views, batch, select, hook)
     return shapes
 
 
@@ -170,6 +186,20 @@ def bench_upsample(size: tuple[int, int], batch: int, views: int, repeats: int) 
     return rows
 
 
+def _switched_row(
+    op: str, shape: tuple, calls: int, step: Callable[[bool], list[Tensor]], repeats: int
+) -> dict:
+    """A row for an operator whose mvskit path is a switch: ``step(False)`` (torch's
+    operations) against ``step(True)`` alternating, and the largest relative difference of
+    the tensors the two return (output and gradients)."""
+    ms = _median_ms(
+        {"torch": functools.partial(step, False), "mvskit": functools.partial(step, True)},
+        repeats,
+    )
+    diff = max(_rel(a, b) for a, b in zip(step(True), step(False), strict=True))
+    return {"op": op, "shape": shape, "calls": calls, **ms, "diff": diff}
+
+
 def _gated_step(leaves: list[Tensor], g: Tensor, compiled: bool) -> list[Tensor]:
     """Forward and backward of the gated sum on fresh leaves, with its compiled loops or
     torch's operations; the output and the gradients of the four inputs."""
@@ -199,24 +229,17 @@ def bench_gates(size: tuple[int, int], batch: int, views: int, repeats: int) -> 
             torch.rand(N, C, 1, w, generator=gen),
         ]
         g = torch.randn(shape, generator=gen)
-        step = functools.partial(_gated_step, leaves, g)
-        ms = _median_ms(
-            {"torch": functools.partial(step, False), "mvskit": functools.partial(step, True)},
-            repeats,
+        rows.append(
+            _switched_row("gates", shape, views, functools.partial(_gated_step, leaves, g), repeats)
         )
-        diff = max(_rel(a, b) for a, b in zip(step(True), step(False), strict=True))
-        rows.append({"op": "gates", "shape": shape, "calls": views, **ms, "diff": diff})
     return rows
 
 
 def depth_tap_shapes(config: str, size: tuple[int, int], views: int, batch: int) -> Counter:
     """``(input shape, channels-last, weight shape, depth) -> calls`` of the depth-3
     :class:`~mvskit.nn.PlaneConv3d` convolutions in one training forward of ``config``."""
-    from mvskit import CascadeMVSNet, load_config
     from mvskit.nn import PlaneConv3d
-    from mvskit.profiling.forward import bench_batch
 
-    net = CascadeMVSNet(load_config(config, [])).train()
     shapes: Counter = Counter()
 
     def hook(m: nn.Module, args: tuple, _out: Tensor) -> None:
@@ -224,14 +247,10 @@ def depth_tap_shapes(config: str, size: tuple[int, int], views: int, batch: int)
         cl = x.is_contiguous(memory_format=torch.channels_last)
         shapes[(tuple(x.shape), cl, tuple(m.weight.shape), int(depth))] += 1
 
-    convs = [m for m in net.modules() if isinstance(m, PlaneConv3d) and m.kernel_size[0] == 3]
-    hooks = [m.register_forward_hook(hook) for m in convs]
-    try:
-        with torch.no_grad():
-            net(bench_batch(size, views, batch))
-    finally:
-        for h in hooks:
-            h.remove()
+    def select(m: nn.Module) -> bool:
+        return isinstance(m, PlaneConv3d) and m.kernel_size[0] == 3
+
+    _hooked_forward(config, size, views, batch, select, hook)
     return shapes
 
 
@@ -263,13 +282,11 @@ def bench_taps(shapes: Counter, repeats: int) -> list[dict]:
         g = torch.randn(shape[0], wshape[0], *shape[2:], generator=gen).contiguous(
             memory_format=fmt
         )
-        step = functools.partial(_tap_step, conv, x, g, depth)
-        ms = _median_ms(
-            {"torch": functools.partial(step, False), "mvskit": functools.partial(step, True)},
-            repeats,
+        rows.append(
+            _switched_row(
+                "taps", shape, calls, functools.partial(_tap_step, conv, x, g, depth), repeats
+            )
         )
-        diff = max(_rel(a, b) for a, b in zip(step(True), step(False), strict=True))
-        rows.append({"op": "taps", "shape": shape, "calls": calls, **ms, "diff": diff})
     return rows
 
 

@@ -3,6 +3,8 @@ and the matrix-product sizes it compares with) and the gated sums."""
 
 from __future__ import annotations
 
+from collections import Counter
+
 import torch
 import torch.nn.functional as F
 
@@ -10,7 +12,9 @@ from benchmarks.bench_train_ops import (
     _product_sizes,
     _time_convolution,
     bench_gates,
+    bench_taps,
     convolution_shapes,
+    depth_tap_shapes,
     print_convolutions,
 )
 
@@ -56,3 +60,16 @@ def test_the_gates_are_timed_both_ways_at_the_three_lateral_levels() -> None:
     # the output and all four gradients of the two paths agree
     assert max(r["diff"] for r in rows) < 1e-5
     assert ivf.COMPILED_GATES
+
+
+def test_the_depth_taps_of_a_training_forward_are_recorded_and_timed() -> None:
+    from mvskit.nn import layers
+
+    shapes = depth_tap_shapes("icg_mvsnet", (64, 128), views=3, batch=2)
+    # four stages, three depth-3 layers of reg2d each, one call per forward
+    assert sum(shapes.values()) == 12 and all(calls == 1 for calls in shapes.values())
+    # stage 4 (full size, 4 planes): the first depth-3 layer at half size, 2b channels
+    assert ((8, 20, 32, 64), True, (20, 20, 3, 3, 3), 4) in shapes
+    rows = bench_taps(Counter({((8, 20, 32, 48), True, (20, 20, 3, 3, 3), 4): 1}), repeats=1)
+    assert len(rows) == 1 and rows[0]["diff"] < 1e-4 and rows[0]["calls"] == 1
+    assert layers.DEPTH_TAP_VIEWS
