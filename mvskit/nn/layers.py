@@ -233,7 +233,8 @@ class PlaneConv3d(nn.Conv3d):
             return out + shifted.view(out.shape)
         if not (DEPTH_TAP_VIEWS and (x.shape[0] == depth or x[0].numel() >= TAP_VIEW_ELEMENTS)):
             # the outer taps on copies of the planes they read, summed into slices of
-            # the output under autograd (for comparisons)
+            # the output (autograd differentiates the slices): small planes of several
+            # batch items, and DEPTH_TAP_VIEWS off
             out = F.conv2d(x, w[:, :, 1], b, stride, padding)
             B = x.shape[0] // depth
             planes = x.view(B, depth, *x.shape[1:])
