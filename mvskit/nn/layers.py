@@ -219,30 +219,10 @@ class PlaneConv3d(nn.Conv3d):
         if depth == 1:
             return F.conv2d(x, w[:, :, 1], b, stride, padding)
         if torch.compiler.is_compiling():
-            # whole tensors for a compiled or exported graph: the in-place sums into
-            # slices below would become a scatter each, with the shape arithmetic of
-            # dynamic sizes; the shifts put a zero plane where they leave one
-            out = F.conv2d(x, w[:, :, 1], b, stride, padding)
-            B = x.shape[0] // depth
-            planes = x.view(B, depth, *x.shape[1:])
-            cl = x.is_contiguous(memory_format=torch.channels_last)
-            low = _outer_tap(planes, w[:, :, 0], slice(None, -1), stride, padding, cl)
-            high = _outer_tap(planes, w[:, :, 2], slice(1, None), stride, padding, cl)
-            zero = torch.zeros_like(low[:, :1])
-            shifted = torch.cat((zero, low), 1) + torch.cat((high, zero), 1)
-            return out + shifted.view(out.shape)
+            return _copied_taps(x, w, b, depth, stride, padding, in_place=False)
         if not (DEPTH_TAP_VIEWS and (x.shape[0] == depth or x[0].numel() >= TAP_VIEW_ELEMENTS)):
-            # the outer taps on copies of the planes they read, summed into slices of
-            # the output (autograd differentiates the slices): small planes of several
-            # batch items, and DEPTH_TAP_VIEWS off
-            out = F.conv2d(x, w[:, :, 1], b, stride, padding)
-            B = x.shape[0] // depth
-            planes = x.view(B, depth, *x.shape[1:])
-            cl = x.is_contiguous(memory_format=torch.channels_last)
-            acc = out.view(B, depth, *out.shape[1:])
-            acc[:, 1:] += _outer_tap(planes, w[:, :, 0], slice(None, -1), stride, padding, cl)
-            acc[:, :-1] += _outer_tap(planes, w[:, :, 2], slice(1, None), stride, padding, cl)
-            return out
+            # small planes of several batch items, and DEPTH_TAP_VIEWS off
+            return _copied_taps(x, w, b, depth, stride, padding, in_place=True)
         if torch.is_grad_enabled() and (
             x.requires_grad or w.requires_grad or (b is not None and b.requires_grad)
         ):
@@ -252,12 +232,45 @@ class PlaneConv3d(nn.Conv3d):
 
 #: whether :class:`PlaneConv3d`'s depth taps convolve views of one batch item's planes
 #: (:func:`_depth_taps`, with its own backward under autograd); ``False``: each outer tap
-#: on a copy of the planes it reads, summed into slices of the output, for comparisons
+#: on a copy of the planes it reads, summed into slices of the output
+#: (:func:`_copied_taps`), for comparisons
 DEPTH_TAP_VIEWS = True
 #: with several batch items, the views are taken for planes of at least this many
 #: elements (``C h w``); below, the two more convolution calls per extra item cost more
 #: than the copies they save (``benchmarks/bench_train_ops.py --ops taps``)
 TAP_VIEW_ELEMENTS = 16384
+
+
+def _copied_taps(
+    x: Tensor,
+    weight: Tensor,
+    bias: Tensor | None,
+    depth: int,
+    stride: tuple[int, ...],
+    padding: Any,
+    in_place: bool,
+) -> Tensor:
+    """The depth-3 plane convolution with each outer tap on a copy of the planes it reads
+    (:func:`_outer_tap`, all batch items at once). ``in_place``: the taps are added into
+    slices of the output (autograd differentiates the slices); otherwise, for a compiled
+    or exported graph, as whole tensors shifted by one plane (in-place sums into slices
+    would become a scatter each, with the shape arithmetic of dynamic sizes; the shifts
+    put a zero plane where they leave one)."""
+    out = F.conv2d(x, weight[:, :, 1], bias, stride, padding)
+    B = x.shape[0] // depth
+    planes = x.view(B, depth, *x.shape[1:])
+    cl = x.is_contiguous(memory_format=torch.channels_last)
+    low = _outer_tap(planes, weight[:, :, 0], slice(None, -1), stride, padding, cl)
+    if not in_place:
+        high = _outer_tap(planes, weight[:, :, 2], slice(1, None), stride, padding, cl)
+        zero = torch.zeros_like(low[:, :1])
+        shifted = torch.cat((zero, low), 1) + torch.cat((high, zero), 1)
+        return out + shifted.view(out.shape)
+    acc = out.view(B, depth, *out.shape[1:])
+    acc[:, 1:] += low
+    del low
+    acc[:, :-1] += _outer_tap(planes, weight[:, :, 2], slice(1, None), stride, padding, cl)
+    return out
 
 
 def _depth_taps(

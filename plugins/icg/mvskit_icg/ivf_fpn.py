@@ -60,7 +60,7 @@ def _compiled(*maps: Tensor) -> bool:
 def _compiled_forward(top: Tensor, x: Tensor, a_h: Tensor, a_w: Tensor) -> Tensor | None:
     """``x * a_w * a_h + top`` by the compiled loop (the same values as torch's three
     operations, in one pass), or ``None`` where it does not apply."""
-    if not _compiled(top, x, a_h, a_w) or top.shape != x.shape:
+    if not _compiled(top, x, a_h, a_w):  # gated_sum has checked the shapes
         return None
     from mvskit_icg import _gate_kernel  # lazy: numba, where a training forward runs
 
