@@ -51,9 +51,11 @@ Prints samples/s (median step wall time) and each row's ratio to the reference s
 the median process CPU time per step with the reference's CPU time over the row's (on
 a loaded machine the CPU time follows the work done more closely than the wall time;
 with several threads it adds the threads up); ``--memory``
-adds each row's step peak: a fresh process per row builds only that row and reports its
-peak resident memory over two steps minus its resident memory before them (weights,
-batch and imports excluded), with the ratio to the reference step's. On a shared machine
+adds each row's step peak: a fresh process per row builds only that row, takes one step
+that is not counted (it loads the compiled loops and creates the optimiser's state) and
+reports its peak resident memory over two more steps minus its resident memory before
+them (weights, batch, optimiser state and code excluded), with the ratio to the
+reference step's. On a shared machine
 only ratios measured in the same run mean something.
 
 After the table, each row's steps are paired with the reference step's of the same round
@@ -275,18 +277,53 @@ def _rss_bytes() -> int:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
-def memory(spec: dict) -> dict:
-    """Peak resident memory of one row's training step, in a process of its own: the
-    process's peak over two steps minus its resident memory before the first (weights,
-    batch and imports excluded, optimiser state included)."""
+def _reset_peak() -> bool:
+    """Resets the process's peak resident memory (Linux ``clear_refs``); ``False`` where
+    the kernel does not offer it (the peak then counts from the process's start)."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def _peak_bytes() -> int:
+    """The process's peak resident memory since the last :func:`_reset_peak`."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
     import resource
 
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
+def memory(spec: dict) -> dict:
+    """Peak resident memory of one row's training step, in a process of its own: the
+    peak over two steps minus the resident memory before them, both after one step
+    that is not counted. That step loads what a process loads once (the compiled loops
+    and their compiler, oneDNN's kernels) and creates the optimiser's state, so the
+    figure is the step's own working memory: weights, batch, optimiser state and code
+    excluded; the heap that step freed is returned to the system first. Where the peak
+    cannot be reset, it counts from the process's start (``peak_reset`` false)."""
+    from mvskit.inference.runner import release_memory
+
     steps = _steps(spec, only=spec["row"])
+    steps[spec["row"]]()
+    release_memory()  # freed heap pages of that step back to the system
     before = _rss_bytes()
+    reset = _reset_peak()
     for _ in range(2):
         steps[spec["row"]]()
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-    return {"label": spec["row"], "step_peak_bytes": peak - before}
+    return {
+        "label": spec["row"],
+        "step_peak_bytes": _peak_bytes() - before,
+        "peak_reset": reset,
+    }
 
 
 def end_to_end(spec: dict) -> dict:
@@ -551,10 +588,13 @@ def _block(args: argparse.Namespace, threads: int, huge: str, size: tuple[int, i
     for mode in modes:
         rows.extend(run_isolated({**base, "label": mode, "mode": mode}))
     peaks: dict[str, float] = {}
+    peaks_reset = True
     if args.memory:
         for row in rows_of(base):
             spec = {**base, "label": f"memory {row}", "mode": "memory", "row": row}
-            peaks[row] = run_isolated(spec)[0]["step_peak_bytes"]
+            measured = run_isolated(spec)[0]
+            peaks[row] = measured["step_peak_bytes"]
+            peaks_reset = peaks_reset and measured["peak_reset"]
     print(
         f"\n{args.config} training, {h}x{w}, V={args.views}, batch {args.batch}, "
         f"{threads} thread(s), huge pages {huge}, median of {args.steps} steps after "
@@ -586,6 +626,8 @@ def _block(args: argparse.Namespace, threads: int, huge: str, size: tuple[int, i
         print(line)
     for line in paired_lines(rows):
         print(line)
+    if peaks and not peaks_reset:
+        print("peak MiB: this kernel cannot reset a process's peak; it counts from the start")
     if args.profile:
         # lazy: the formatting is needed only with --profile
         from mvskit.profiling.step_breakdown import (

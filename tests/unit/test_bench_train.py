@@ -87,3 +87,33 @@ def test_the_convolutions_row_replays_the_trainers_convolutions() -> None:
     with Count():
         replay()
     assert len(calls) == sum(shapes.values())
+
+
+def test_the_memory_row_counts_the_step_from_a_reset_peak() -> None:
+    """A peak reached before the reset does not count after it, and the memory row's
+    step peak is a positive figure from such a reset."""
+    from benchmarks.bench_train import _peak_bytes, _reset_peak, _rss_bytes, memory
+
+    if not _reset_peak():
+        pytest.skip("this kernel cannot reset a process's peak resident memory")
+    start = _rss_bytes()
+    big = torch.ones(64 * 2**20, dtype=torch.uint8)  # 64 MiB, resident
+    assert _peak_bytes() >= start + 60 * 2**20
+    del big
+    assert _reset_peak()
+    assert _peak_bytes() < start + 32 * 2**20
+
+    spec = {
+        "threads": 1,
+        "size": [32, 64],
+        "views": 3,
+        "batch": 1,
+        "config": "icg_mvsnet",
+        "overrides": [],
+        "row": "trainer",
+        "warmup": 0,
+        "steps": 1,
+    }
+    result = memory(spec)
+    assert result["peak_reset"]
+    assert 0 < result["step_peak_bytes"] < 2**30
