@@ -61,18 +61,16 @@ def test_the_rest_line_gives_the_share_the_rest_would_have_to_fall_to() -> None:
     assert lines[-1].startswith("for 1.5x reference-step's samples/s")
 
 
+def _tiny_spec(**extra: object) -> dict:
+    """A benchmark spec of a 32x64, 3-view, batch-1 ICG-MVSNet step on 1 thread."""
+    base = {"threads": 1, "size": [32, 64], "views": 3, "batch": 1}
+    return {**base, "config": "icg_mvsnet", "overrides": [], **extra}
+
+
 def test_the_convolutions_row_replays_the_trainers_convolutions() -> None:
     from benchmarks.bench_train import _steps, rows_of
 
-    spec = {
-        "threads": 1,
-        "size": [32, 64],
-        "views": 3,
-        "batch": 1,
-        "config": "icg_mvsnet",
-        "overrides": [],
-        "rows": ["convolutions"],
-    }
+    spec = _tiny_spec(rows=["convolutions"])
     assert rows_of(spec) == ["reference-step", "convolutions"]
     calls: list[str] = []
 
@@ -103,17 +101,6 @@ def test_the_memory_row_counts_the_step_from_a_reset_peak() -> None:
     assert _reset_peak()
     assert _peak_bytes() < start + 32 * 2**20
 
-    spec = {
-        "threads": 1,
-        "size": [32, 64],
-        "views": 3,
-        "batch": 1,
-        "config": "icg_mvsnet",
-        "overrides": [],
-        "row": "trainer",
-        "warmup": 0,
-        "steps": 1,
-    }
-    result = memory(spec)
+    result = memory(_tiny_spec(row="trainer"))
     assert result["peak_reset"]
     assert 0 < result["step_peak_bytes"] < 2**30
