@@ -297,9 +297,10 @@ def _peak_bytes() -> int:
                     return int(line.split()[1]) * 1024
     except OSError:
         pass
-    import resource
+    # lazy: the runner imports torch, which the parent process of the rows does not need
+    from mvskit.inference.runner import peak_rss_bytes
 
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    return peak_rss_bytes()
 
 
 def memory(spec: dict) -> dict:
@@ -310,6 +311,7 @@ def memory(spec: dict) -> dict:
     figure is the step's own working memory: weights, batch, optimiser state and code
     excluded; the heap that step freed is returned to the system first. Where the peak
     cannot be reset, it counts from the process's start (``peak_reset`` false)."""
+    # lazy: the runner imports torch, which the parent process of the rows does not need
     from mvskit.inference.runner import release_memory
 
     steps = _steps(spec, only=spec["row"])
